@@ -1,0 +1,92 @@
+"""The Unimation PUMA 560, standard DH, with its dynamic parameters.
+
+Sources (figures carried over, with their citations):
+
+* Kinematics, link masses, centres of mass, link inertias, motor inertias, gear ratios and
+  joint limits: P. I. Corke and B. Armstrong-Hélouvry, "A search for consensus among model
+  parameters reported for the PUMA 560 robot", Proc. IEEE ICRA 1994, pp. 1608–1613, in the
+  standard-DH form tabulated in P. I. Corke's Robotics Toolbox (``mdl_puma560``). Inertias are
+  about the centre of mass, in DH link frame ``i``.
+* Maximum joint torques: B. Armstrong, O. Khatib and J. Burdick, "The explicit dynamic model
+  and inertial parameters of the PUMA 560 arm", Proc. IEEE ICRA 1986, Table 7.
+
+Deviation from the sources, stated so nobody trips on it: the sources give link 1 zero mass
+and the inertia ``diag(0, 0.35, 0)``, which is not a physical rigid body and which Drake
+rejects. Link 1 turns about the fixed vertical axis through its centre of mass, so only its
+moment about that axis (``Iyy = 0.35`` in DH frame 1) enters the joint-space dynamics. We use
+mass 1 kg at the axis and ``diag(0.175, 0.35, 0.175)``; ``M(q)``, ``C`` and ``g`` are unchanged.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from qverify.kinematics import DHRow, LinkInertia, SerialChain
+
+DEG = np.pi / 180.0
+
+DH_TABLE = [
+    DHRow(a=0.0, alpha=np.pi / 2, d=0.0),
+    DHRow(a=0.4318, alpha=0.0, d=0.0),
+    DHRow(a=0.0203, alpha=-np.pi / 2, d=0.15005),
+    DHRow(a=0.0, alpha=np.pi / 2, d=0.4318),
+    DHRow(a=0.0, alpha=-np.pi / 2, d=0.0),
+    DHRow(a=0.0, alpha=0.0, d=0.0),
+]
+
+MASSES = [1.0, 17.4, 4.8, 0.82, 0.34, 0.09]  # link 1: see the module note
+CENTRES_OF_MASS = [
+    [0.0, 0.0, 0.0],
+    [-0.3638, 0.006, 0.2275],
+    [-0.0203, -0.0141, 0.070],
+    [0.0, 0.019, 0.0],
+    [0.0, 0.0, 0.0],
+    [0.0, 0.0, 0.032],
+]
+INERTIA_DIAGONALS = [
+    [0.175, 0.35, 0.175],  # link 1: see the module note
+    [0.13, 0.524, 0.539],
+    [0.066, 0.086, 0.0125],
+    [1.8e-3, 1.3e-3, 1.8e-3],
+    [0.3e-3, 0.4e-3, 0.3e-3],
+    [0.15e-3, 0.15e-3, 0.04e-3],
+]
+MOTOR_INERTIAS = [200e-6, 200e-6, 200e-6, 33e-6, 33e-6, 33e-6]
+GEAR_RATIOS = [-62.6111, 107.815, -53.7063, 76.0364, 71.923, 76.686]
+JOINT_LIMITS_DEG = [(-160, 160), (-45, 225), (-225, 45), (-110, 170), (-100, 100), (-266, 266)]
+EFFORT_LIMITS = [97.6, 186.4, 89.4, 24.2, 20.1, 21.3]  # N m, Armstrong et al. (1986)
+
+NAMED_POSES = {
+    "qz": [0.0, 0.0, 0.0, 0.0, 0.0, 0.0],  # zero angles, L shape
+    "qr": [0.0, np.pi / 2, -np.pi / 2, 0.0, 0.0, 0.0],  # ready, arm straight up
+    "qs": [0.0, 0.0, -np.pi / 2, 0.0, 0.0, 0.0],  # stretched horizontally
+    "qn": [0.0, np.pi / 4, np.pi, 0.0, np.pi / 4, 0.0],  # nominal, dextrous
+}
+
+
+def puma560(*, reflected_inertia: bool = True) -> SerialChain:
+    """The PUMA 560 as a :class:`SerialChain` (6 revolute joints, tool = DH frame 6 = ``link6``).
+
+    ``reflected_inertia`` keeps the motor rotor inertias and gear ratios, so the plant's mass
+    matrix includes ``J_m G^2`` on its diagonal, as on the real arm.
+    """
+    inertias = [
+        LinkInertia(m, np.array(c), np.diag(i))
+        for m, c, i in zip(MASSES, CENTRES_OF_MASS, INERTIA_DIAGONALS, strict=True)
+    ]
+    lower = [lo * DEG for lo, _ in JOINT_LIMITS_DEG]
+    upper = [hi * DEG for _, hi in JOINT_LIMITS_DEG]
+    return SerialChain.from_dh(
+        "puma560",
+        DH_TABLE,
+        inertias=inertias,
+        lower=lower,
+        upper=upper,
+        effort=EFFORT_LIMITS,
+        rotor_inertia=MOTOR_INERTIAS if reflected_inertia else None,
+        gear_ratio=GEAR_RATIOS if reflected_inertia else None,
+        tool_name="link6",
+        base_link="base",
+        named_poses={name: np.array(q) for name, q in NAMED_POSES.items()},
+        source="Corke & Armstrong-Helouvry (1994), standard DH",
+    )

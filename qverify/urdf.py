@@ -1,0 +1,369 @@
+"""Serial chains to and from URDF, without Drake (pure Python XML).
+
+A URDF is accepted when the path from its root link to the requested end-effector link is a
+serial chain of ``revolute``, ``continuous``, ``prismatic`` and ``fixed`` joints. Fixed joints
+are folded into the next joint's origin (or into the tool transform after the last moving
+joint), and the inertia of a link welded by a fixed joint is merged into its moving parent.
+Quaternions are wxyz (see :mod:`qverify.quaternion`).
+"""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from qverify.errors import ModelError, UnknownFrameError
+from qverify.kinematics import Joint, LinkInertia, SerialChain
+from qverify.quaternion import (
+    _matrix,
+    _product,
+    _rotate,
+    quaternion_from_rpy,
+    rpy_from_quaternion,
+)
+
+__all__ = ["load_urdf", "chain_to_urdf"]
+
+_DRAKE_NS = "http://drake.mit.edu"
+_MOVING = {"revolute": "revolute", "continuous": "revolute", "prismatic": "prismatic"}
+
+
+@dataclass
+class _UrdfJoint:
+    name: str
+    kind: str
+    parent: str
+    child: str
+    position: np.ndarray
+    quaternion: np.ndarray
+    axis: np.ndarray
+    lower: float
+    upper: float
+    effort: float
+    velocity: float
+
+
+def _floats(text: str | None, count: int, where: str, default: list[float]) -> np.ndarray:
+    if text is None:
+        return np.array(default, dtype=float)
+    try:
+        values = [float(token) for token in text.split()]
+    except ValueError as exc:
+        raise ModelError(f"{where}: expected {count} numbers, found {text!r}") from exc
+    if len(values) != count:
+        raise ModelError(f"{where}: expected {count} numbers, found {text!r}")
+    return np.array(values)
+
+
+def _origin(element: ET.Element | None, where: str) -> tuple[np.ndarray, np.ndarray]:
+    if element is None:
+        return np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0])
+    xyz = _floats(element.get("xyz"), 3, f"{where} origin xyz", [0.0, 0.0, 0.0])
+    rpy = _floats(element.get("rpy"), 3, f"{where} origin rpy", [0.0, 0.0, 0.0])
+    return xyz, quaternion_from_rpy(rpy)
+
+
+def _attribute(element: ET.Element, name: str, where: str, default: float) -> float:
+    text = element.get(name)
+    if text is None:
+        return default
+    try:
+        return float(text)
+    except ValueError as exc:
+        raise ModelError(f"{where}: attribute {name!r} must be a number, found {text!r}") from exc
+
+
+def _link_inertia(link: ET.Element) -> LinkInertia | None:
+    inertial = link.find("inertial")
+    if inertial is None:
+        return None
+    where = f"link {link.get('name')!r} inertial"
+    xyz, quat = _origin(inertial.find("origin"), where)
+    mass_el = inertial.find("mass")
+    mass = _attribute(mass_el, "value", where, 0.0) if mass_el is not None else 0.0
+    inertia_el = inertial.find("inertia")
+    values = {key: 0.0 for key in ("ixx", "iyy", "izz", "ixy", "ixz", "iyz")}
+    if inertia_el is not None:
+        for key in values:
+            values[key] = _attribute(inertia_el, key, where, 0.0)
+    local = np.array(
+        [
+            [values["ixx"], values["ixy"], values["ixz"]],
+            [values["ixy"], values["iyy"], values["iyz"]],
+            [values["ixz"], values["iyz"], values["izz"]],
+        ]
+    )
+    rotation = _matrix(quat)
+    return LinkInertia(mass, xyz, rotation @ local @ rotation.T)
+
+
+def _merge(
+    parent: LinkInertia | None,
+    child: LinkInertia | None,
+    position: np.ndarray,
+    quaternion: np.ndarray,
+) -> LinkInertia | None:
+    """Inertia of ``parent`` plus ``child`` welded at pose (position, quaternion) in parent."""
+    if child is None or child.mass == 0.0 and not child.inertia.any():
+        return parent
+    rotation = _matrix(quaternion)
+    child_com = position + rotation @ child.com
+    child_inertia = rotation @ child.inertia @ rotation.T
+    if parent is None:
+        return LinkInertia(child.mass, child_com, child_inertia)
+    mass = parent.mass + child.mass
+    if mass == 0.0:
+        return LinkInertia(0.0, parent.com, parent.inertia + child_inertia)
+    com = (parent.mass * parent.com + child.mass * child_com) / mass
+
+    def shifted(inertia: np.ndarray, m: float, offset: np.ndarray) -> np.ndarray:
+        return inertia + m * (offset @ offset * np.eye(3) - np.outer(offset, offset))
+
+    total = shifted(parent.inertia, parent.mass, parent.com - com) + shifted(
+        child_inertia, child.mass, child_com - com
+    )
+    return LinkInertia(mass, com, total)
+
+
+def load_urdf(
+    path: str | Path,
+    end_effector: str | None = None,
+    *,
+    name: str | None = None,
+    gravity: np.ndarray | None = None,
+) -> SerialChain:
+    """Read the serial chain from a URDF's root link to ``end_effector``.
+
+    ``end_effector`` is a link name; when omitted, the chain must end in a single leaf link,
+    which is used. The returned chain's link frames carry the URDF link names, and its tool
+    frame is the end-effector link.
+    """
+    path = Path(path)
+    try:
+        root = ET.parse(path).getroot()
+    except FileNotFoundError as exc:
+        raise ModelError(f"urdf: file {str(path)!r} does not exist") from exc
+    except ET.ParseError as exc:
+        raise ModelError(f"urdf: {str(path)!r} is not valid XML: {exc}") from exc
+    if root.tag != "robot":
+        raise ModelError(f"urdf: expected a <robot> root element in {str(path)!r}, found <{root.tag}>")
+    links = {link.get("name"): link for link in root.findall("link")}
+    joints: dict[str, _UrdfJoint] = {}
+    by_child: dict[str, _UrdfJoint] = {}
+    children: dict[str, list[str]] = {link: [] for link in links}
+    for element in root.findall("joint"):
+        joint_name = element.get("name", "")
+        kind = element.get("type", "")
+        where = f"joint {joint_name!r}"
+        if kind not in _MOVING and kind != "fixed":
+            raise ModelError(
+                f"{where}: type {kind!r} is not supported for a serial arm; "
+                "expected revolute, continuous, prismatic or fixed"
+            )
+        parent_el, child_el = element.find("parent"), element.find("child")
+        if parent_el is None or child_el is None:
+            raise ModelError(f"{where}: needs both <parent> and <child>")
+        parent, child = parent_el.get("link", ""), child_el.get("link", "")
+        for link in (parent, child):
+            if link not in links:
+                raise ModelError(f"{where}: refers to link {link!r}, which is not defined")
+        position, quaternion = _origin(element.find("origin"), where)
+        axis_el = element.find("axis")
+        axis = _floats(axis_el.get("xyz") if axis_el is not None else None, 3, f"{where} axis",
+                       [1.0, 0.0, 0.0])
+        limit = element.find("limit")
+        lower, upper, effort, velocity = -np.inf, np.inf, np.inf, np.inf
+        if limit is not None:
+            effort = _attribute(limit, "effort", where, np.inf)
+            velocity = _attribute(limit, "velocity", where, np.inf)
+            if kind != "continuous":
+                lower = _attribute(limit, "lower", where, -np.inf)
+                upper = _attribute(limit, "upper", where, np.inf)
+        joint = _UrdfJoint(joint_name, kind, parent, child, position, quaternion, axis,
+                           lower, upper, effort, velocity)
+        if child in by_child:
+            raise ModelError(f"{where}: link {child!r} has two parent joints")
+        joints[joint_name] = joint
+        by_child[child] = joint
+        children[parent].append(child)
+    motors = _transmissions(root)
+    roots = [link for link in links if link not in by_child]
+    if len(roots) != 1:
+        raise ModelError(f"urdf: expected exactly one root link, found {sorted(roots)}")
+    base = roots[0]
+    if end_effector is None:
+        leaves = [link for link, kids in children.items() if not kids]
+        if len(leaves) != 1:
+            raise ModelError(
+                f"urdf: the model branches into leaves {sorted(leaves)}; name the end_effector"
+            )
+        end_effector = leaves[0]
+    if end_effector not in links:
+        raise UnknownFrameError(
+            f"end_effector {end_effector!r} is not a link of {str(path)!r}; "
+            f"its links are {sorted(links)}"
+        )
+    path_joints: list[_UrdfJoint] = []
+    link = end_effector
+    while link != base:
+        joint = by_child[link]
+        path_joints.append(joint)
+        link = joint.parent
+    path_joints.reverse()
+
+    chain_joints: list[Joint] = []
+    pending_position = np.zeros(3)
+    pending_quaternion = np.array([1.0, 0.0, 0.0, 0.0])
+    current_inertia: LinkInertia | None = None  # of the moving link being assembled
+    for joint in path_joints:
+        child_inertia = _link_inertia(links[joint.child])
+        if joint.kind == "fixed":
+            # Compose the fixed transform into what follows (pose relative to the last
+            # moving link, or to the base before the first moving joint).
+            new_position = pending_position + _rotate(pending_quaternion, joint.position)
+            new_quaternion = _product(pending_quaternion, joint.quaternion)
+            if chain_joints:
+                # weld child into the current moving link: pose of child in that link frame
+                current_inertia = _merge(current_inertia, child_inertia, new_position,
+                                         new_quaternion)
+            pending_position, pending_quaternion = new_position, new_quaternion
+            continue
+        if chain_joints:
+            chain_joints[-1] = _with_inertia(chain_joints[-1], current_inertia)
+        origin_position = pending_position + _rotate(pending_quaternion, joint.position)
+        origin_quaternion = _product(pending_quaternion, joint.quaternion)
+        chain_joints.append(
+            Joint(
+                name=joint.name,
+                kind=_MOVING[joint.kind],  # type: ignore[arg-type]
+                origin_position=origin_position,
+                origin_quaternion=origin_quaternion,
+                axis=joint.axis,
+                child_link=joint.child,
+                lower=joint.lower,
+                upper=joint.upper,
+                effort=joint.effort,
+                velocity=joint.velocity,
+                rotor_inertia=motors.get(joint.name, (0.0, 1.0))[0],
+                gear_ratio=motors.get(joint.name, (0.0, 1.0))[1],
+            )
+        )
+        current_inertia = child_inertia
+        pending_position, pending_quaternion = np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0])
+    if not chain_joints:
+        raise ModelError(
+            f"urdf: no moving joint between root {base!r} and end_effector {end_effector!r}"
+        )
+    chain_joints[-1] = _with_inertia(chain_joints[-1], current_inertia)
+    tool_name = end_effector
+    return SerialChain(
+        name=name or root.get("name", path.stem),
+        joints=chain_joints,
+        base_link=base,
+        tool_name=tool_name,
+        tool_position=pending_position,
+        tool_quaternion=pending_quaternion,
+        gravity=np.array([0.0, 0.0, -9.81]) if gravity is None else gravity,
+        source=str(path),
+    )
+
+
+def _transmissions(root: ET.Element) -> dict[str, tuple[float, float]]:
+    """Rotor inertia and gear ratio per joint, from Drake's transmission extensions."""
+    found: dict[str, tuple[float, float]] = {}
+    for transmission in root.findall("transmission"):
+        joint_el = transmission.find("joint")
+        actuator = transmission.find("actuator")
+        if joint_el is None or actuator is None:
+            continue
+        where = f"transmission of joint {joint_el.get('name')!r}"
+        rotor_el = actuator.find(f"{{{_DRAKE_NS}}}rotor_inertia")
+        gear_el = actuator.find(f"{{{_DRAKE_NS}}}gear_ratio")
+        rotor = _attribute(rotor_el, "value", where, 0.0) if rotor_el is not None else 0.0
+        gear = _attribute(gear_el, "value", where, 1.0) if gear_el is not None else 1.0
+        found[joint_el.get("name", "")] = (rotor, gear)
+    return found
+
+
+def _with_inertia(joint: Joint, inertia: LinkInertia | None) -> Joint:
+    return Joint(
+        name=joint.name, kind=joint.kind, origin_position=joint.origin_position,
+        origin_quaternion=joint.origin_quaternion, axis=joint.axis, child_link=joint.child_link,
+        lower=joint.lower, upper=joint.upper, effort=joint.effort, velocity=joint.velocity,
+        inertia=inertia, rotor_inertia=joint.rotor_inertia, gear_ratio=joint.gear_ratio,
+    )
+
+
+def _fmt(values: np.ndarray) -> str:
+    return " ".join(f"{float(v):.17g}" for v in values)
+
+
+def chain_to_urdf(chain: SerialChain) -> str:
+    """URDF text of a chain: link frames ``L_i`` as URDF links, a fixed joint to the tool.
+
+    Each moving joint gets a ``<transmission>`` so that Drake's parser adds its actuator.
+    """
+    lines = ['<?xml version="1.0"?>', f'<robot name="{chain.name}" xmlns:drake="{_DRAKE_NS}">',
+             f'  <link name="{chain.base_link}"/>']
+    parent = chain.base_link
+    for joint in chain.joints:
+        inertia = joint.inertia
+        lines.append(f'  <link name="{joint.child_link}">')
+        if inertia is not None:
+            i = inertia.inertia
+            lines += [
+                "    <inertial>",
+                f'      <origin xyz="{_fmt(inertia.com)}" rpy="0 0 0"/>',
+                f'      <mass value="{inertia.mass:.17g}"/>',
+                f'      <inertia ixx="{i[0, 0]:.17g}" ixy="{i[0, 1]:.17g}" ixz="{i[0, 2]:.17g}" '
+                f'iyy="{i[1, 1]:.17g}" iyz="{i[1, 2]:.17g}" izz="{i[2, 2]:.17g}"/>',
+                "    </inertial>",
+            ]
+        lines.append("  </link>")
+        rpy = rpy_from_quaternion(joint.origin_quaternion)
+        limit_parts = []
+        if np.isfinite(joint.lower):
+            limit_parts.append(f'lower="{joint.lower:.17g}"')
+        if np.isfinite(joint.upper):
+            limit_parts.append(f'upper="{joint.upper:.17g}"')
+        limit_parts.append(f'effort="{joint.effort:.17g}"' if np.isfinite(joint.effort) else 'effort="0"')
+        if np.isfinite(joint.velocity):
+            limit_parts.append(f'velocity="{joint.velocity:.17g}"')
+        kind = joint.kind
+        if kind == "revolute" and not (np.isfinite(joint.lower) and np.isfinite(joint.upper)):
+            kind = "continuous"
+        lines += [
+            f'  <joint name="{joint.name}" type="{kind}">',
+            f'    <parent link="{parent}"/>',
+            f'    <child link="{joint.child_link}"/>',
+            f'    <origin xyz="{_fmt(joint.origin_position)}" rpy="{_fmt(rpy)}"/>',
+            f'    <axis xyz="{_fmt(joint.axis)}"/>',
+            f'    <limit {" ".join(limit_parts)}/>',
+            "  </joint>",
+            f'  <transmission name="{joint.name}_transmission">',
+            "    <type>transmission_interface/SimpleTransmission</type>",
+            f'    <joint name="{joint.name}">',
+            "      <hardwareInterface>EffortJointInterface</hardwareInterface>",
+            "    </joint>",
+            f'    <actuator name="{joint.name}_motor">',
+            f'      <drake:rotor_inertia value="{joint.rotor_inertia:.17g}"/>',
+            f'      <drake:gear_ratio value="{joint.gear_ratio:.17g}"/>',
+            "    </actuator>",
+            "  </transmission>",
+        ]
+        parent = joint.child_link
+    if chain.tool_name != parent:
+        rpy = rpy_from_quaternion(chain.tool_quaternion)
+        lines += [
+            f'  <link name="{chain.tool_name}"/>',
+            f'  <joint name="{chain.tool_name}_fixed" type="fixed">',
+            f'    <parent link="{parent}"/>',
+            f'    <child link="{chain.tool_name}"/>',
+            f'    <origin xyz="{_fmt(chain.tool_position)}" rpy="{_fmt(rpy)}"/>',
+            "  </joint>",
+        ]
+    lines.append("</robot>")
+    return "\n".join(lines) + "\n"
