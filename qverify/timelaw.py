@@ -1,0 +1,131 @@
+"""Time laws ``s(t)`` that turn a path parameter ``s ∈ [0, 1]`` into a trajectory.
+
+Section 4 of Campa & Camarillo (2008): "a trajectory is a path on which a time law is
+specified". Each law starts and ends at rest (``s_dot = 0``) and exposes its peak speed in
+closed form, which bounds ``sup_t ||w_d(t)||`` for condition (64).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from qverify.errors import PlanningError
+
+Array = NDArray[np.float64]
+
+__all__ = ["TimeLaw", "QuinticTimeLaw", "TrapezoidalTimeLaw", "make_time_law", "TIME_LAWS"]
+
+
+class TimeLaw:
+    """``s(t)``, ``s_dot(t)``, ``s_ddot(t)`` on ``[0, duration]``, clamped outside."""
+
+    duration: float
+
+    def evaluate(self, t: ArrayLike) -> tuple[Array, Array, Array]:
+        raise NotImplementedError
+
+    @property
+    def peak_speed(self) -> float:
+        """``max_t |s_dot(t)|`` in closed form."""
+        raise NotImplementedError
+
+    @property
+    def peak_acceleration(self) -> float:
+        """``max_t |s_ddot(t)|`` in closed form."""
+        raise NotImplementedError
+
+
+def _check_duration(duration: float) -> float:
+    duration = float(duration)
+    if not np.isfinite(duration) or duration <= 0.0:
+        raise PlanningError(f"duration: expected a positive number of seconds, found {duration}")
+    return duration
+
+
+@dataclass(frozen=True)
+class QuinticTimeLaw(TimeLaw):
+    """Rest-to-rest quintic ``s = 10 τ^3 - 15 τ^4 + 6 τ^5``, ``τ = t / T``.
+
+    Zero velocity and acceleration at both ends; peak speed ``15 / (8 T)`` at ``τ = 1/2`` and
+    peak acceleration ``10 / (sqrt(3) T^2)`` at ``τ = 1/2 ∓ sqrt(3)/6``.
+    """
+
+    duration: float
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "duration", _check_duration(self.duration))
+
+    def evaluate(self, t: ArrayLike) -> tuple[Array, Array, Array]:
+        big_t = self.duration
+        tau = np.clip(np.asarray(t, dtype=float) / big_t, 0.0, 1.0)
+        s = tau**3 * (10.0 - 15.0 * tau + 6.0 * tau**2)
+        s_dot = 30.0 * tau**2 * (1.0 - tau) ** 2 / big_t
+        s_ddot = 60.0 * tau * (1.0 - tau) * (1.0 - 2.0 * tau) / big_t**2
+        return s, s_dot, s_ddot
+
+    @property
+    def peak_speed(self) -> float:
+        return 15.0 / (8.0 * self.duration)
+
+    @property
+    def peak_acceleration(self) -> float:
+        return 10.0 / (np.sqrt(3.0) * self.duration**2)
+
+
+@dataclass(frozen=True)
+class TrapezoidalTimeLaw(TimeLaw):
+    """Trapezoidal velocity: constant acceleration for ``blend * T``, cruise, deceleration.
+
+    ``blend ∈ (0, 1/2]``; peak speed ``1 / ((1 - blend) T)``. The acceleration jumps at the
+    blend instants (a C^1 law), which is what "trapezoidal velocity" means.
+    """
+
+    duration: float
+    blend: float = 0.25
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "duration", _check_duration(self.duration))
+        if not 0.0 < self.blend <= 0.5:
+            raise PlanningError(f"blend: expected a fraction in (0, 0.5], found {self.blend}")
+
+    def evaluate(self, t: ArrayLike) -> tuple[Array, Array, Array]:
+        big_t, blend = self.duration, self.blend
+        raw = np.asarray(t, dtype=float)
+        t = np.clip(raw, 0.0, big_t)
+        ta = blend * big_t
+        v = 1.0 / (big_t - ta)
+        a = v / ta
+        rising = t < ta
+        falling = t > big_t - ta
+        s = np.where(
+            rising,
+            0.5 * a * t**2,
+            np.where(falling, 1.0 - 0.5 * a * (big_t - t) ** 2, v * (t - 0.5 * ta)),
+        )
+        s_dot = np.where(rising, a * t, np.where(falling, a * (big_t - t), v))
+        s_ddot = np.where(rising, a, np.where(falling, -a, 0.0))
+        s_ddot = np.where((raw < 0.0) | (raw > big_t), 0.0, s_ddot)  # at rest outside
+        return s, s_dot, s_ddot
+
+    @property
+    def peak_speed(self) -> float:
+        return 1.0 / ((1.0 - self.blend) * self.duration)
+
+    @property
+    def peak_acceleration(self) -> float:
+        return self.peak_speed / (self.blend * self.duration)
+
+
+TIME_LAWS = ("quintic", "trapezoidal")
+
+
+def make_time_law(name: str, duration: float) -> TimeLaw:
+    """A time law by name: ``quintic`` or ``trapezoidal``."""
+    if name == "quintic":
+        return QuinticTimeLaw(duration)
+    if name == "trapezoidal":
+        return TrapezoidalTimeLaw(duration)
+    raise PlanningError(f"time_law: expected one of {list(TIME_LAWS)}, found {name!r}")
