@@ -9,6 +9,7 @@ Quaternions are wxyz (see :mod:`qverify.quaternion`).
 
 from __future__ import annotations
 
+import warnings
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
@@ -213,59 +214,78 @@ def load_urdf(
         path_joints.append(joint)
         link = joint.parent
     path_joints.reverse()
+    on_path = {joint.name for joint in path_joints}
+
+    # Every link is rigidly attached to one "owner": the nearest moving link of the chain
+    # above it (None for the base). Off-chain moving joints are locked at q = 0.
+    identity = (np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]))
+    owner: dict[str, tuple[str | None, np.ndarray, np.ndarray]] = {base: (None, *identity)}
+    locked: list[str] = []
+    stack = [base]
+    while stack:
+        parent = stack.pop()
+        parent_owner, parent_position, parent_quaternion = owner[parent]
+        for child in children[parent]:
+            joint = by_child[child]
+            if joint.kind != "fixed" and joint.name in on_path:
+                owner[child] = (child, *identity)
+            else:
+                if joint.kind != "fixed":
+                    locked.append(joint.name)
+                owner[child] = (
+                    parent_owner,
+                    parent_position + _rotate(parent_quaternion, joint.position),
+                    _product(parent_quaternion, joint.quaternion),
+                )
+            stack.append(child)
+    if locked:
+        warnings.warn(
+            f"urdf {str(path)!r}: joints {sorted(locked)} are off the chain to "
+            f"{end_effector!r} and are treated as locked at q = 0",
+            stacklevel=2,
+        )
+    inertias: dict[str, LinkInertia | None] = {}
+    for link_name, (link_owner, position, quaternion) in owner.items():
+        if link_owner is not None:
+            inertias[link_owner] = _merge(
+                inertias.get(link_owner), _link_inertia(links[link_name]), position, quaternion
+            )
 
     chain_joints: list[Joint] = []
-    pending_position = np.zeros(3)
-    pending_quaternion = np.array([1.0, 0.0, 0.0, 0.0])
-    current_inertia: LinkInertia | None = None  # of the moving link being assembled
     for joint in path_joints:
-        child_inertia = _link_inertia(links[joint.child])
         if joint.kind == "fixed":
-            # Compose the fixed transform into what follows (pose relative to the last
-            # moving link, or to the base before the first moving joint).
-            new_position = pending_position + _rotate(pending_quaternion, joint.position)
-            new_quaternion = _product(pending_quaternion, joint.quaternion)
-            if chain_joints:
-                # weld child into the current moving link: pose of child in that link frame
-                current_inertia = _merge(current_inertia, child_inertia, new_position,
-                                         new_quaternion)
-            pending_position, pending_quaternion = new_position, new_quaternion
             continue
-        if chain_joints:
-            chain_joints[-1] = _with_inertia(chain_joints[-1], current_inertia)
-        origin_position = pending_position + _rotate(pending_quaternion, joint.position)
-        origin_quaternion = _product(pending_quaternion, joint.quaternion)
+        _, parent_position, parent_quaternion = owner[joint.parent]
+        rotor, gear = motors.get(joint.name, (0.0, 1.0))
         chain_joints.append(
             Joint(
                 name=joint.name,
                 kind=_MOVING[joint.kind],  # type: ignore[arg-type]
-                origin_position=origin_position,
-                origin_quaternion=origin_quaternion,
+                origin_position=parent_position + _rotate(parent_quaternion, joint.position),
+                origin_quaternion=_product(parent_quaternion, joint.quaternion),
                 axis=joint.axis,
                 child_link=joint.child,
                 lower=joint.lower,
                 upper=joint.upper,
                 effort=joint.effort,
                 velocity=joint.velocity,
-                rotor_inertia=motors.get(joint.name, (0.0, 1.0))[0],
-                gear_ratio=motors.get(joint.name, (0.0, 1.0))[1],
+                inertia=inertias.get(joint.child),
+                rotor_inertia=rotor,
+                gear_ratio=gear,
             )
         )
-        current_inertia = child_inertia
-        pending_position, pending_quaternion = np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0])
     if not chain_joints:
         raise ModelError(
             f"urdf: no moving joint between root {base!r} and end_effector {end_effector!r}"
         )
-    chain_joints[-1] = _with_inertia(chain_joints[-1], current_inertia)
-    tool_name = end_effector
+    _, tool_position, tool_quaternion = owner[end_effector]
     return SerialChain(
         name=name or root.get("name", path.stem),
         joints=chain_joints,
         base_link=base,
-        tool_name=tool_name,
-        tool_position=pending_position,
-        tool_quaternion=pending_quaternion,
+        tool_name=end_effector,
+        tool_position=tool_position,
+        tool_quaternion=tool_quaternion,
         gravity=np.array([0.0, 0.0, -9.81]) if gravity is None else gravity,
         source=str(path),
     )
@@ -286,15 +306,6 @@ def _transmissions(root: ET.Element) -> dict[str, tuple[float, float]]:
         gear = _attribute(gear_el, "value", where, 1.0) if gear_el is not None else 1.0
         found[joint_el.get("name", "")] = (rotor, gear)
     return found
-
-
-def _with_inertia(joint: Joint, inertia: LinkInertia | None) -> Joint:
-    return Joint(
-        name=joint.name, kind=joint.kind, origin_position=joint.origin_position,
-        origin_quaternion=joint.origin_quaternion, axis=joint.axis, child_link=joint.child_link,
-        lower=joint.lower, upper=joint.upper, effort=joint.effort, velocity=joint.velocity,
-        inertia=inertia, rotor_inertia=joint.rotor_inertia, gear_ratio=joint.gear_ratio,
-    )
 
 
 def _fmt(values: np.ndarray) -> str:

@@ -1,0 +1,113 @@
+"""Command-line interface: ``qverify <command> ...``.
+
+A thin layer over library functions; ``main(argv) -> int`` returns the exit code.
+
+Exit codes: 0 success, 2 invalid input or usage.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+
+import numpy as np
+
+from qverify.errors import QverifyError
+
+EXIT_OK = 0
+EXIT_INVALID = 2
+
+
+def _arm_summary(name: str, end_effector: str | None, poses: list[str] | None) -> dict:
+    from qverify.arms import load_arm
+    from qverify.kinematics import singularity_margin
+
+    chain = load_arm(name, end_effector)
+    selected = poses or sorted(chain.named_poses)
+    rows = []
+    for pose in selected:
+        q = chain.named_pose(pose)
+        position, quaternion = chain.forward_kinematics(q)
+        jacobian = chain.jacobian(q)
+        rows.append(
+            {
+                "pose": pose,
+                "q": q.tolist(),
+                "position": position.tolist(),
+                "quaternion_wxyz": quaternion.tolist(),
+                "jacobian": jacobian.tolist(),
+                "sigma_min": float(singularity_margin(jacobian)),
+            }
+        )
+    return {
+        "arm": chain.name,
+        "dof": chain.dof,
+        "end_effector": chain.tool_name,
+        "joints": chain.joint_names,
+        "source": chain.source,
+        "poses": rows,
+    }
+
+
+def _print_arm(summary: dict) -> None:
+    print(f"arm {summary['arm']}: {summary['dof']} joints, end-effector {summary['end_effector']}")
+    if summary["source"]:
+        print(f"  source: {summary['source']}")
+    with np.printoptions(precision=4, suppress=True, linewidth=100):
+        for row in summary["poses"]:
+            print(f"\npose {row['pose']}: q = {np.array(row['q'])} rad")
+            print(f"  p(q)  = {np.array(row['position'])} m")
+            print(f"  xi(q) = {np.array(row['quaternion_wxyz'])} (wxyz, continuous lift)")
+            print(f"  sigma_min(J) = {row['sigma_min']:.4g}")
+            print("  J = [J_p; J_o] =")
+            for line in np.array2string(np.array(row["jacobian"])).splitlines():
+                print("    " + line)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="qverify",
+        description="Verification of unit-quaternion task-space control (Campa & Camarillo 2008).",
+    )
+    sub = parser.add_subparsers(dest="command", required=True)
+    arm = sub.add_parser(
+        "arm", help="forward kinematics and Jacobian of an arm at its named poses"
+    )
+    arm.add_argument("name", help="bundled arm (puma560, puma560_urdf, spherical_wrist) or URDF")
+    arm.add_argument("--end-effector", help="end-effector frame (URDF link name)")
+    arm.add_argument("--pose", action="append", help="named pose to show (repeatable)")
+    arm.add_argument("--json", action="store_true", help="print machine-readable JSON")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the CLI with ``argv`` (default: ``sys.argv[1:]``) and return the exit code."""
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # argparse exits 2 on usage errors, 0 on --help
+        return int(exc.code or 0)
+    try:
+        if args.command == "arm":
+            summary = _arm_summary(args.name, args.end_effector, args.pose)
+            if args.json:
+                print(json.dumps(summary, indent=2))
+            else:
+                _print_arm(summary)
+            return EXIT_OK
+    except QverifyError as exc:
+        print(f"qverify: error: {exc}", file=sys.stderr)
+        return EXIT_INVALID
+    parser.error(f"unknown command {args.command!r}")
+    return EXIT_INVALID
+
+
+def main_entry() -> None:
+    """Console-script entry point."""
+    sys.exit(main())
+
+
+if __name__ == "__main__":
+    main_entry()
