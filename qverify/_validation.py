@@ -20,7 +20,9 @@ def check_vectors(value: Any, size: int, name: str) -> np.ndarray:
     try:
         array = np.asarray(value, dtype=float)
     except (TypeError, ValueError) as exc:
-        raise ShapeError(f"{name}: expected numbers of shape (..., {size}), found {value!r}") from exc
+        raise ShapeError(
+            f"{name}: expected numbers of shape (..., {size}), found {value!r}"
+        ) from exc
     if array.ndim == 0 or array.shape[-1] != size:
         raise ShapeError(f"{name}: expected shape (..., {size}), found {_describe(array)}")
     if not np.all(np.isfinite(array)):

@@ -72,9 +72,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Verification of unit-quaternion task-space control (Campa & Camarillo 2008).",
     )
     sub = parser.add_subparsers(dest="command", required=True)
-    arm = sub.add_parser(
-        "arm", help="forward kinematics and Jacobian of an arm at its named poses"
-    )
+    arm = sub.add_parser("arm", help="forward kinematics and Jacobian of an arm at its named poses")
     arm.add_argument("name", help="bundled arm (puma560, puma560_urdf, spherical_wrist) or URDF")
     arm.add_argument("--end-effector", help="end-effector frame (URDF link name)")
     arm.add_argument("--pose", action="append", help="named pose to show (repeatable)")

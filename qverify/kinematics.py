@@ -30,6 +30,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from qverify._validation import check_unit_quaternions, check_vectors
+from qverify._scalar_kinematics import ScalarChain
 from qverify.errors import ModelError, ShapeError, UnknownFrameError, UnknownJointError
 from qverify.quaternion import _matrix, _product, _rotate
 
@@ -122,7 +123,9 @@ class Joint:
         axis = check_vectors(self.axis, 3, f"joint {self.name!r} axis")
         norm = float(np.linalg.norm(axis))
         if norm < 1e-9:
-            raise ModelError(f"joint {self.name!r}: expected a non-zero axis, found {axis.tolist()}")
+            raise ModelError(
+                f"joint {self.name!r}: expected a non-zero axis, found {axis.tolist()}"
+            )
         object.__setattr__(self, "axis", axis / norm)
         if not self.lower <= self.upper:
             raise ModelError(
@@ -225,6 +228,16 @@ class FramePoses:
     tool_quaternion: Array  # (..., 4)
 
 
+@dataclass(frozen=True)
+class KinematicsSample:
+    """Kinematics of one frame at one configuration (see :meth:`SerialChain.kinematics_at`)."""
+
+    position: Array  # (3,)
+    quaternion: Array  # (4,) wxyz, continuous lift
+    jacobian: Array | None  # (6, n), [J_p; J_o]
+    jacobian_dot: Array | None  # (6, n)
+
+
 @dataclass
 class SerialChain:
     """A serial manipulator: joints from the base to the end-effector, plus a fixed tool.
@@ -259,6 +272,14 @@ class SerialChain:
         self._origin_quaternions = np.stack([j.origin_quaternion for j in self.joints])
         self._axes = np.stack([j.axis for j in self.joints])
         self._revolute = np.array([j.kind == "revolute" for j in self.joints])
+        self._scalar = ScalarChain(
+            self._origin_positions,
+            self._origin_quaternions,
+            self._axes,
+            self._revolute,
+            self.tool_position,
+            self.tool_quaternion,
+        )
         for pose_name, pose in self.named_poses.items():
             self.named_poses[pose_name] = check_vectors(pose, self.dof, f"pose {pose_name!r}")
 
@@ -333,9 +354,7 @@ class SerialChain:
                 # DH frame i = L_i * (fixed_position, fixed_quaternion).
                 com = fixed_position + _rotate(fixed_quaternion, inertia.com)
                 rotation = _matrix(fixed_quaternion)
-                inertia = LinkInertia(
-                    inertia.mass, com, rotation @ inertia.inertia @ rotation.T
-                )
+                inertia = LinkInertia(inertia.mass, com, rotation @ inertia.inertia @ rotation.T)
             joints.append(
                 Joint(
                     name=joint_names[i],
@@ -458,8 +477,12 @@ class SerialChain:
         tool_position = p + _rotate(xi, self.tool_position)
         tool_quaternion = _product(xi, self.tool_quaternion)
         return FramePoses(
-            joint_positions, joint_axes, link_positions, link_quaternions,
-            tool_position, tool_quaternion,
+            joint_positions,
+            joint_axes,
+            link_positions,
+            link_quaternions,
+            tool_position,
+            tool_quaternion,
         )
 
     def forward_kinematics(self, q: ArrayLike, frame: str | None = None) -> tuple[Array, Array]:
@@ -469,6 +492,9 @@ class SerialChain:
         ``xi(q) = Π_i (xi_origin_i ⊗ [cos(q_i/2), sin(q_i/2) u_i])``.
         """
         index = self.frame_index(frame)
+        if np.ndim(q) == 1 and index > 0:
+            sample = self.kinematics_at(q, frame=frame, jacobian=False)
+            return sample.position, sample.quaternion
         poses = self.frame_poses(q)
         if index == self.dof + 1:
             return poses.tool_position, poses.tool_quaternion
@@ -513,6 +539,8 @@ class SerialChain:
         beyond ``frame`` give zero columns.
         """
         index = self.frame_index(frame)
+        if np.ndim(q) == 1 and index > 0:
+            return self.kinematics_at(q, frame=frame).jacobian
         poses = self.frame_poses(q)
         point = self._frame_point(poses, index)
         return self._jacobian_from_poses(poses, point, index)
@@ -533,9 +561,7 @@ class SerialChain:
         moving = (np.arange(self.dof) < index)[:, None]
         linear = np.where(moving, linear, 0.0)
         angular = np.where(moving, angular, 0.0)
-        return np.concatenate(
-            [np.swapaxes(linear, -1, -2), np.swapaxes(angular, -1, -2)], axis=-2
-        )
+        return np.concatenate([np.swapaxes(linear, -1, -2), np.swapaxes(angular, -1, -2)], axis=-2)
 
     def jacobian_and_derivative(
         self, q: ArrayLike, q_dot: ArrayLike, frame: str | None = None
@@ -551,6 +577,9 @@ class SerialChain:
         q_dot = check_vectors(q_dot, self.dof, "q_dot")
         q, q_dot = np.broadcast_arrays(q, q_dot)
         index = self.frame_index(frame)
+        if q.ndim == 1 and index > 0:
+            sample = self.kinematics_at(q, q_dot, frame)
+            return sample.jacobian, sample.jacobian_dot
         poses = self.frame_poses(q)
         point = self._frame_point(poses, index)
         jac = self._jacobian_from_poses(poses, point, index)
@@ -589,6 +618,36 @@ class SerialChain:
         )
         return jac, jac_dot
 
+    def kinematics_at(
+        self,
+        q: ArrayLike,
+        q_dot: ArrayLike | None = None,
+        frame: str | None = None,
+        *,
+        jacobian: bool = True,
+    ) -> KinematicsSample:
+        """Everything a controller needs at one configuration, in one pass (fast path).
+
+        Position, continuous-lift quaternion, ``J`` (27) and, when ``q_dot`` is given, the
+        exact ``J_dot(q, q_dot)``. Computed on Python floats: for one configuration this is
+        an order of magnitude faster than the vectorised path, with identical results.
+        """
+        q = self.check_q(q)
+        if q.ndim != 1:
+            raise ShapeError(
+                f"q: expected one configuration of shape ({self.dof},), found {q.shape}"
+            )
+        index = self.frame_index(frame)
+        if index == 0:
+            raise UnknownFrameError("kinematics_at: the base frame does not move")
+        if not jacobian and q_dot is None:
+            _, _, p, xi = self._scalar.poses(q, index)
+            return KinematicsSample(np.array(p), np.array(xi), None, None)
+        if q_dot is not None:
+            q_dot = check_vectors(q_dot, self.dof, "q_dot")
+        p, xi, jac, jac_dot = self._scalar.kinematics(q, q_dot, index, q_dot is not None)
+        return KinematicsSample(np.array(p), np.array(xi), jac, jac_dot)
+
     def jacobian_derivative(
         self, q: ArrayLike, q_dot: ArrayLike, frame: str | None = None
     ) -> Array:
@@ -599,9 +658,7 @@ class SerialChain:
 def _rodrigues(axis: Array, angle: Array) -> Array:
     """Rotation matrix about a fixed unit axis, by Rodrigues' formula, shape (..., 3, 3)."""
     angle = np.asarray(angle, dtype=float)
-    k = np.array(
-        [[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]]
-    )
+    k = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
     s = np.sin(angle)[..., None, None]
     c = np.cos(angle)[..., None, None]
     return np.eye(3) + s * k + (1.0 - c) * (k @ k)
@@ -645,10 +702,15 @@ TASK_ROWS: dict[str, slice] = {
 def task_rows(task: str) -> slice:
     """Rows of ``J = [J_p; J_o]`` used by a task: ``pose``, ``position`` or ``orientation``."""
     if task not in TASK_ROWS:
-        raise ModelError(
-            f"task: expected one of {sorted(TASK_ROWS)}, found {task!r}"
-        )
+        raise ModelError(f"task: expected one of {sorted(TASK_ROWS)}, found {task!r}")
     return TASK_ROWS[task]
 
 
-__all__ += ["FramePoses", "pseudoinverse", "singularity_margin", "task_rows", "TASK_ROWS"]
+__all__ += [
+    "FramePoses",
+    "KinematicsSample",
+    "pseudoinverse",
+    "singularity_margin",
+    "task_rows",
+    "TASK_ROWS",
+]

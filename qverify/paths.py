@@ -149,15 +149,13 @@ class GeodesicPath:
         object.__setattr__(self, "axis", axis)
 
     def evaluate(self, h: ArrayLike) -> tuple[Array, Array, Array]:
-        """``xi(h)``, and ``w/h_dot = θ~ u~`` and ``w_dot/h_ddot = θ~ u~`` (constant), each (..., .)."""
+        """``xi(h)`` and the constant rates ``w / h_dot = w_dot / h_ddot = θ~ u~``."""
         h = np.asarray(h, dtype=float)
         if self.method == "slerp":
             xi = slerp(self.start, self.end, h)
         else:
             half = 0.5 * self.angle * h[..., None]
-            rotation = np.concatenate(
-                [np.cos(half), np.sin(half) * self.axis], axis=-1
-            )
+            rotation = np.concatenate([np.cos(half), np.sin(half) * self.axis], axis=-1)
             xi = _product(rotation, self.start)
         rate = np.broadcast_to(self.angle * self.axis, h.shape + (3,))
         return xi, rate, rate

@@ -51,7 +51,10 @@ def analytic_jacobian(jacobian: ArrayLike, xi: ArrayLike) -> Array:
 def analytic_jacobian_derivative(
     jacobian: ArrayLike, jacobian_dot: ArrayLike, xi: ArrayLike, q_dot: ArrayLike
 ) -> Array:
-    """``d/dt J_A = [J_p_dot; 1/2 (E(xi_dot) J_o + E(xi) J_o_dot)]``, ``xi_dot = 1/2 E J_o q_dot``."""
+    """``d/dt J_A = [J_p_dot; 1/2 (E(xi_dot) J_o + E(xi) J_o_dot)]``.
+
+    ``xi_dot = 1/2 E(xi) J_o q_dot`` (17); E is linear in xi, so ``d/dt E(xi) = E(xi_dot)``.
+    """
     jacobian = np.asarray(jacobian, dtype=float)
     jacobian_dot = np.asarray(jacobian_dot, dtype=float)
     xi = np.asarray(xi, dtype=float)

@@ -124,10 +124,19 @@ def normalize_quaternion(z: ArrayLike) -> Array:
 
 def _rotate(xi: Array, v: Array) -> Array:
     """``R(xi) v`` without checks: ``v + 2 eta (eps × v) + 2 eps × (eps × v)``."""
-    eta = xi[..., :1]
-    eps = xi[..., 1:]
-    t = 2.0 * np.cross(eps, v)
-    return v + eta * t + np.cross(eps, t)
+    w, x, y, z = xi[..., 0], xi[..., 1], xi[..., 2], xi[..., 3]
+    vx, vy, vz = v[..., 0], v[..., 1], v[..., 2]
+    tx = 2.0 * (y * vz - z * vy)
+    ty = 2.0 * (z * vx - x * vz)
+    tz = 2.0 * (x * vy - y * vx)
+    return np.stack(
+        [
+            vx + w * tx + y * tz - z * ty,
+            vy + w * ty + z * tx - x * tz,
+            vz + w * tz + x * ty - y * tx,
+        ],
+        axis=-1,
+    )
 
 
 def rotate_vector(xi: ArrayLike, v: ArrayLike) -> Array:
@@ -182,9 +191,7 @@ def quaternion_from_matrix(rotation: ArrayLike, tolerance: float = 1e-6) -> Arra
         )
     r = rotation
     trace = r[..., 0, 0] + r[..., 1, 1] + r[..., 2, 2]
-    candidates = np.stack(
-        [trace, r[..., 0, 0], r[..., 1, 1], r[..., 2, 2]], axis=-1
-    )
+    candidates = np.stack([trace, r[..., 0, 0], r[..., 1, 1], r[..., 2, 2]], axis=-1)
     choice = np.argmax(candidates, axis=-1)
     out = np.empty(r.shape[:-2] + (4,))
     # case 0: eta is largest
@@ -262,9 +269,7 @@ def quaternion_from_axis_angle(axis: ArrayLike, angle: ArrayLike) -> Array:
         raise ShapeError("axis: expected a non-zero rotation axis, found a zero vector")
     unit = axis / norm
     half = 0.5 * np.asarray(angle, dtype=float)[..., None]
-    return np.concatenate(
-        [np.cos(half) * np.ones_like(norm), np.sin(half) * unit], axis=-1
-    )
+    return np.concatenate([np.cos(half) * np.ones_like(norm), np.sin(half) * unit], axis=-1)
 
 
 def axis_angle_from_quaternion(xi: ArrayLike) -> tuple[Array, Array]:
@@ -365,8 +370,9 @@ def quaternion_log(xi: ArrayLike) -> Array:
     near_identity = (eps_norm < 1e-12) & (eta > 0.0)
     at_minus_identity = (eps_norm == 0.0) & (eta < 0.0)
     with np.errstate(divide="ignore", invalid="ignore"):
-        scale = np.where(near_identity, 1.0 / np.where(near_identity, eta, 1.0),
-                         half_angle / eps_norm)
+        scale = np.where(
+            near_identity, 1.0 / np.where(near_identity, eta, 1.0), half_angle / eps_norm
+        )
     out = eps * scale
     # log(-1) has no unique axis: report a half-turn about x.
     return np.where(at_minus_identity, np.array([np.pi, 0.0, 0.0]), out)

@@ -45,7 +45,9 @@ class Waypoint:
             self, "quaternion", check_unit_quaternions(self.quaternion, "orientation").reshape(4)
         )
         if not np.isfinite(self.duration) or self.duration <= 0.0:
-            raise PlanningError(f"duration: expected a positive number of seconds, found {self.duration}")
+            raise PlanningError(
+                f"duration: expected a positive number of seconds, found {self.duration}"
+            )
 
 
 @dataclass(frozen=True)
@@ -100,9 +102,7 @@ class Trajectory:
         self.interpolation = interpolation
         self.time_law_name = time_law
         self.start_time = float(start_time)
-        quaternions = np.stack(
-            [self.start_quaternion] + [w.quaternion for w in self.waypoints]
-        )
+        quaternions = np.stack([self.start_quaternion] + [w.quaternion for w in self.waypoints])
         positions = np.stack([self.start_position] + [w.position for w in self.waypoints])
         if interpolation == "squad" and self.waypoints:
             self._paths = SquadPath.segments(quaternions)
@@ -160,7 +160,8 @@ class Trajectory:
             return PeakAngularSpeed(0.0, True, "constant orientation")
         if self.interpolation != "squad":
             value = max(
-                path.angle * law.peak_speed for path, law in zip(self._paths, self._laws, strict=True)
+                path.angle * law.peak_speed
+                for path, law in zip(self._paths, self._laws, strict=True)
             )
             return PeakAngularSpeed(float(value), True, "closed form: angle x peak path speed")
         best = 0.0
@@ -175,7 +176,9 @@ class Trajectory:
             k = int(np.argmax(speeds))
             low, high = grid[max(k - 1, 0)], grid[min(k + 1, len(grid) - 1)]
             refined = minimize_scalar(
-                lambda tau: -speed(tau), bounds=(low, high), method="bounded",
+                lambda tau: -speed(tau),
+                bounds=(low, high),
+                method="bounded",
                 options={"xatol": 1e-10},
             )
             best = max(best, float(speeds[k]), -float(refined.fun))

@@ -150,7 +150,9 @@ def load_urdf(
     except ET.ParseError as exc:
         raise ModelError(f"urdf: {str(path)!r} is not valid XML: {exc}") from exc
     if root.tag != "robot":
-        raise ModelError(f"urdf: expected a <robot> root element in {str(path)!r}, found <{root.tag}>")
+        raise ModelError(
+            f"urdf: expected a <robot> root element in {str(path)!r}, found <{root.tag}>"
+        )
     links = {link.get("name"): link for link in root.findall("link")}
     joints: dict[str, _UrdfJoint] = {}
     by_child: dict[str, _UrdfJoint] = {}
@@ -173,8 +175,9 @@ def load_urdf(
                 raise ModelError(f"{where}: refers to link {link!r}, which is not defined")
         position, quaternion = _origin(element.find("origin"), where)
         axis_el = element.find("axis")
-        axis = _floats(axis_el.get("xyz") if axis_el is not None else None, 3, f"{where} axis",
-                       [1.0, 0.0, 0.0])
+        axis = _floats(
+            axis_el.get("xyz") if axis_el is not None else None, 3, f"{where} axis", [1.0, 0.0, 0.0]
+        )
         limit = element.find("limit")
         lower, upper, effort, velocity = -np.inf, np.inf, np.inf, np.inf
         if limit is not None:
@@ -183,8 +186,19 @@ def load_urdf(
             if kind != "continuous":
                 lower = _attribute(limit, "lower", where, -np.inf)
                 upper = _attribute(limit, "upper", where, np.inf)
-        joint = _UrdfJoint(joint_name, kind, parent, child, position, quaternion, axis,
-                           lower, upper, effort, velocity)
+        joint = _UrdfJoint(
+            joint_name,
+            kind,
+            parent,
+            child,
+            position,
+            quaternion,
+            axis,
+            lower,
+            upper,
+            effort,
+            velocity,
+        )
         if child in by_child:
             raise ModelError(f"{where}: link {child!r} has two parent joints")
         joints[joint_name] = joint
@@ -317,8 +331,11 @@ def chain_to_urdf(chain: SerialChain) -> str:
 
     Each moving joint gets a ``<transmission>`` so that Drake's parser adds its actuator.
     """
-    lines = ['<?xml version="1.0"?>', f'<robot name="{chain.name}" xmlns:drake="{_DRAKE_NS}">',
-             f'  <link name="{chain.base_link}"/>']
+    lines = [
+        '<?xml version="1.0"?>',
+        f'<robot name="{chain.name}" xmlns:drake="{_DRAKE_NS}">',
+        f'  <link name="{chain.base_link}"/>',
+    ]
     parent = chain.base_link
     for joint in chain.joints:
         inertia = joint.inertia
@@ -340,7 +357,9 @@ def chain_to_urdf(chain: SerialChain) -> str:
             limit_parts.append(f'lower="{joint.lower:.17g}"')
         if np.isfinite(joint.upper):
             limit_parts.append(f'upper="{joint.upper:.17g}"')
-        limit_parts.append(f'effort="{joint.effort:.17g}"' if np.isfinite(joint.effort) else 'effort="0"')
+        limit_parts.append(
+            f'effort="{joint.effort:.17g}"' if np.isfinite(joint.effort) else 'effort="0"'
+        )
         if np.isfinite(joint.velocity):
             limit_parts.append(f'velocity="{joint.velocity:.17g}"')
         kind = joint.kind
@@ -352,7 +371,7 @@ def chain_to_urdf(chain: SerialChain) -> str:
             f'    <child link="{joint.child_link}"/>',
             f'    <origin xyz="{_fmt(joint.origin_position)}" rpy="{_fmt(rpy)}"/>',
             f'    <axis xyz="{_fmt(joint.axis)}"/>',
-            f'    <limit {" ".join(limit_parts)}/>',
+            f"    <limit {' '.join(limit_parts)}/>",
             "  </joint>",
             f'  <transmission name="{joint.name}_transmission">',
             "    <type>transmission_interface/SimpleTransmission</type>",

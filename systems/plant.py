@@ -68,9 +68,11 @@ def _spatial_inertia(chain_joint) -> SpatialInertia:
     rotational = RotationalInertia(
         moments[0, 0], moments[1, 1], moments[2, 2], moments[0, 1], moments[0, 2], moments[1, 2]
     )
-    spatial = SpatialInertia.MakeFromCentralInertia(mass, com, rotational) if _is_physical(
-        moments
-    ) else None
+    spatial = (
+        SpatialInertia.MakeFromCentralInertia(mass, com, rotational)
+        if _is_physical(moments)
+        else None
+    )
     if spatial is not None:
         return spatial
     # Published data can break the triangle inequality (the PUMA 560's link 3 does:
@@ -78,16 +80,16 @@ def _spatial_inertia(chain_joint) -> SpatialInertia:
     about_origin = moments + mass * (com @ com * np.eye(3) - np.outer(com, com))
     unit = UnitInertia(
         *(about_origin[i, i] / mass for i in range(3)),
-        about_origin[0, 1] / mass, about_origin[0, 2] / mass, about_origin[1, 2] / mass,
+        about_origin[0, 1] / mass,
+        about_origin[0, 2] / mass,
+        about_origin[1, 2] / mass,
     )
     return SpatialInertia(mass, com, unit, skip_validity_check=True)
 
 
 def _is_physical(moments: np.ndarray) -> bool:
     principal = np.linalg.eigvalsh(moments)
-    return bool(
-        principal[0] >= 0.0 and principal[0] + principal[1] >= principal[2] * (1 - 1e-12)
-    )
+    return bool(principal[0] >= 0.0 and principal[0] + principal[1] >= principal[2] * (1 - 1e-12))
 
 
 def add_arm_to_plant(

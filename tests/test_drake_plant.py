@@ -89,9 +89,10 @@ def test_pose_space_dynamics_39_with_drake_m_c_g(arm, rng):
         _, xi = chain.forward_kinematics(q[k])
         j_a = analytic_jacobian(jacobian, xi)
         x_dot = j_a @ q_dot[k]
-        x_ddot = j_a @ q_ddot[k] + analytic_jacobian_derivative(
-            jacobian, jacobian_dot, xi, q_dot[k]
-        ) @ q_dot[k]
+        x_ddot = (
+            j_a @ q_ddot[k]
+            + analytic_jacobian_derivative(jacobian, jacobian_dot, xi, q_dot[k]) @ q_dot[k]
+        )
         tau_x = model.generalized_force(tau)
         residual = model.mass @ x_ddot + model.coriolis_times_velocity + model.gravity - tau_x
         scale = 1.0 + np.max(np.abs(tau_x))
@@ -171,6 +172,7 @@ def test_urdf_writer_round_trip_in_drake(rng, tmp_path):
         plant.SetPositions(context, q)
         reference.plant.SetPositions(reference_context, q)
         assert np.allclose(
-            plant.CalcMassMatrix(context), reference.plant.CalcMassMatrix(reference_context),
+            plant.CalcMassMatrix(context),
+            reference.plant.CalcMassMatrix(reference_context),
             atol=1e-12,
         )

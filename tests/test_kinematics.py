@@ -119,8 +119,9 @@ def test_jacobian_derivative_with_prismatic_joints(rng):
     step = 1e-6
     p_plus, _ = chain.forward_kinematics(q + step * q_dot)
     p_minus, _ = chain.forward_kinematics(q - step * q_dot)
-    assert np.allclose(np.einsum("nij,nj->ni", jacobian[:, :3], q_dot),
-                       (p_plus - p_minus) / (2 * step), atol=1e-8)
+    assert np.allclose(
+        np.einsum("nij,nj->ni", jacobian[:, :3], q_dot), (p_plus - p_minus) / (2 * step), atol=1e-8
+    )
     numerical = (chain.jacobian(q + step * q_dot) - chain.jacobian(q - step * q_dot)) / (2 * step)
     assert np.max(np.abs(jacobian_dot - numerical)) < 1e-7
 
@@ -196,3 +197,29 @@ def test_bad_inputs_raise_documented_errors():
         load_arm("kuka")
     with pytest.raises(UnknownFrameError, match="end_effector 'tool0'"):
         load_arm("puma560", "tool0")
+
+
+@pytest.mark.parametrize("name", [*BUNDLED_ARMS, "examples/urdf/rrpr_arm.urdf"])
+def test_scalar_fast_path_matches_vectorised_path(name, rng):
+    """The controllers' float path and the batch path are two implementations of one chain."""
+    import pathlib
+
+    if name.endswith(".urdf"):
+        name = str(pathlib.Path(__file__).parents[1] / name)
+        chain = load_arm(name, "tool_flange")
+    else:
+        chain = load_arm(name)
+    q = random_configurations(chain, rng, 40)
+    q_dot = rng.normal(size=q.shape)
+    batch_j, batch_jd = chain.jacobian_and_derivative(q, q_dot)
+    for frame in [None, *chain.link_names]:
+        batch_p, batch_xi = chain.forward_kinematics(q, frame)
+        batch_jf = chain.jacobian(q, frame)
+        for k in range(len(q)):
+            sample = chain.kinematics_at(q[k], q_dot[k], frame)
+            assert np.allclose(sample.position, batch_p[k], atol=1e-14)
+            assert np.allclose(sample.quaternion, batch_xi[k], atol=1e-14)
+            assert np.allclose(sample.jacobian, batch_jf[k], atol=1e-14)
+            if frame is None:
+                assert np.allclose(sample.jacobian_dot, batch_jd[k], atol=1e-13)
+                assert np.allclose(sample.jacobian, batch_j[k], atol=1e-14)

@@ -62,8 +62,9 @@ def test_slerp_43_on_s3_hits_ends_and_has_constant_speed(rng):
     assert np.allclose(path[0], xi_o, atol=1e-15)
     assert quaternion_distance(path[-1], xi_d) < 1e-12
     angle, _ = minimal_rotation(xi_o, xi_d)
-    speed = np.linalg.norm(angular_velocity_from_derivative(path, slerp_derivative(xi_o, xi_d, h)),
-                           axis=1)
+    speed = np.linalg.norm(
+        angular_velocity_from_derivative(path, slerp_derivative(xi_o, xi_d, h)), axis=1
+    )
     assert np.allclose(speed, angle, rtol=1e-12)
     # Equal steps in h give equal rotation angles.
     steps = quaternion_distance(path[:-1], path[1:])
@@ -98,7 +99,9 @@ def test_time_laws_are_consistent_and_rest_to_rest(law):
     assert np.max(s_dot) == pytest.approx(law.peak_speed, rel=1e-6)
     assert np.max(np.abs(s_ddot)) == pytest.approx(law.peak_acceleration, rel=1e-4)
     outside = law.evaluate(np.array([-1.0, law.duration + 1.0]))
-    assert np.allclose(outside[0], [0.0, 1.0]) and np.all(outside[1] == 0) and np.all(outside[2] == 0)
+    assert (
+        np.allclose(outside[0], [0.0, 1.0]) and np.all(outside[1] == 0) and np.all(outside[2] == 0)
+    )
 
 
 def test_quintic_acceleration_matches_derivative_of_speed():

@@ -57,7 +57,8 @@ def test_product_15_matches_matrix_product(rng):
     product = quaternion_product(a, b)
     assert np.allclose(np.linalg.norm(product, axis=1), 1.0)  # (10)
     assert np.allclose(
-        matrix_from_quaternion(product), matrix_from_quaternion(a) @ matrix_from_quaternion(b),
+        matrix_from_quaternion(product),
+        matrix_from_quaternion(a) @ matrix_from_quaternion(b),
         atol=1e-14,
     )
 
@@ -191,8 +192,9 @@ def test_xyzw_converters_are_inverse_and_match_scipy(rng):
 
 
 def test_rpy_round_trip_and_scipy(rng):
-    rpy = rng.uniform([-np.pi, -np.pi / 2 + 0.01, -np.pi], [np.pi, np.pi / 2 - 0.01, np.pi],
-                      size=(200, 3))
+    rpy = rng.uniform(
+        [-np.pi, -np.pi / 2 + 0.01, -np.pi], [np.pi, np.pi / 2 - 0.01, np.pi], size=(200, 3)
+    )
     xi = quaternion_from_rpy(rpy)
     reference = Rotation.from_euler("xyz", rpy).as_matrix()  # extrinsic x, y, z = URDF rpy
     assert np.allclose(matrix_from_quaternion(xi), reference, atol=1e-14)
