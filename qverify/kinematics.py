@@ -29,8 +29,8 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from qverify._validation import check_unit_quaternions, check_vectors
 from qverify._scalar_kinematics import ScalarChain
+from qverify._validation import check_unit_quaternions, check_vectors
 from qverify.errors import ModelError, ShapeError, UnknownFrameError, UnknownJointError
 from qverify.quaternion import _matrix, _product, _rotate
 
