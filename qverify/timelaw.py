@@ -27,6 +27,9 @@ class TimeLaw:
     def evaluate(self, t: ArrayLike) -> tuple[Array, Array, Array]:
         raise NotImplementedError
 
+    def evaluate_scalar(self, t: float) -> tuple[float, float, float]:
+        raise NotImplementedError
+
     @property
     def peak_speed(self) -> float:
         """``max_t |s_dot(t)|`` in closed form."""
@@ -65,6 +68,16 @@ class QuinticTimeLaw(TimeLaw):
         s_dot = 30.0 * tau**2 * (1.0 - tau) ** 2 / big_t
         s_ddot = 60.0 * tau * (1.0 - tau) * (1.0 - 2.0 * tau) / big_t**2
         return s, s_dot, s_ddot
+
+    def evaluate_scalar(self, t: float) -> tuple[float, float, float]:
+        """:meth:`evaluate` for one time, on floats (the simulation's hot path)."""
+        big_t = self.duration
+        tau = min(max(t / big_t, 0.0), 1.0)
+        return (
+            tau**3 * (10.0 - 15.0 * tau + 6.0 * tau**2),
+            30.0 * tau**2 * (1.0 - tau) ** 2 / big_t,
+            60.0 * tau * (1.0 - tau) * (1.0 - 2.0 * tau) / big_t**2,
+        )
 
     @property
     def peak_speed(self) -> float:
@@ -109,6 +122,11 @@ class TrapezoidalTimeLaw(TimeLaw):
         s_ddot = np.where(rising, a, np.where(falling, -a, 0.0))
         s_ddot = np.where((raw < 0.0) | (raw > big_t), 0.0, s_ddot)  # at rest outside
         return s, s_dot, s_ddot
+
+    def evaluate_scalar(self, t: float) -> tuple[float, float, float]:
+        """:meth:`evaluate` for one time, on floats."""
+        s, s_dot, s_ddot = self.evaluate(np.array(t))
+        return float(s), float(s_dot), float(s_ddot)
 
     @property
     def peak_speed(self) -> float:

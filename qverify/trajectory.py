@@ -13,12 +13,15 @@ the given start quaternion (the controller then starts at E1, not E2).
 
 from __future__ import annotations
 
+from bisect import bisect_right
 from dataclasses import dataclass
+from math import cos, sin
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import minimize_scalar
 
+from qverify._scalar_kinematics import qmul
 from qverify._validation import check_unit_quaternions, check_vectors
 from qverify.errors import PlanningError
 from qverify.paths import GeodesicPath, SquadPath
@@ -118,6 +121,8 @@ class Trajectory:
         durations = np.array([w.duration for w in self.waypoints])
         self.boundaries = self.start_time + np.concatenate([[0.0], np.cumsum(durations)])
         self.final_quaternion = self._paths[-1].end if self._paths else self.start_quaternion
+        self._boundary_list = [float(b) for b in self.boundaries]
+        self._deltas = np.diff(positions, axis=0)
 
     @property
     def duration(self) -> float:
@@ -153,6 +158,42 @@ class Trajectory:
             p_ddot[mask] = h_ddot[:, None] * delta
             xi[mask], w[mask], w_dot[mask] = path.angular_velocity(h, h_dot, h_ddot)
         return DesiredState(t, p, p_dot, p_ddot, xi, w, w_dot)
+
+    def sample(self, t: float) -> Array:
+        """Desired state at one time as the 19-vector ``[p, p_dot, p_ddot, xi, w, w_dot]``.
+
+        The simulation's hot path: floats for geodesic segments (the angle/axis form (42) of
+        the same arc that slerp (43) traces), the jet evaluation for squad.
+        """
+        out = np.zeros(19)
+        t = float(t)
+        if not self._paths or t < self.boundaries[0]:
+            out[0:3] = self.start_position
+            out[9:13] = self.start_quaternion
+            return out
+        if t >= self.boundaries[-1]:
+            out[0:3] = self._positions[-1]
+            out[9:13] = self.final_quaternion
+            return out
+        index = bisect_right(self._boundary_list, t) - 1
+        h, h_dot, h_ddot = self._laws[index].evaluate_scalar(t - self._boundary_list[index])
+        start, delta = self._positions[index], self._deltas[index]
+        out[0:3] = start + h * delta
+        out[3:6] = h_dot * delta
+        out[6:9] = h_ddot * delta
+        path = self._paths[index]
+        if isinstance(path, GeodesicPath):
+            angle, axis = path.angle, path.axis
+            half = 0.5 * angle * h
+            c, s = cos(half), sin(half)
+            rotation = (c, s * axis[0], s * axis[1], s * axis[2])
+            out[9:13] = qmul(rotation, tuple(path.start))
+            out[13:16] = (angle * h_dot) * axis
+            out[16:19] = (angle * h_ddot) * axis
+        else:
+            xi, w, w_dot = path.angular_velocity(np.array(h), np.array(h_dot), np.array(h_ddot))
+            out[9:13], out[13:16], out[16:19] = xi, w, w_dot
+        return out
 
     def peak_angular_speed(self) -> PeakAngularSpeed:
         """``sup_t ||w_d(t)||`` for condition (64); see :class:`PeakAngularSpeed`."""
