@@ -82,9 +82,9 @@ def solve_task(jacobian: Array, rhs: Array) -> Array:
 
 @dataclass(frozen=True)
 class RmrcResult:
-    """Torque and errors of the RMRC at one state."""
+    """Commanded joint acceleration and errors of the RMRC at one state."""
 
-    torque: Array
+    acceleration: Array  # v_d_dot + Kv v~; the torque is M a + C q_dot + g (52)
     p_err: Array
     eta_err: float
     eps_err: Array
@@ -99,9 +99,6 @@ def rmrc_control(
     desired: DesiredSample,
     gains: RmrcGains,
     rows: slice,
-    mass: Array,
-    coriolis: Array,
-    gravity: Array,
     lift_sign: float = 1.0,
 ) -> RmrcResult:
     """RMRC torque, Eqs. (50), (52)-(54) of Campa & Camarillo (2008).
@@ -109,8 +106,9 @@ def rmrc_control(
     ``v_d = J^+ u``, ``u = [p_d_dot + Kp p~; w_d + Ko eps~]`` (50);
     ``v_d_dot = J^+ (u_dot - J_dot(q, q_dot) v_d)`` with
     ``u_dot = [p_d_ddot + Kp (p_d_dot - J_p q_dot); w_d_dot + Ko eps~']`` (54, corrected);
-    ``tau = M (v_d_dot + Kv v~) + C q_dot + g`` with ``v~ = v_d - q_dot`` (52, 53).
-    ``coriolis`` is the vector ``C(q, q_dot) q_dot``. ``kinematics`` must carry ``J_dot``.
+    ``tau = M (v_d_dot + Kv v~) + C q_dot + g`` with ``v~ = v_d - q_dot`` (52, 53); this
+    returns ``a = v_d_dot + Kv v~`` and :func:`computed_torque` forms ``tau``.
+    ``kinematics`` must carry ``J_dot(q, q_dot)``.
     """
     jacobian = kinematics.jacobian
     jacobian_dot = kinematics.jacobian_dot
@@ -130,15 +128,15 @@ def rmrc_control(
     v_desired = solve_task(task_jacobian, u[rows])
     v_desired_dot = solve_task(task_jacobian, u_dot[rows] - jacobian_dot[rows] @ v_desired)
     v_err = v_desired - q_dot
-    torque = mass @ (v_desired_dot + gains.Kv @ v_err) + coriolis + gravity
-    return RmrcResult(torque, p_err, eta_err, eps_err, v_err, v_desired, v_desired_dot)
+    acceleration = v_desired_dot + gains.Kv @ v_err
+    return RmrcResult(acceleration, p_err, eta_err, eps_err, v_err, v_desired, v_desired_dot)
 
 
 @dataclass(frozen=True)
 class RacResult:
-    """Torque and errors of the RAC at one state."""
+    """Commanded joint acceleration and errors of the RAC at one state."""
 
-    torque: Array
+    acceleration: Array  # J^+ (a_task - J_dot q_dot); the torque is M a + C q_dot + g (60)
     p_err: Array
     p_err_dot: Array
     eta_err: float
@@ -152,9 +150,6 @@ def rac_control(
     desired: DesiredSample,
     gains: RacGains,
     rows: slice,
-    mass: Array,
-    coriolis: Array,
-    gravity: Array,
     lift_sign: float = 1.0,
     bias_acceleration: Array | None = None,
 ) -> RacResult:
@@ -178,8 +173,13 @@ def rac_control(
     if bias_acceleration is None:
         bias_acceleration = kinematics.jacobian_dot @ q_dot
     q_ddot = solve_task(jacobian[rows], acceleration[rows] - bias_acceleration[rows])
-    torque = mass @ q_ddot + coriolis + gravity
-    return RacResult(torque, p_err, p_err_dot, eta_err, eps_err, w_err)
+    return RacResult(q_ddot, p_err, p_err_dot, eta_err, eps_err, w_err)
+
+
+def computed_torque(mass: Array, coriolis: Array, gravity: Array, acceleration: Array) -> Array:
+    """``tau = M(q) a + C(q, q_dot) q_dot + g(q)`` (38) for a commanded acceleration ``a``;
+    ``coriolis`` is the vector ``C q_dot``."""
+    return mass @ acceleration + coriolis + gravity
 
 
 def hybrid_lift_update(lift_sign: float, eta_err: float, hysteresis: float) -> float:
@@ -193,4 +193,4 @@ def hybrid_lift_update(lift_sign: float, eta_err: float, hysteresis: float) -> f
     return lift_sign
 
 
-__all__ += ["hybrid_lift_update", "orientation_error_rate"]
+__all__ += ["computed_torque", "hybrid_lift_update", "orientation_error_rate"]

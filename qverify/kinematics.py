@@ -383,6 +383,22 @@ class SerialChain:
             **kwargs,  # type: ignore[arg-type]
         )
 
+    def with_payload_scale(self, factor: float) -> SerialChain:
+        """A copy whose last link (the payload-carrying flange) has mass and inertia times
+        ``factor``: the controller-model mismatch of a robustness study."""
+        from dataclasses import replace
+
+        if not np.isfinite(factor) or factor < 0.0:
+            raise ModelError(f"payload_scale: expected a non-negative number, found {factor}")
+        last = self.joints[-1]
+        if last.inertia is None:
+            raise ModelError(f"arm {self.name!r}: its last link has no inertia to scale")
+        scaled = LinkInertia(
+            last.inertia.mass * factor, last.inertia.com, last.inertia.inertia * factor
+        )
+        joints = [*self.joints[:-1], replace(last, inertia=scaled)]
+        return replace(self, joints=joints, named_poses=dict(self.named_poses))
+
     # ------------------------------------------------------------------ properties
     @property
     def dof(self) -> int:

@@ -1,0 +1,351 @@
+"""Closed-loop simulation of the paper's controllers on a MultibodyPlant arm.
+
+:func:`simulate` builds plant + desired-trajectory source + controller + loggers, places the
+arm at an initial state chosen from a requested initial error (solved by inverse
+kinematics near the desired start pose), runs Drake's ``Simulator`` and returns a typed
+:class:`SimulationResult`. The proofs, the CLI and the reports build on it.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import LogVectorOutput
+
+from qverify.control_laws import DesiredSample, rmrc_control, solve_task
+from qverify.errors import ModelError, QverifyError
+from qverify.gains import RacGains, RmrcGains
+from qverify.kinematics import SerialChain, singularity_margin, task_rows
+from qverify.quaternion import _product, quaternion_from_axis_angle
+from qverify.trajectory import Trajectory
+from systems.controllers import RacController, RmrcController
+from systems.plant import ArmPlant, add_arm_to_plant
+from systems.trajectory_source import DesiredTrajectorySource
+
+CONTROLLERS = ("rmrc", "rac")
+
+__all__ = [
+    "ClosedLoopSpec",
+    "InitialError",
+    "SimulationError",
+    "SimulationResult",
+    "build_closed_loop",
+    "initial_state_from_error",
+    "simulate",
+]
+
+
+class SimulationError(QverifyError, RuntimeError):
+    """The closed loop could not be set up or run as requested."""
+
+
+@dataclass
+class ClosedLoopSpec:
+    """Everything that defines one closed loop."""
+
+    chain: SerialChain
+    controller: str  # "rmrc" or "rac"
+    gains: RmrcGains | RacGains
+    trajectory: Trajectory
+    start_q: np.ndarray
+    task: str = "pose"
+    lift: str = "continuous"
+    hysteresis: float = 0.4
+    control_rate_hz: float | None = None  # None: continuous-time controller
+    controller_chain: SerialChain | None = None  # model mismatch; None: ideal
+    integrator: str = "runge_kutta3"
+    accuracy: float = 1e-6
+    max_step: float = 0.01
+
+    def __post_init__(self) -> None:
+        if self.controller not in CONTROLLERS:
+            raise ModelError(
+                f"controller: expected one of {list(CONTROLLERS)}, found {self.controller!r}"
+            )
+        expected = RmrcGains if self.controller == "rmrc" else RacGains
+        if not isinstance(self.gains, expected):
+            raise ModelError(
+                f"gains: controller {self.controller!r} needs {expected.__name__}, "
+                f"found {type(self.gains).__name__}"
+            )
+        task_rows(self.task)
+        self.start_q = self.chain.check_q(self.start_q, "start_q").copy()
+        if self.control_rate_hz is not None and not self.control_rate_hz > 0:
+            raise ModelError(
+                f"control_rate_hz: expected a positive number, found {self.control_rate_hz}"
+            )
+
+
+@dataclass(frozen=True)
+class InitialError:
+    """Requested initial error: ``p~(0)`` (m, base frame), the orientation error as an angle
+    (rad) about a base-frame axis (``xi~(0) = [cos(θ/2), sin(θ/2) u]``, so θ near 2π starts
+    next to E2), and a joint-velocity error (rad/s: ``v~(0)`` for the RMRC, ``J^+`` of the task
+    velocity error for the RAC)."""
+
+    position: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    orientation_angle: float = 0.0
+    orientation_axis: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 1.0]))
+    velocity: np.ndarray | None = None
+
+
+@dataclass
+class SimulationResult:
+    """Time series of one closed-loop run (rows are logged samples at integrator steps)."""
+
+    t: np.ndarray
+    q: np.ndarray
+    q_dot: np.ndarray
+    torque: np.ndarray
+    p_err: np.ndarray
+    eta_err: np.ndarray
+    eps_err: np.ndarray
+    lift_sign: np.ndarray
+    v_err: np.ndarray | None  # RMRC: v~ (n)
+    w_err: np.ndarray | None  # RAC: w~ (3)
+    p_err_dot: np.ndarray | None  # RAC
+    sigma_min: np.ndarray
+    effort_limits: np.ndarray
+    joint_lower: np.ndarray
+    joint_upper: np.ndarray
+    wall_time_s: float
+    steps: int
+
+    @property
+    def peak_torque_ratio(self) -> float:
+        """``max_t max_i |tau_i| / limit_i`` (0 if no limits are set)."""
+        finite = np.isfinite(self.effort_limits) & (self.effort_limits > 0)
+        if not np.any(finite):
+            return 0.0
+        return float(np.max(np.abs(self.torque[:, finite]) / self.effort_limits[finite]))
+
+    @property
+    def torque_exceeded(self) -> bool:
+        return self.peak_torque_ratio > 1.0
+
+    @property
+    def joint_limits_exceeded(self) -> bool:
+        return bool(
+            np.any(self.q < self.joint_lower - 1e-9) or np.any(self.q > self.joint_upper + 1e-9)
+        )
+
+    @property
+    def orientation_error_angle(self) -> np.ndarray:
+        """Rotation angle between actual and desired orientation (rad, in [0, π])."""
+        return 2.0 * np.arctan2(np.linalg.norm(self.eps_err, axis=1), np.abs(self.eta_err))
+
+
+@dataclass
+class ClosedLoop:
+    """A built diagram and its parts."""
+
+    diagram: object
+    plant_arm: ArmPlant
+    controller: RmrcController | RacController
+    source: DesiredTrajectorySource
+    loggers: dict
+
+
+def build_closed_loop(spec: ClosedLoopSpec) -> ClosedLoop:
+    """Plant + trajectory source + controller + loggers, wired and built."""
+    from pydrake.multibody.plant import MultibodyPlant
+
+    builder = DiagramBuilder()
+    plant = builder.AddSystem(MultibodyPlant(0.0))
+    plant_arm = add_arm_to_plant(plant, spec.chain)
+    model_chain = spec.controller_chain or spec.chain
+    model = add_arm_to_plant(MultibodyPlant(0.0), model_chain)
+    period = None if spec.control_rate_hz is None else 1.0 / spec.control_rate_hz
+    options = dict(
+        task=spec.task, lift=spec.lift, hysteresis=spec.hysteresis, control_period=period
+    )
+    if spec.controller == "rmrc":
+        controller = builder.AddSystem(RmrcController(model, spec.gains, **options))
+    else:
+        controller = builder.AddSystem(RacController(model, spec.gains, **options))
+    source = builder.AddSystem(DesiredTrajectorySource(spec.trajectory))
+    builder.Connect(plant.get_state_output_port(), controller.get_estimated_state_input_port())
+    builder.Connect(
+        source.GetOutputPort("desired_state"), controller.get_desired_state_input_port()
+    )
+    builder.Connect(controller.get_torque_output_port(), plant.get_actuation_input_port())
+    loggers = {
+        "state": LogVectorOutput(plant.get_state_output_port(), builder),
+        "errors": LogVectorOutput(controller.get_errors_output_port(), builder),
+        "torque": LogVectorOutput(controller.get_torque_output_port(), builder),
+    }
+    return ClosedLoop(builder.Build(), plant_arm, controller, source, loggers)
+
+
+def _ik_continuation(
+    chain: SerialChain,
+    q_start: np.ndarray,
+    p_target: np.ndarray,
+    xi_target: np.ndarray,
+    rows: slice,
+    step_angle: float = np.radians(5.0),
+) -> np.ndarray:
+    """Joint configuration reaching (p_target, xi_target) on the *same sheet* of S^3.
+
+    Walks from ``q_start`` along a straight line in position and a rotation about a fixed
+    axis in orientation (through the full requested angle, which may exceed π), in steps of
+    at most ``step_angle``, with damped least-squares Newton corrections at each step. The
+    continuous lift is carried along, so a target next to ``-xi_d`` is reached as ``-xi_d``'s
+    sheet (E2), not folded back to E1.
+    """
+    p_start, xi_start = chain.forward_kinematics(q_start)
+    relative = _product(xi_target, xi_start * np.array([1.0, -1.0, -1.0, -1.0]))
+    eps_norm = float(np.linalg.norm(relative[1:]))
+    angle = 2.0 * float(np.arctan2(eps_norm, relative[0]))  # in [0, 2π]: no folding
+    axis = relative[1:] / eps_norm if eps_norm > 1e-15 else np.array([0.0, 0.0, 1.0])
+    steps = max(
+        1, int(np.ceil(angle / step_angle)), int(np.ceil(np.linalg.norm(p_target - p_start) / 0.01))
+    )
+    q = q_start.astype(float).copy()
+    for k in range(1, steps + 1):
+        fraction = k / steps
+        p_goal = p_start + fraction * (p_target - p_start)
+        xi_goal = _product(quaternion_from_axis_angle(axis, fraction * angle), xi_start)
+        for _ in range(50):
+            sample = chain.kinematics_at(q)
+            error_q = _product(xi_goal, sample.quaternion * np.array([1.0, -1.0, -1.0, -1.0]))
+            residual = np.concatenate([p_goal - sample.position, 2.0 * error_q[1:]])[rows]
+            if np.linalg.norm(residual) < 1e-13:
+                break
+            jac = sample.jacobian[rows]
+            damping = 1e-6
+            q = q + jac.T @ np.linalg.solve(jac @ jac.T + damping * np.eye(jac.shape[0]), residual)
+        if np.linalg.norm(residual) > 1e-9:
+            raise SimulationError(
+                "initial_error: inverse kinematics did not converge near the desired start "
+                f"pose (residual {np.linalg.norm(residual):.2e}); the requested error may put "
+                "the arm out of reach or through a singularity"
+            )
+    return q
+
+
+def initial_state_from_error(
+    spec: ClosedLoopSpec, error: InitialError
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(q0, q_dot0)`` realising ``error`` at ``t = 0`` for ``spec``."""
+    chain = spec.chain
+    rows = task_rows(spec.task)
+    desired = DesiredSample.from_vector(spec.trajectory.sample(spec.trajectory.start_time))
+    position_error = np.asarray(error.position, dtype=float).reshape(3)
+    error_quaternion = quaternion_from_axis_angle(error.orientation_axis, error.orientation_angle)
+    # xi~ = xi_d ⊗ xi^*  =>  xi = xi~^* ⊗ xi_d
+    xi_target = _product(error_quaternion * np.array([1.0, -1.0, -1.0, -1.0]), desired.xi)
+    p_target = desired.p - position_error
+    q0 = _ik_continuation(chain, spec.start_q, p_target, xi_target, rows)
+    velocity_error = (
+        np.zeros(chain.dof)
+        if error.velocity is None
+        else chain.check_q(error.velocity, "initial_error.velocity")
+    )
+    sample = chain.kinematics_at(q0, np.zeros(chain.dof))
+    if spec.controller == "rmrc":
+        reference = rmrc_control(sample, np.zeros(chain.dof), desired, spec.gains, rows)
+        q_dot0 = reference.v_desired - velocity_error
+    else:
+        task_velocity = np.concatenate([desired.p_dot, desired.w])[rows]
+        q_dot0 = solve_task(sample.jacobian[rows], task_velocity) - velocity_error
+    return q0, q_dot0
+
+
+def _make_simulator(spec: ClosedLoopSpec, loop: ClosedLoop) -> Simulator:
+    from pydrake.systems.analysis import ResetIntegratorFromFlags
+
+    simulator = Simulator(loop.diagram)
+    ResetIntegratorFromFlags(simulator, spec.integrator, spec.max_step)
+    integrator = simulator.get_mutable_integrator()
+    if integrator.get_fixed_step_mode() is False:
+        integrator.set_target_accuracy(spec.accuracy)
+    return simulator
+
+
+def simulate(
+    spec: ClosedLoopSpec,
+    initial_error: InitialError | None = None,
+    duration: float | None = None,
+    *,
+    initial_state: tuple[np.ndarray, np.ndarray] | None = None,
+) -> SimulationResult:
+    """Run the closed loop from ``initial_error`` (or an explicit ``(q0, q_dot0)``)."""
+    if initial_state is None:
+        q0, q_dot0 = initial_state_from_error(spec, initial_error or InitialError())
+    else:
+        q0, q_dot0 = (np.asarray(x, dtype=float) for x in initial_state)
+    duration = duration if duration is not None else spec.trajectory.end_time + 2.0
+    if not duration > 0:
+        raise SimulationError(f"duration: expected a positive number of seconds, found {duration}")
+    loop = build_closed_loop(spec)
+    simulator = _make_simulator(spec, loop)
+    context = simulator.get_mutable_context()
+    plant = loop.plant_arm.plant
+    plant_context = plant.GetMyMutableContextFromRoot(context)
+    plant.SetPositions(plant_context, q0)
+    plant.SetVelocities(plant_context, q_dot0)
+    controller_context = loop.controller.GetMyMutableContextFromRoot(context)
+    initial_sign = 1.0
+    if spec.lift == "hybrid":
+        desired = DesiredSample.from_vector(spec.trajectory.sample(0.0))
+        _, xi0 = spec.chain.forward_kinematics(q0)
+        initial_sign = 1.0 if float(desired.xi @ xi0) >= 0.0 else -1.0
+    loop.controller.set_initial_state(controller_context, initial_sign)
+    simulator.Initialize()
+    started = time.perf_counter()
+    simulator.AdvanceTo(duration)
+    wall = time.perf_counter() - started
+    return _collect(spec, loop, simulator, wall)
+
+
+def _collect(spec: ClosedLoopSpec, loop: ClosedLoop, simulator: Simulator, wall: float):
+    context = simulator.get_context()
+    state_log = loop.loggers["state"].FindLog(context)
+    errors_log = loop.loggers["errors"].FindLog(context)
+    torque_log = loop.loggers["torque"].FindLog(context)
+    n = spec.chain.dof
+    t = state_log.sample_times()
+    x = state_log.data().T
+    e = errors_log.data().T
+    q = x[:, :n]
+    jacobian = spec.chain.jacobian(q)[:, task_rows(spec.task), :]
+    common = dict(
+        t=t,
+        q=q,
+        q_dot=x[:, n:],
+        torque=torque_log.data().T,
+        sigma_min=singularity_margin(jacobian),
+        effort_limits=spec.chain.effort_limits,
+        joint_lower=spec.chain.lower_limits,
+        joint_upper=spec.chain.upper_limits,
+        wall_time_s=wall,
+        steps=simulator.get_num_steps_taken()
+        if hasattr(simulator, "get_num_steps_taken")
+        else len(t),
+    )
+    if spec.controller == "rmrc":
+        return SimulationResult(
+            p_err=e[:, 0:3],
+            eta_err=e[:, 3],
+            eps_err=e[:, 4:7],
+            v_err=e[:, 7 : 7 + n],
+            lift_sign=e[:, 7 + n],
+            w_err=None,
+            p_err_dot=None,
+            **common,
+        )
+    return SimulationResult(
+        p_err=e[:, 0:3],
+        p_err_dot=e[:, 3:6],
+        eta_err=e[:, 6],
+        eps_err=e[:, 7:10],
+        w_err=e[:, 10:13],
+        lift_sign=e[:, 13],
+        v_err=None,
+        **common,
+    )
