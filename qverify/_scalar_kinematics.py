@@ -85,70 +85,67 @@ class ScalarChain:
         return origins, axes, p, xi
 
     def kinematics(self, q, q_dot, count: int, with_derivative: bool):
-        """Position, quaternion, ``J`` (6×n array) and, if asked, ``J_dot`` (6×n)."""
+        """Position, quaternion, ``J`` (6×n array) and, if asked, ``J_dot`` (6×n).
+
+        ``J_dot`` comes from one forward recursion of link angular and linear velocities
+        (O(n)): the axis of joint ``i`` turns with the link before it, ``u_i' = w_{i-1} × u_i``,
+        and its origin moves with that link's velocity field.
+        """
         origins, axes, p, xi = self.poses(q, count)
         n = self.dof
         moving = len(origins)
-        jac = np.zeros((6, n))
-        columns = []
+        revolute = self.revolute
+        px, py, pz = p
+        rows = [[0.0] * n for _ in range(6)]
         for i in range(moving):
-            u = axes[i]
-            if self.revolute[i]:
-                o = origins[i]
-                lin = cross(u, (p[0] - o[0], p[1] - o[1], p[2] - o[2]))
-                columns.append((lin, u))
+            ux, uy, uz = axes[i]
+            if revolute[i]:
+                ox, oy, oz = origins[i]
+                rx, ry, rz = px - ox, py - oy, pz - oz
+                rows[0][i] = uy * rz - uz * ry
+                rows[1][i] = uz * rx - ux * rz
+                rows[2][i] = ux * ry - uy * rx
+                rows[3][i], rows[4][i], rows[5][i] = ux, uy, uz
             else:
-                columns.append((u, (0.0, 0.0, 0.0)))
-        for i, (lin, ang) in enumerate(columns):
-            jac[0, i], jac[1, i], jac[2, i] = lin
-            jac[3, i], jac[4, i], jac[5, i] = ang
+                rows[0][i], rows[1][i], rows[2][i] = ux, uy, uz
+        jac = np.array(rows)
         if not with_derivative:
             return p, xi, jac, None
         rates = [float(q_dot[i]) for i in range(moving)]
-        jac_dot = np.zeros((6, n))
-        # Angular velocity before joint i and velocity of each joint origin.
-        omega = (0.0, 0.0, 0.0)
-        origin_velocity: list[Vec] = []
-        point_velocity = [0.0, 0.0, 0.0]
+        # End-point velocity p' = J_p q_dot.
+        vx = sum(rows[0][i] * rates[i] for i in range(moving))
+        vy = sum(rows[1][i] * rates[i] for i in range(moving))
+        vz = sum(rows[2][i] * rates[i] for i in range(moving))
+        dots = [[0.0] * n for _ in range(6)]
+        wx = wy = wz = 0.0  # angular velocity of the link carrying joint i's axis
+        # Velocity of the current joint origin, propagated link by link.
+        ax = ay = az = 0.0
+        previous = (0.0, 0.0, 0.0)
         for i in range(moving):
-            lin, ang = columns[i]
+            ox, oy, oz = origins[i]
+            # o_i is fixed in the link before joint i: v(o_i) = v(prev point) + w × (o_i - prev).
+            dx, dy, dz = ox - previous[0], oy - previous[1], oz - previous[2]
+            ax += wy * dz - wz * dy
+            ay += wz * dx - wx * dz
+            az += wx * dy - wy * dx
+            ux, uy, uz = axes[i]
+            udx, udy, udz = wy * uz - wz * uy, wz * ux - wx * uz, wx * uy - wy * ux
             r = rates[i]
-            point_velocity[0] += lin[0] * r
-            point_velocity[1] += lin[1] * r
-            point_velocity[2] += lin[2] * r
-        for i in range(moving):
-            o = origins[i]
-            v = [0.0, 0.0, 0.0]
-            for j in range(i):
-                r = rates[j]
-                if self.revolute[j]:
-                    oj = origins[j]
-                    c = cross(axes[j], (o[0] - oj[0], o[1] - oj[1], o[2] - oj[2]))
-                else:
-                    c = axes[j]
-                v[0] += c[0] * r
-                v[1] += c[1] * r
-                v[2] += c[2] * r
-            origin_velocity.append((v[0], v[1], v[2]))
-        for i in range(moving):
-            u = axes[i]
-            u_dot = cross(omega, u)
-            if self.revolute[i]:
-                o = origins[i]
-                vo = origin_velocity[i]
-                a = cross(u_dot, (p[0] - o[0], p[1] - o[1], p[2] - o[2]))
-                b = cross(
-                    u,
-                    (
-                        point_velocity[0] - vo[0],
-                        point_velocity[1] - vo[1],
-                        point_velocity[2] - vo[2],
-                    ),
-                )
-                jac_dot[0, i], jac_dot[1, i], jac_dot[2, i] = a[0] + b[0], a[1] + b[1], a[2] + b[2]
-                jac_dot[3, i], jac_dot[4, i], jac_dot[5, i] = u_dot
-                r = rates[i]
-                omega = (omega[0] + u[0] * r, omega[1] + u[1] * r, omega[2] + u[2] * r)
+            if revolute[i]:
+                lx, ly, lz = px - ox, py - oy, pz - oz
+                mx, my, mz = vx - ax, vy - ay, vz - az
+                dots[0][i] = udy * lz - udz * ly + uy * mz - uz * my
+                dots[1][i] = udz * lx - udx * lz + uz * mx - ux * mz
+                dots[2][i] = udx * ly - udy * lx + ux * my - uy * mx
+                dots[3][i], dots[4][i], dots[5][i] = udx, udy, udz
+                wx, wy, wz = wx + ux * r, wy + uy * r, wz + uz * r
+                previous = (ox, oy, oz)
             else:
-                jac_dot[0, i], jac_dot[1, i], jac_dot[2, i] = u_dot
-        return p, xi, jac, jac_dot
+                dots[0][i], dots[1][i], dots[2][i] = udx, udy, udz
+                # The slider's origin is o_i + u_i q_i, moving at v(o_i) + u_i' q_i + u_i q_i'.
+                qi = float(q[i])
+                ax += udx * qi + ux * r
+                ay += udy * qi + uy * r
+                az += udz * qi + uz * r
+                previous = (ox + ux * qi, oy + uy * qi, oz + uz * qi)
+        return p, xi, jac, np.array(dots)

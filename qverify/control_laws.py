@@ -72,6 +72,14 @@ def orientation_error_rate(eta_err: float, eps_err: Array, w_err: Array, w_d: Ar
     return 0.5 * (eta_err * w_err + _cross(eps_err, w_err)) - _cross(eps_err, w_d)
 
 
+def task_pseudoinverse(jacobian: Array) -> Array:
+    """``J^+ = J^{-1}`` (square) or ``J^T (J J^T)^{-1}`` (more joints than task rows)."""
+    rows, cols = jacobian.shape
+    if rows == cols:
+        return np.linalg.inv(jacobian)
+    return jacobian.T @ np.linalg.inv(jacobian @ jacobian.T)
+
+
 def solve_task(jacobian: Array, rhs: Array) -> Array:
     """``J^+ rhs`` with ``J^+ = J^{-1}`` (square) or ``J^T (J J^T)^{-1}`` (more joints)."""
     rows, cols = jacobian.shape
@@ -124,9 +132,9 @@ def rmrc_control(
             desired.w_dot + gains.Ko @ eps_err_dot,
         ]
     )
-    task_jacobian = jacobian[rows]
-    v_desired = solve_task(task_jacobian, u[rows])
-    v_desired_dot = solve_task(task_jacobian, u_dot[rows] - jacobian_dot[rows] @ v_desired)
+    pseudoinverse = task_pseudoinverse(jacobian[rows])
+    v_desired = pseudoinverse @ u[rows]
+    v_desired_dot = pseudoinverse @ (u_dot[rows] - jacobian_dot[rows] @ v_desired)
     v_err = v_desired - q_dot
     acceleration = v_desired_dot + gains.Kv @ v_err
     return RmrcResult(acceleration, p_err, eta_err, eps_err, v_err, v_desired, v_desired_dot)
@@ -193,4 +201,4 @@ def hybrid_lift_update(lift_sign: float, eta_err: float, hysteresis: float) -> f
     return lift_sign
 
 
-__all__ += ["computed_torque", "hybrid_lift_update", "orientation_error_rate"]
+__all__ += ["task_pseudoinverse", "computed_torque", "hybrid_lift_update", "orientation_error_rate"]

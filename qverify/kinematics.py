@@ -648,18 +648,19 @@ class SerialChain:
         exact ``J_dot(q, q_dot)``. Computed on Python floats: for one configuration this is
         an order of magnitude faster than the vectorised path, with identical results.
         """
-        q = self.check_q(q)
-        if q.ndim != 1:
-            raise ShapeError(
-                f"q: expected one configuration of shape ({self.dof},), found {q.shape}"
-            )
+        if not _is_float_vector(q, self.dof):  # fast path skips re-checking clean arrays
+            q = self.check_q(q)
+            if q.ndim != 1:
+                raise ShapeError(
+                    f"q: expected one configuration of shape ({self.dof},), found {q.shape}"
+                )
         index = self.frame_index(frame)
         if index == 0:
             raise UnknownFrameError("kinematics_at: the base frame does not move")
         if not jacobian and q_dot is None:
             _, _, p, xi = self._scalar.poses(q, index)
             return KinematicsSample(np.array(p), np.array(xi), None, None)
-        if q_dot is not None:
+        if q_dot is not None and not _is_float_vector(q_dot, self.dof):
             q_dot = check_vectors(q_dot, self.dof, "q_dot")
         p, xi, jac, jac_dot = self._scalar.kinematics(q, q_dot, index, q_dot is not None)
         return KinematicsSample(np.array(p), np.array(xi), jac, jac_dot)
@@ -669,6 +670,16 @@ class SerialChain:
     ) -> Array:
         """Exact ``J_dot(q, q_dot)``, shape (..., 6, n). See :meth:`jacobian_and_derivative`."""
         return self.jacobian_and_derivative(q, q_dot, frame)[1]
+
+
+def _is_float_vector(value: object, size: int) -> bool:
+    """True for a finite float64 array of shape (size,): nothing left to check."""
+    return (
+        isinstance(value, np.ndarray)
+        and value.shape == (size,)
+        and value.dtype == np.float64
+        and bool(np.isfinite(value).all())
+    )
 
 
 def _rodrigues(axis: Array, angle: Array) -> Array:
