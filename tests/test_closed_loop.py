@@ -288,3 +288,16 @@ def test_torque_limit_exceedance_is_recorded(puma):
     )
     assert not gentle.torque_exceeded
     assert gentle.sigma_min.shape == gentle.t.shape and np.all(gentle.sigma_min > 0.1)
+
+
+def test_position_only_task_on_redundant_rows(puma):
+    """3 task rows, 6 joints: J^+ = J_p^T (J_p J_p^T)^-1 keeps J_p J_p^+ = I, so p~ still
+    obeys p~' = -Kp p~ + J_p v~ and converges; the orientation is left free."""
+    q0 = puma.named_pose("qn")
+    spec = ClosedLoopSpec(puma, "rmrc", RMRC_GAINS, _motion(puma, q0), q0, task="position")
+    result = simulate(spec, InitialError(position=np.array([0.03, -0.02, 0.01])), duration=4.0)
+    assert np.max(np.abs(result.p_err[-1])) < 1e-7
+    assert np.max(np.abs(result.v_err[-1])) < 1e-6
+    rac = ClosedLoopSpec(puma, "rac", RAC_GAINS, _motion(puma, q0), q0, task="position")
+    rac_result = simulate(rac, InitialError(position=np.array([0.03, -0.02, 0.01])), duration=4.0)
+    assert np.max(np.abs(rac_result.p_err[-1])) < 1e-7
