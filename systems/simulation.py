@@ -19,6 +19,7 @@ from pydrake.systems.primitives import LogVectorOutput
 from qverify.control_laws import DesiredSample, rmrc_control, solve_task
 from qverify.errors import ModelError, QverifyError
 from qverify.gains import RacGains, RmrcGains
+from qverify.inverse_kinematics import IKError, solve_ik_continuation
 from qverify.kinematics import SerialChain, singularity_margin, task_rows
 from qverify.quaternion import _product, quaternion_from_axis_angle
 from qverify.trajectory import Trajectory
@@ -181,53 +182,6 @@ def build_closed_loop(spec: ClosedLoopSpec) -> ClosedLoop:
     return ClosedLoop(builder.Build(), plant_arm, controller, source, loggers)
 
 
-def _ik_continuation(
-    chain: SerialChain,
-    q_start: np.ndarray,
-    p_target: np.ndarray,
-    xi_target: np.ndarray,
-    rows: slice,
-    step_angle: float = np.radians(5.0),
-) -> np.ndarray:
-    """Joint configuration reaching (p_target, xi_target) on the *same sheet* of S^3.
-
-    Walks from ``q_start`` along a straight line in position and a rotation about a fixed
-    axis in orientation (through the full requested angle, which may exceed π), in steps of
-    at most ``step_angle``, with damped least-squares Newton corrections at each step. The
-    continuous lift is carried along, so a target next to ``-xi_d`` is reached as ``-xi_d``'s
-    sheet (E2), not folded back to E1.
-    """
-    p_start, xi_start = chain.forward_kinematics(q_start)
-    relative = _product(xi_target, xi_start * np.array([1.0, -1.0, -1.0, -1.0]))
-    eps_norm = float(np.linalg.norm(relative[1:]))
-    angle = 2.0 * float(np.arctan2(eps_norm, relative[0]))  # in [0, 2π]: no folding
-    axis = relative[1:] / eps_norm if eps_norm > 1e-15 else np.array([0.0, 0.0, 1.0])
-    steps = max(
-        1, int(np.ceil(angle / step_angle)), int(np.ceil(np.linalg.norm(p_target - p_start) / 0.01))
-    )
-    q = q_start.astype(float).copy()
-    for k in range(1, steps + 1):
-        fraction = k / steps
-        p_goal = p_start + fraction * (p_target - p_start)
-        xi_goal = _product(quaternion_from_axis_angle(axis, fraction * angle), xi_start)
-        for _ in range(50):
-            sample = chain.kinematics_at(q)
-            error_q = _product(xi_goal, sample.quaternion * np.array([1.0, -1.0, -1.0, -1.0]))
-            residual = np.concatenate([p_goal - sample.position, 2.0 * error_q[1:]])[rows]
-            if np.linalg.norm(residual) < 1e-13:
-                break
-            jac = sample.jacobian[rows]
-            damping = 1e-6
-            q = q + jac.T @ np.linalg.solve(jac @ jac.T + damping * np.eye(jac.shape[0]), residual)
-        if np.linalg.norm(residual) > 1e-9:
-            raise SimulationError(
-                "initial_error: inverse kinematics did not converge near the desired start "
-                f"pose (residual {np.linalg.norm(residual):.2e}); the requested error may put "
-                "the arm out of reach or through a singularity"
-            )
-    return q
-
-
 def initial_state_from_error(
     spec: ClosedLoopSpec, error: InitialError
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -240,7 +194,10 @@ def initial_state_from_error(
     # xi~ = xi_d ⊗ xi^*  =>  xi = xi~^* ⊗ xi_d
     xi_target = _product(error_quaternion * np.array([1.0, -1.0, -1.0, -1.0]), desired.xi)
     p_target = desired.p - position_error
-    q0 = _ik_continuation(chain, spec.start_q, p_target, xi_target, rows)
+    try:
+        q0 = solve_ik_continuation(chain, spec.start_q, p_target, xi_target, rows)
+    except IKError as exc:
+        raise SimulationError(f"initial_error: {exc}") from exc
     velocity_error = (
         np.zeros(chain.dof)
         if error.velocity is None

@@ -1,0 +1,200 @@
+"""E2 is unstable: tangent-space linearisation, eigenvalues, and a Chetaev certificate.
+
+Local coordinates on S^3 near ``eta~ = s = ±1`` are ``eps~`` (``eta~ = s sqrt(1 - |eps~|^2)``).
+
+* RMRC (57), state ``x = (p~, eps~, v~) ∈ R^{6+n}``:
+  ``A = [[-Kp, 0, J_p], [0, -s/2 Ko + S(w_d), s/2 J_o], [0, 0, -Kv]]``.
+  At E2 (``s = -1``) the ``eps~`` block is ``1/2 Ko + S(w_d)``: its eigenvalues have real
+  parts ``>= 1/2 λm(Ko) > 0`` (numerical range of a symmetric plus a skew matrix).
+* RAC orientation (62), state ``x = (eps~, w~)``: ``A = [[S(w_d), s/2 I], [-Kpo, -kv I]]``.
+  At E2 with ``w_d = 0``: ``λ^2 + kv λ - λ(Kpo)/2 = 0``, a saddle.
+
+A Chetaev function ``W(x) = x^T P x`` with ``A^T P + P A ≻ 0`` and ``P`` having a positive
+eigenvalue proves instability (Lyapunov's instability theorem via the linearisation, whose
+remainder is of second order). ``P`` is found by an SDP (cvxpy + Clarabel) and, as a second
+independent route, from python-control's Lyapunov solver; both are re-checked by numpy.
+python-control's ``lyap(A, Q)`` solves ``A X + X A^T + Q = 0``, so ``A^T P + P A = I`` is
+``lyap(A.T, -I)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import control
+import cvxpy as cp
+import numpy as np
+
+from proofs.sdp import solve
+from proofs.status import CheckResult, Status
+from qverify.gains import RacGains, RmrcGains
+from qverify.quaternion import skew
+
+__all__ = [
+    "rmrc_linearization",
+    "rac_linearization",
+    "Linearization",
+    "chetaev_certificate",
+    "check_e2_unstable_rmrc",
+    "check_e2_unstable_rac",
+]
+
+
+def rmrc_linearization(gains: RmrcGains, j_p, j_o, w_d, sign: float) -> np.ndarray:
+    """Tangent-space ``A`` of (57) at ``eta~ = sign`` (E1: +1, E2: -1)."""
+    n = gains.dof
+    a = np.zeros((6 + n, 6 + n))
+    a[0:3, 0:3] = -gains.Kp
+    a[0:3, 6:] = j_p
+    a[3:6, 3:6] = -0.5 * sign * gains.Ko + skew(np.asarray(w_d, dtype=float))
+    a[3:6, 6:] = 0.5 * sign * j_o
+    a[6:, 6:] = -gains.Kv
+    return a
+
+
+def rac_linearization(gains: RacGains, w_d, sign: float) -> np.ndarray:
+    """Tangent-space ``A`` of the RAC orientation loop (62) at ``eta~ = sign``."""
+    a = np.zeros((6, 6))
+    a[0:3, 0:3] = skew(np.asarray(w_d, dtype=float))
+    a[0:3, 3:6] = 0.5 * sign * np.eye(3)
+    a[3:6, 0:3] = -gains.Kpo
+    a[3:6, 3:6] = -gains.kv * np.eye(3)
+    return a
+
+
+@dataclass
+class Linearization:
+    """Poles of a linearisation, computed by python-control."""
+
+    poles: np.ndarray
+
+    @property
+    def max_real(self) -> float:
+        return float(np.max(self.poles.real))
+
+    @property
+    def unstable(self) -> np.ndarray:
+        return self.poles[self.poles.real > 0]
+
+
+def poles(a: np.ndarray) -> Linearization:
+    """Poles of ``x' = A x`` via ``control.ss`` (no inputs or outputs needed)."""
+    n = a.shape[0]
+    system = control.ss(a, np.zeros((n, 1)), np.zeros((1, n)), np.zeros((1, 1)))
+    return Linearization(np.asarray(control.poles(system)))
+
+
+@dataclass
+class ChetaevCertificate:
+    """``W = x^T P x``; valid when ``λ_min(A^T P + P A) > 0`` and ``λ_max(P) > 0``."""
+
+    p: np.ndarray
+    lambda_min_derivative: float
+    lambda_max_p: float
+    source: str
+
+    @property
+    def valid(self) -> bool:
+        return self.lambda_min_derivative > 0.0 and self.lambda_max_p > 0.0
+
+
+def _recheck(a: np.ndarray, p: np.ndarray, source: str) -> ChetaevCertificate:
+    p = 0.5 * (p + p.T)
+    derivative = a.T @ p + p @ a
+    return ChetaevCertificate(
+        p, float(np.linalg.eigvalsh(derivative)[0]), float(np.linalg.eigvalsh(p)[-1]), source
+    )
+
+
+def chetaev_certificate(
+    a: np.ndarray,
+) -> tuple[CheckResult, ChetaevCertificate | None, ChetaevCertificate | None]:
+    """Search ``P`` with ``A^T P + P A ⪰ I`` (SDP) and solve ``A^T P + P A = I`` (lyap)."""
+    n = a.shape[0]
+    p = cp.Variable((n, n), symmetric=True)
+    bound = cp.Variable()
+    problem = cp.Problem(
+        cp.Minimize(bound),
+        [a.T @ p + p @ a >> np.eye(n), p << bound * np.eye(n), p >> -bound * np.eye(n)],
+    )
+    outcome = solve(problem)
+    sdp_certificate = None if p.value is None else _recheck(a, p.value, "sdp")
+    lyap_certificate = None
+    try:
+        lyap_certificate = _recheck(a, control.lyap(a.T, -np.eye(n)), "lyap")
+    except Exception:  # noqa: BLE001 — singular Lyapunov operator: no certificate this way
+        lyap_certificate = None
+    if outcome.status is Status.PASS and sdp_certificate is not None and sdp_certificate.valid:
+        check = CheckResult(
+            "chetaev",
+            Status.PASS,
+            f"W = x^T P x with λ_min(A^T P + P A) = "
+            f"{sdp_certificate.lambda_min_derivative:.3g} > 0 and λ_max(P) = "
+            f"{sdp_certificate.lambda_max_p:.3g} > 0 (SDP, re-checked)",
+        )
+    elif lyap_certificate is not None and lyap_certificate.valid:
+        check = CheckResult(
+            "chetaev",
+            Status.PASS,
+            f"W = x^T P x from the Lyapunov equation, re-checked (SDP: {outcome.message})",
+        )
+    else:
+        check = CheckResult(
+            "chetaev", Status.INCONCLUSIVE, f"no Chetaev certificate re-checked ({outcome.message})"
+        )
+    return check, sdp_certificate, lyap_certificate
+
+
+def _e2_check(a_e1: np.ndarray, a_e2: np.ndarray, expected_min_real: float, label: str):
+    at_e1, at_e2 = poles(a_e1), poles(a_e2)
+    chetaev, sdp_certificate, lyap_certificate = chetaev_certificate(a_e2)
+    unstable = at_e2.unstable
+    details = {
+        "e2_max_real_eigenvalue": at_e2.max_real,
+        "e2_unstable_eigenvalues": [complex(x) for x in unstable],
+        "e1_max_real_eigenvalue": at_e1.max_real,
+        "e2_expected_min_real": expected_min_real,
+        "chetaev": chetaev.as_dict(),
+    }
+    if unstable.size == 0:
+        return CheckResult(
+            "e2_unstable",
+            Status.FAIL,
+            f"no eigenvalue of the {label} linearisation at E2 has a positive real part",
+            details,
+        ), sdp_certificate
+    if chetaev.status is not Status.PASS:
+        return CheckResult(
+            "e2_unstable",
+            Status.INCONCLUSIVE,
+            f"E2 has unstable eigenvalues but {chetaev.reason}",
+            details,
+        ), None
+    reason = (
+        f"{unstable.size} unstable eigenvalue(s) at E2, max real part {at_e2.max_real:.4g} "
+        f"(expected ≥ {expected_min_real:.4g}); Chetaev certificate re-checks; "
+        f"E1 max real part {at_e1.max_real:.4g}"
+    )
+    return CheckResult("e2_unstable", Status.PASS, reason, details), sdp_certificate or (
+        lyap_certificate
+    )
+
+
+def check_e2_unstable_rmrc(gains: RmrcGains, j_p, j_o, w_d) -> tuple[CheckResult, object]:
+    """RMRC: E2's ``eps~`` block ``1/2 Ko + S(w_d)`` has real parts ``>= 1/2 λm(Ko)``."""
+    return _e2_check(
+        rmrc_linearization(gains, j_p, j_o, w_d, +1.0),
+        rmrc_linearization(gains, j_p, j_o, w_d, -1.0),
+        0.5 * float(np.linalg.eigvalsh(gains.Ko)[0]),
+        "RMRC",
+    )
+
+
+def check_e2_unstable_rac(gains: RacGains, w_d) -> tuple[CheckResult, object]:
+    """RAC: a saddle at E2; with ``w_d = 0`` the unstable root solves
+    ``λ^2 + kv λ - λm(Kpo)/2 = 0`` for the smallest eigenvalue of ``Kpo``."""
+    lm = float(np.linalg.eigvalsh(gains.Kpo)[0])
+    expected = (-gains.kv + np.sqrt(gains.kv**2 + 2.0 * lm)) / 2.0
+    return _e2_check(
+        rac_linearization(gains, w_d, +1.0), rac_linearization(gains, w_d, -1.0), expected, "RAC"
+    )

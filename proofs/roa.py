@@ -1,0 +1,379 @@
+"""Regions of attraction around E1: certified sublevel sets, envelopes, and sampling.
+
+**Certified** (a proof, given proved ``kJp``, ``kJo`` and an exact ``||w_d||_M``):
+
+* RMRC: with ``Q ≻ 0`` (59) — or ``N ≻ 0`` for all norm-bounded ``J`` — ``V_dot < 0`` on
+  ``D_rr`` except at E1 and E2. ``V(E2) = 4α``, so every ``{V < c}``, ``c <= 4α``, is
+  positively invariant and excludes E2: it lies in E1's region of attraction (LaSalle).
+* RAC: the position loop (61) is linear and globally exponentially stable; the orientation
+  set ``{V_o < c}``, ``c <= V_o(E2) = 4``, is certified by ``Q_o ≻ 0`` (64).
+
+Both rest on the assumptions of the paper: ``J`` stays full rank and the ``kJ`` bounds hold
+along the motion (they do: they are proved for every ``q``).
+
+An **envelope** is a box of initial errors: ``|p~| <= position_m``, orientation angle
+``<= orientation_rad`` (``xi~ = [cos(θ/2), sin(θ/2) u]``, any axis), ``|v~| <= velocity``
+(joint-velocity error, rad/s; for the RAC it bounds ``|w~| <= kJo velocity`` and
+``|p~_dot| <= kJp velocity``). The worst case of ``V`` over an envelope is in closed form,
+since ``eps~^T eps~ + (eta~ - 1)^2 = 2 - 2 cos(θ/2)`` for every axis.
+
+**Empirical** evidence (an estimate, labelled so): :func:`sample_rmrc_convergence` and
+:func:`sample_rac_convergence` integrate the reduced error dynamics from many initial states.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from qverify.error_dynamics import (
+    rac_orientation_lyapunov,
+    rac_orientation_rates,
+    rmrc_error_rates,
+    rmrc_lyapunov,
+)
+from qverify.gains import RacGains, RmrcGains
+
+__all__ = [
+    "Envelope",
+    "RmrcRegion",
+    "RacRegion",
+    "EmpiricalRoa",
+    "sample_rmrc_convergence",
+    "sample_rac_convergence",
+]
+
+
+@dataclass(frozen=True)
+class Envelope:
+    """Maximum initial errors: position (m), orientation angle (rad), joint velocity (rad/s)."""
+
+    position_m: float
+    orientation_rad: float
+    velocity: float
+
+    def scaled(self, factor: float) -> Envelope:
+        return Envelope(
+            self.position_m * factor,
+            min(self.orientation_rad * factor, 2 * np.pi),
+            self.velocity * factor,
+        )
+
+    def as_dict(self) -> dict[str, float]:
+        return {
+            "position_m": self.position_m,
+            "orientation_deg": math.degrees(self.orientation_rad),
+            "velocity": self.velocity,
+        }
+
+
+def _largest_scale(worst, level: float, envelope: Envelope) -> float:
+    """Largest ``s`` with ``worst(s · envelope) < level`` (``worst`` increases with s)."""
+    if envelope.position_m == 0 and envelope.orientation_rad == 0 and envelope.velocity == 0:
+        return math.inf
+    high = 1.0
+    while worst(envelope.scaled(high)) < level:
+        high *= 2.0
+        if (
+            high > 1e9
+            or envelope.scaled(high).orientation_rad >= 2 * np.pi
+            and (envelope.position_m == 0 and envelope.velocity == 0)
+        ):
+            return high
+    low = 0.0
+    for _ in range(100):
+        middle = 0.5 * (low + high)
+        if worst(envelope.scaled(middle)) < level:
+            low = middle
+        else:
+            high = middle
+    return low
+
+
+@dataclass(frozen=True)
+class RmrcRegion:
+    """The certified set ``{V < level}`` of the RMRC, ``level = 4α`` (``V(E2)``)."""
+
+    alpha: float
+    source: str  # which certificate gave α: "condition_59" or "full_matrix_N"
+
+    @property
+    def level(self) -> float:
+        return 4.0 * self.alpha
+
+    def worst_value(self, envelope: Envelope) -> float:
+        """``max V`` over the envelope: ``α [2 - 2 cos(θ/2) + p^2/2] + v^2/2``."""
+        theta = min(envelope.orientation_rad, 2 * np.pi)
+        return self.alpha * (2.0 - 2.0 * math.cos(theta / 2.0) + 0.5 * envelope.position_m**2) + (
+            0.5 * envelope.velocity**2
+        )
+
+    def contains(self, envelope: Envelope) -> bool:
+        return self.worst_value(envelope) < self.level
+
+    def largest_scale(self, envelope: Envelope) -> float:
+        """Largest factor by which ``envelope`` can be scaled and stay certified."""
+        return _largest_scale(self.worst_value, self.level, envelope)
+
+    def contains_states(self, p_err, eta_err, eps_err, v_err) -> np.ndarray:
+        return rmrc_lyapunov(self.alpha, p_err, eta_err, eps_err, v_err) < self.level
+
+
+@dataclass(frozen=True)
+class RacRegion:
+    """The certified orientation set ``{V_o < 4}`` of the RAC (position part: global)."""
+
+    beta: float
+    Kpo: np.ndarray
+    kJo: float
+
+    level: float = 4.0
+
+    def worst_value(self, envelope: Envelope) -> float:
+        """``max V_o``: ``2 - 2cos(θ/2) + λmax(Kpo^-1) |w~|^2 / 2 + β sin(θ/2) |w~|``."""
+        theta = min(envelope.orientation_rad, 2 * np.pi)
+        w = self.kJo * envelope.velocity
+        lam = 1.0 / float(np.linalg.eigvalsh(self.Kpo)[0])
+        return (
+            2.0
+            - 2.0 * math.cos(theta / 2.0)
+            + 0.5 * lam * w**2
+            + self.beta * abs(math.sin(theta / 2.0)) * w
+        )
+
+    def contains(self, envelope: Envelope) -> bool:
+        return self.worst_value(envelope) < self.level
+
+    def largest_scale(self, envelope: Envelope) -> float:
+        return _largest_scale(self.worst_value, self.level, envelope)
+
+    def contains_states(self, eta_err, eps_err, w_err) -> np.ndarray:
+        return (
+            rac_orientation_lyapunov(self.beta, eta_err, eps_err, w_err, np.linalg.inv(self.Kpo))
+            < self.level
+        )
+
+
+# ------------------------------------------------------------------------------ sampling
+
+
+def _random_unit(rng: np.random.Generator, count: int, size: int) -> np.ndarray:
+    x = rng.normal(size=(count, size))
+    return x / np.linalg.norm(x, axis=1, keepdims=True)
+
+
+def sample_initial_states(envelope: Envelope, count: int, dof: int, seed: int, scale_max: float):
+    """Initial errors with magnitudes uniform in ``[0, scale_max] ×`` the envelope's."""
+    rng = np.random.default_rng(seed)
+    scale = rng.uniform(0.0, scale_max, size=count)
+    theta = np.minimum(scale * envelope.orientation_rad, 2 * np.pi - 1e-9)
+    axis = _random_unit(rng, count, 3)
+    p_err = _random_unit(rng, count, 3) * (scale * envelope.position_m)[:, None]
+    v_err = _random_unit(rng, count, dof) * (scale * envelope.velocity)[:, None]
+    eta = np.cos(theta / 2.0)
+    eps = np.sin(theta / 2.0)[:, None] * axis
+    return scale, theta, p_err, eta, eps, v_err
+
+
+@dataclass
+class EmpiricalRoa:
+    """Converged fractions of sampled initial states — an estimate, not a proof."""
+
+    samples: int
+    converged: np.ndarray  # bool per sample
+    certified: np.ndarray  # bool per sample (inside the certified set)
+    scale: np.ndarray  # envelope scale of each sample
+    theta: np.ndarray
+    bins: list[dict] = field(default_factory=list)
+    states_per_second: float = 0.0
+
+    @property
+    def falsifications(self) -> int:
+        """Certified initial states that did **not** converge: must be zero."""
+        return int(np.count_nonzero(self.certified & ~self.converged))
+
+    def summary(self) -> dict:
+        return {
+            "samples": self.samples,
+            "converged_fraction": float(np.mean(self.converged)),
+            "certified_fraction": float(np.mean(self.certified)),
+            "falsifications": self.falsifications,
+            "bins": self.bins,
+            "states_per_second": self.states_per_second,
+            "kind": "estimate (sampled integration of the error dynamics)",
+        }
+
+
+def _bin(empirical: EmpiricalRoa, edges: np.ndarray) -> list[dict]:
+    rows = []
+    for low, high in zip(edges[:-1], edges[1:], strict=True):
+        mask = (empirical.scale >= low) & (empirical.scale < high)
+        if np.any(mask):
+            rows.append(
+                {
+                    "scale_low": float(low),
+                    "scale_high": float(high),
+                    "count": int(mask.sum()),
+                    "converged_fraction": float(np.mean(empirical.converged[mask])),
+                    "certified_fraction": float(np.mean(empirical.certified[mask])),
+                }
+            )
+    return rows
+
+
+def _rmrc_chunk(args):
+    (p_err, eta, eps, v_err, gains, j_p, j_o, w_d, horizon, step) = args
+    steps = int(math.ceil(horizon / step))
+    h = horizon / steps
+
+    def rates(state):
+        p, e, s, v = state
+        return rmrc_error_rates(p, e, s, v, gains.Kp, gains.Ko, gains.Kv, j_p, j_o, w_d)
+
+    state = [p_err.copy(), eta.copy(), eps.copy(), v_err.copy()]
+    for _ in range(steps):
+        k1 = rates(state)
+        k2 = rates([x + 0.5 * h * k for x, k in zip(state, k1, strict=True)])
+        k3 = rates([x + 0.5 * h * k for x, k in zip(state, k2, strict=True)])
+        k4 = rates([x + h * k for x, k in zip(state, k3, strict=True)])
+        state = [
+            x + h / 6.0 * (a + 2 * b + 2 * c + d)
+            for x, a, b, c, d in zip(state, k1, k2, k3, k4, strict=True)
+        ]
+        # Stay on S^3: renormalise (eta~, eps~) against integration drift.
+        norm = np.sqrt(state[1] ** 2 + np.sum(state[2] ** 2, axis=1))
+        state[1] = state[1] / norm
+        state[2] = state[2] / norm[:, None]
+    return state
+
+
+def _parallel(function, chunks, workers: int):
+    if workers <= 1 or len(chunks) == 1:
+        return [function(chunk) for chunk in chunks]
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        return list(pool.map(function, chunks))
+
+
+def sample_rmrc_convergence(
+    gains: RmrcGains,
+    region: RmrcRegion,
+    envelope: Envelope,
+    j_p: np.ndarray,
+    j_o: np.ndarray,
+    w_d_max: float,
+    count: int = 10_000,
+    scale_max: float = 2.0,
+    horizon: float | None = None,
+    seed: int = 0,
+    workers: int | None = None,
+) -> EmpiricalRoa:
+    """Integrate (57) from ``count`` sampled initial errors (RK4, vectorised, ``workers``
+    processes). ``J`` is frozen at the given matrices (the arm's start configuration) and
+    ``w_d`` is constant, of magnitude ``||w_d||_M`` in a random direction per sample: the
+    error-space model, not the full arm (Drake runs cover that)."""
+    import time
+
+    n = gains.dof
+    scale, theta, p_err, eta, eps, v_err = sample_initial_states(
+        envelope, count, n, seed, scale_max
+    )
+    rng = np.random.default_rng(seed + 1)
+    w_d = _random_unit(rng, count, 3) * w_d_max
+    slowest = min(
+        float(np.linalg.eigvalsh(gains.Kp)[0]),
+        0.5 * float(np.linalg.eigvalsh(gains.Ko)[0]),
+        float(np.linalg.eigvalsh(gains.Kv)[0]),
+    )
+    horizon = horizon or 25.0 / slowest
+    fastest = max(float(np.linalg.eigvalsh(g)[-1]) for g in (gains.Kp, gains.Ko, gains.Kv))
+    step = min(0.5 / fastest, horizon / 200)
+    workers = workers or min(2, os.cpu_count() or 1)
+    splits = np.array_split(np.arange(count), workers)
+    chunks = [
+        (p_err[i], eta[i], eps[i], v_err[i], gains, j_p, j_o, w_d[i], horizon, step) for i in splits
+    ]
+    started = time.perf_counter()
+    finals = _parallel(_rmrc_chunk, chunks, workers)
+    elapsed = time.perf_counter() - started
+    final_p = np.concatenate([f[0] for f in finals])
+    final_eta = np.concatenate([f[1] for f in finals])
+    converged = (final_eta > 1.0 - 1e-6) & (
+        np.linalg.norm(final_p, axis=1) < 1e-3 * max(envelope.position_m, 1e-3)
+    )
+    certified = region.contains_states(p_err, eta, eps, v_err)
+    empirical = EmpiricalRoa(
+        count, converged, certified, scale, theta, states_per_second=count / elapsed
+    )
+    empirical.bins = _bin(empirical, np.linspace(0.0, scale_max, 9))
+    return empirical
+
+
+def _rac_chunk(args):
+    (eta, eps, w_err, kpo, kv, w_d, horizon, step) = args
+    steps = int(math.ceil(horizon / step))
+    h = horizon / steps
+
+    def rates(state):
+        return rac_orientation_rates(state[0], state[1], state[2], kpo, kv, w_d)
+
+    state = [eta.copy(), eps.copy(), w_err.copy()]
+    for _ in range(steps):
+        k1 = rates(state)
+        k2 = rates([x + 0.5 * h * k for x, k in zip(state, k1, strict=True)])
+        k3 = rates([x + 0.5 * h * k for x, k in zip(state, k2, strict=True)])
+        k4 = rates([x + h * k for x, k in zip(state, k3, strict=True)])
+        state = [
+            x + h / 6.0 * (a + 2 * b + 2 * c + d)
+            for x, a, b, c, d in zip(state, k1, k2, k3, k4, strict=True)
+        ]
+        norm = np.sqrt(state[0] ** 2 + np.sum(state[1] ** 2, axis=1))
+        state[0] = state[0] / norm
+        state[1] = state[1] / norm[:, None]
+    return state
+
+
+def sample_rac_convergence(
+    gains: RacGains,
+    region: RacRegion,
+    envelope: Envelope,
+    w_d_max: float,
+    count: int = 10_000,
+    scale_max: float = 2.0,
+    horizon: float | None = None,
+    seed: int = 0,
+    workers: int | None = None,
+) -> EmpiricalRoa:
+    """Integrate the RAC orientation loop (62) from sampled ``(xi~, w~)`` (``|w~| <=
+    kJo × velocity``); ``w_d`` constant of magnitude ``||w_d||_M``, random direction."""
+    import time
+
+    scale, theta, _, eta, eps, w_unit = sample_initial_states(envelope, count, 3, seed, scale_max)
+    w_err = w_unit * region.kJo
+    rng = np.random.default_rng(seed + 1)
+    w_d = _random_unit(rng, count, 3) * w_d_max
+    lam = np.linalg.eigvalsh(gains.Kpo)
+    # Slowest mode of λ^2 + kv λ + λ(Kpo)/2 = 0 near E1.
+    disc = gains.kv**2 - 2.0 * lam[0]
+    slowest = (gains.kv - math.sqrt(disc)) / 2.0 if disc > 0 else gains.kv / 2.0
+    horizon = horizon or 25.0 / slowest
+    step = min(0.5 / max(gains.kv, math.sqrt(lam[-1])), horizon / 200)
+    workers = workers or min(2, os.cpu_count() or 1)
+    splits = np.array_split(np.arange(count), workers)
+    chunks = [
+        (eta[i], eps[i], w_err[i], gains.Kpo, gains.kv, w_d[i], horizon, step) for i in splits
+    ]
+    started = time.perf_counter()
+    finals = _parallel(_rac_chunk, chunks, workers)
+    elapsed = time.perf_counter() - started
+    final_eta = np.concatenate([f[0] for f in finals])
+    converged = final_eta > 1.0 - 1e-6
+    certified = region.contains_states(eta, eps, w_err)
+    empirical = EmpiricalRoa(
+        count, converged, certified, scale, theta, states_per_second=count / elapsed
+    )
+    empirical.bins = _bin(empirical, np.linspace(0.0, scale_max, 9))
+    return empirical

@@ -1,0 +1,49 @@
+"""Running small SDPs with cvxpy + Clarabel, and mapping what comes back to a verdict.
+
+cvxpy reports ``optimal``, ``optimal_inaccurate``, ``infeasible``, ``infeasible_inaccurate``,
+``unbounded`` and so on. Only ``optimal`` can lead to ``pass``, and only after the returned
+matrices are re-checked by numpy, independently of the solver.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import cvxpy as cp
+
+from proofs.status import Status
+
+
+@dataclass(frozen=True)
+class SolveOutcome:
+    """The solver's status mapped to qverify's vocabulary, with its raw name."""
+
+    status: Status
+    solver_status: str
+    message: str
+
+
+def solve(problem: cp.Problem, solver: str = "CLARABEL") -> SolveOutcome:
+    """Solve ``problem`` and classify the outcome. Never raises on solver failure."""
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # the status below carries "inaccurate"
+            problem.solve(solver=solver)
+    except cp.error.SolverError as exc:
+        return SolveOutcome(
+            Status.INCONCLUSIVE,
+            "solver_error",
+            f"{solver} failed ({exc}); try another solver (SCS) or rescale the gains",
+        )
+    raw = str(problem.status)
+    if raw == cp.OPTIMAL:
+        return SolveOutcome(Status.PASS, raw, f"{solver}: optimal")
+    if raw in (cp.INFEASIBLE, cp.UNBOUNDED):
+        return SolveOutcome(Status.FAIL, raw, f"{solver}: {raw}")
+    return SolveOutcome(
+        Status.INCONCLUSIVE,
+        raw,
+        f"{solver} returned {raw!r}; an inaccurate answer is not a proof — "
+        "try tighter solver tolerances, another solver, or better-scaled gains",
+    )

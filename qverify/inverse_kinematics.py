@@ -1,0 +1,94 @@
+"""Inverse kinematics on the continuous lift, by continuation (pure numpy).
+
+Quaternions are wxyz. Solutions stay on the sheet of S^3 that the continuation reaches, so a
+target quaternion ``-xi`` is reached as ``-xi`` (through a full turn), not folded back to
+``xi``: this is what lets a simulation start next to E2.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from qverify.errors import QverifyError
+from qverify.kinematics import SerialChain
+from qverify.quaternion import _product, quaternion_from_axis_angle
+from qverify.trajectory import Trajectory
+
+__all__ = ["IKError", "solve_ik_continuation", "track_trajectory"]
+
+_CONJ = np.array([1.0, -1.0, -1.0, -1.0])
+
+
+class IKError(QverifyError, RuntimeError):
+    """Inverse kinematics did not converge."""
+
+
+def _newton(chain, q, p_goal, xi_goal, rows, iterations=50, tolerance=1e-13):
+    """Damped least-squares Newton steps to (p_goal, xi_goal) on the current sheet."""
+    residual = np.zeros(6)[rows]
+    for _ in range(iterations):
+        sample = chain.kinematics_at(q)
+        error_q = _product(xi_goal, sample.quaternion * _CONJ)
+        residual = np.concatenate([p_goal - sample.position, 2.0 * error_q[1:]])[rows]
+        if np.linalg.norm(residual) < tolerance:
+            break
+        jac = sample.jacobian[rows]
+        q = q + jac.T @ np.linalg.solve(jac @ jac.T + 1e-6 * np.eye(jac.shape[0]), residual)
+    return q, float(np.linalg.norm(residual))
+
+
+def solve_ik_continuation(
+    chain: SerialChain,
+    q_start: np.ndarray,
+    p_target: np.ndarray,
+    xi_target: np.ndarray,
+    rows: slice,
+    step_angle: float = np.radians(5.0),
+) -> np.ndarray:
+    """Joint configuration reaching (p_target, xi_target) on the *same sheet* of S^3.
+
+    Walks from ``q_start`` along a straight line in position and a rotation about a fixed
+    axis in orientation (through the full requested angle, which may exceed π), in steps of
+    at most ``step_angle``, with damped least-squares Newton corrections at each step. The
+    continuous lift is carried along, so a target next to ``-xi_d`` is reached as ``-xi_d``'s
+    sheet (E2), not folded back to E1.
+    """
+    p_start, xi_start = chain.forward_kinematics(q_start)
+    relative = _product(xi_target, xi_start * _CONJ)
+    eps_norm = float(np.linalg.norm(relative[1:]))
+    angle = 2.0 * float(np.arctan2(eps_norm, relative[0]))  # in [0, 2π]: no folding
+    axis = relative[1:] / eps_norm if eps_norm > 1e-15 else np.array([0.0, 0.0, 1.0])
+    steps = max(
+        1, int(np.ceil(angle / step_angle)), int(np.ceil(np.linalg.norm(p_target - p_start) / 0.01))
+    )
+    q = q_start.astype(float).copy()
+    for k in range(1, steps + 1):
+        fraction = k / steps
+        p_goal = p_start + fraction * (p_target - p_start)
+        xi_goal = _product(quaternion_from_axis_angle(axis, fraction * angle), xi_start)
+        q, residual_norm = _newton(chain, q, p_goal, xi_goal, rows)
+        if residual_norm > 1e-9:
+            raise IKError(
+                "inverse kinematics did not converge near the desired pose "
+                f"(residual {residual_norm:.2e}); the target may be out of reach "
+                "or behind a singularity"
+            )
+    return q
+
+
+def track_trajectory(
+    chain: SerialChain, q_start: np.ndarray, trajectory: Trajectory, times: np.ndarray, rows: slice
+) -> np.ndarray:
+    """Joint configurations following the desired pose at ``times`` (warm-started)."""
+    q = np.asarray(q_start, dtype=float).copy()
+    out = np.empty((len(times), chain.dof))
+    for k, t in enumerate(times):
+        sample = trajectory.sample(float(t))
+        q, residual = _newton(chain, q, sample[0:3], sample[9:13], rows)
+        if residual > 1e-8:
+            raise IKError(
+                f"the desired path is not reachable near t = {t:.3g} s "
+                f"(inverse kinematics residual {residual:.2e})"
+            )
+        out[k] = q
+    return out
