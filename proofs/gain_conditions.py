@@ -118,6 +118,12 @@ def _bisect_margin(lambda_min_of, upper: float, margin: float) -> float:
     return low
 
 
+def _rechecks(lambda_min: float | None, margin: float, scale: float) -> bool:
+    """The numpy re-check of a solver's answer: ``λ_min > 0`` strictly (what the proof needs)
+    and ``λ_min >= δ`` up to the solver's tolerance relative to the matrix scale."""
+    return lambda_min is not None and lambda_min > 0.0 and lambda_min >= margin - 1e-9 * scale
+
+
 def _verdict(name, outcome, closed, sdp_zero, chosen, lambda_min, margin, recheck_ok, agree):
     if outcome.status is not Status.PASS:
         return CheckResult(
@@ -166,7 +172,7 @@ def check_condition_59(
         return float(np.linalg.eigvalsh(rmrc_q_matrix(alpha, lm_kp, lm_ko, lm_kv, kjp, kjo))[0])
 
     lambda_min = None if chosen is None else lambda_min_of(chosen)
-    recheck = chosen is not None and lambda_min >= margin * (1 - 1e-6) - 1e-12
+    recheck = _rechecks(lambda_min, margin, max(lm_kp, lm_ko, lm_kv) * max(1.0, closed))
     independent = _bisect_margin(lambda_min_of, closed, margin)
     agree = (
         sdp_zero is not None
@@ -228,20 +234,38 @@ def check_full_matrix_rmrc(
 ) -> ConditionResult:
     """The full-matrix form ``N ≻ 0`` (norm-bounded J), as an SDP in ``(α, μp, μo)``."""
     closed = full_matrix_rmrc_bound(gains, kjp, kjo)
+    n = gains.dof
+    # Scale the variables and the LMI (a congruence) so that Clarabel sees O(1) numbers:
+    # α = α_N a, μ = s μ~ with s the multiplier's natural size, D M D with D ~ 1/sqrt(scale).
+    lm_kp, lm_ko = smallest_eigenvalue(gains.Kp), smallest_eigenvalue(gains.Ko)
+    s_p = 4.0 * closed * lm_kp / kjp**2
+    s_o = 4.0 * closed * lm_ko / kjo**2
+    d = np.concatenate(
+        [
+            np.full(3, 1 / np.sqrt(closed * float(np.linalg.eigvalsh(gains.Kp)[-1]))),
+            np.full(3, 1 / np.sqrt(closed * float(np.linalg.eigvalsh(gains.Ko)[-1]))),
+            np.full(n, 1 / np.sqrt(float(np.linalg.eigvalsh(gains.Kv)[-1]))),
+            np.full(n, 1 / np.sqrt(s_p)),
+            np.full(n, 1 / np.sqrt(s_o)),
+        ]
+    )
+    scaling = np.diag(d)
     results = {}
     for delta in (0.0, margin):
-        alpha, mu_p, mu_o = cp.Variable(), cp.Variable(), cp.Variable()
-        lmi = _robust_n_lmi(gains, kjp, kjo, alpha, mu_p, mu_o)
-        size = lmi.shape[0]
+        a, mu_p, mu_o = cp.Variable(), cp.Variable(), cp.Variable()
+        lmi = _robust_n_lmi(gains, kjp, kjo, closed * a, s_p * mu_p, s_o * mu_o)
+        scaled = scaling @ (0.5 * (lmi + lmi.T)) @ scaling
         problem = cp.Problem(
-            cp.Maximize(alpha),
-            [0.5 * (lmi + lmi.T) - delta * np.eye(size) >> 0, mu_p >= 0, mu_o >= 0],
+            cp.Maximize(a),
+            # δ in scaled coordinates: M ⪰ δ D^-2, a margin relative to each block's size,
+            # well above the solver's tolerance.
+            [scaled - delta * np.eye(len(d)) >> 0, mu_p >= 0, mu_o >= 0],
         )
         outcome = solve(problem)
         values = (
             None
-            if alpha.value is None
-            else (float(alpha.value), float(mu_p.value), float(mu_o.value))
+            if a.value is None
+            else (closed * float(a.value), s_p * float(mu_p.value), s_o * float(mu_o.value))
         )
         results[delta] = (outcome, values)
     outcome_zero, values_zero = results[0.0]
@@ -253,7 +277,8 @@ def check_full_matrix_rmrc(
         lambda_min = float(
             np.linalg.eigvalsh(_robust_n_lmi(gains, kjp, kjo, *values, numeric=True))[0]
         )
-    recheck = lambda_min is not None and lambda_min >= margin * (1 - 1e-6) - 1e-9
+    effective_margin = margin * float(np.min(1.0 / d**2))
+    recheck = _rechecks(lambda_min, effective_margin, float(np.max(np.abs(gains.Kv))))
     agree = sdp_zero is not None and abs(sdp_zero - closed) <= 1e-5 * closed
     if outcome_zero.status is not Status.PASS:
         outcome = outcome_zero
@@ -316,7 +341,7 @@ def check_condition_63(gains: RacGains, margin: float = DEFAULT_MARGIN) -> Condi
     if outcome_zero.status is not Status.PASS:
         outcome = outcome_zero
     lambda_min = None if chosen is None else lambda_min_of(chosen)
-    recheck = lambda_min is not None and lambda_min >= margin * (1 - 1e-6) - 1e-12
+    recheck = _rechecks(lambda_min, margin, float(np.max(np.abs(gains.Kvp))) * max(1.0, closed))
     independent = _bisect_margin(lambda_min_of, closed, margin)
     agree = (
         sdp_zero is not None
@@ -390,7 +415,7 @@ def check_condition_64(
     if outcome_zero.status is not Status.PASS:
         outcome = outcome_zero
     lambda_min = None if chosen is None else lambda_min_of(chosen)
-    recheck = lambda_min is not None and lambda_min >= margin * (1 - 1e-6) - 1e-12
+    recheck = _rechecks(lambda_min, margin, max(lm, 2.0 * kv * lm_inverse, 1.0))
     independent = _bisect_margin(lambda_min_of, closed, margin)
     agree = (
         sdp_zero is not None

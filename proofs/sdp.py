@@ -14,6 +14,18 @@ import cvxpy as cp
 
 from proofs.status import Status
 
+_SOLVE_SECONDS = [0.0]
+
+
+def reset_solve_time() -> None:
+    """Reset the accumulated solver wall time (for benchmarks and reports)."""
+    _SOLVE_SECONDS[0] = 0.0
+
+
+def solve_time() -> float:
+    """Wall time spent in :func:`solve` since the last reset, in seconds."""
+    return _SOLVE_SECONDS[0]
+
 
 @dataclass(frozen=True)
 class SolveOutcome:
@@ -26,16 +38,21 @@ class SolveOutcome:
 
 def solve(problem: cp.Problem, solver: str = "CLARABEL") -> SolveOutcome:
     """Solve ``problem`` and classify the outcome. Never raises on solver failure."""
+    import time
+
+    started = time.perf_counter()
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # the status below carries "inaccurate"
             problem.solve(solver=solver)
     except cp.error.SolverError as exc:
+        _SOLVE_SECONDS[0] += time.perf_counter() - started
         return SolveOutcome(
             Status.INCONCLUSIVE,
             "solver_error",
             f"{solver} failed ({exc}); try another solver (SCS) or rescale the gains",
         )
+    _SOLVE_SECONDS[0] += time.perf_counter() - started
     raw = str(problem.status)
     if raw == cp.OPTIMAL:
         return SolveOutcome(Status.PASS, raw, f"{solver}: optimal")

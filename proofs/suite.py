@@ -1,0 +1,350 @@
+"""The full proof set for one controller configuration, without simulation.
+
+:func:`prove` runs, in order: ``gains_valid``, the gain conditions (``condition_59`` and the
+full-matrix form for the RMRC; ``condition_63`` and ``condition_64`` for the RAC),
+``jacobian_bounds``, ``roa_envelope``, ``e2_unstable``, ``singularity_margin`` and
+``sampled_data``. Each returns a :class:`~proofs.status.CheckResult`; the figures a
+reviewer needs are collected in ``certificate``. Proved quantities and estimates are kept
+apart: the certificate uses only proved bounds; sampled figures carry ``_sampled``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from proofs import sdp
+from proofs.gain_conditions import (
+    check_condition_59,
+    check_condition_63,
+    check_condition_64,
+    check_full_matrix_rmrc,
+    sampled_workspace_alpha,
+)
+from proofs.instability import check_e2_unstable_rac, check_e2_unstable_rmrc
+from proofs.jacobian_bounds import jacobian_bounds
+from proofs.roa import (
+    Envelope,
+    RacRegion,
+    RmrcRegion,
+    sample_rac_convergence,
+    sample_rmrc_convergence,
+)
+from proofs.sampled_data import check_sampled_data
+from proofs.status import CheckResult, Status, combine
+from qverify.errors import QverifyError
+from qverify.gains import GainError, RacGains, RmrcGains
+from qverify.inverse_kinematics import IKError, track_trajectory
+from qverify.kinematics import SerialChain, singularity_margin, task_rows
+from qverify.trajectory import Trajectory
+
+__all__ = ["ProofInputs", "ProofReport", "prove", "validate_gains"]
+
+
+@dataclass
+class ProofInputs:
+    """What the proofs need to know about one closed loop."""
+
+    chain: SerialChain
+    controller: str
+    gains: dict[str, Any] | RmrcGains | RacGains
+    trajectory: Trajectory
+    start_q: np.ndarray
+    task: str = "pose"
+    control_rate_hz: float | None = None
+    envelope: Envelope | None = None
+    min_singularity_margin: float = 0.0
+    margin: float = 1e-6
+    empirical_samples: int = 0
+    jacobian_samples: int = 20000
+
+
+@dataclass
+class ProofReport:
+    checks: list[CheckResult]
+    certificate: dict[str, Any]
+    evidence: dict[str, Any] = field(default_factory=dict)
+    timing: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def verdict(self) -> Status:
+        return combine([c.status for c in self.checks if c.status is not Status.SKIPPED])
+
+    def check(self, check_id: str) -> CheckResult:
+        for c in self.checks:
+            if c.id == check_id:
+                return c
+        raise KeyError(check_id)
+
+
+def validate_gains(controller: str, gains: Any, dof: int) -> tuple[CheckResult, Any]:
+    """``gains_valid``: SPD gains of the right size (and ``Kvo = kv I`` for the RAC)."""
+    if isinstance(gains, (RmrcGains, RacGains)):
+        return CheckResult(
+            "gains_valid", Status.PASS, "gains are symmetric positive definite"
+        ), gains
+    expected = ("Kp", "Ko", "Kv") if controller == "rmrc" else ("Kpp", "Kvp", "Kpo", "kv")
+    missing = [k for k in expected if k not in gains]
+    unknown = [k for k in gains if k not in expected]
+    if missing or unknown:
+        parts = []
+        if missing:
+            parts.append(f"missing {missing}")
+        if unknown:
+            parts.append(f"unexpected {unknown}")
+        return CheckResult(
+            "gains_valid",
+            Status.FAIL,
+            f"gains for {controller}: expected {list(expected)}, {'; '.join(parts)}",
+        ), None
+    try:
+        if controller == "rmrc":
+            built = RmrcGains.from_values(gains["Kp"], gains["Ko"], gains["Kv"], dof)
+        else:
+            built = RacGains.from_values(gains["Kpp"], gains["Kvp"], gains["Kpo"], gains["kv"])
+    except GainError as exc:
+        return CheckResult("gains_valid", Status.FAIL, str(exc)), None
+    return CheckResult("gains_valid", Status.PASS, "gains are symmetric positive definite"), built
+
+
+def _skipped(check_id: str, why: str) -> CheckResult:
+    return CheckResult(check_id, Status.SKIPPED, why)
+
+
+def prove(inputs: ProofInputs) -> ProofReport:
+    """Run every proof for ``inputs``; never raises on a failed or inconclusive proof."""
+    timer = time.perf_counter()
+    sdp.reset_solve_time()
+    chain = inputs.chain
+    rows = task_rows(inputs.task)
+    checks: list[CheckResult] = []
+    certificate: dict[str, Any] = {}
+    evidence: dict[str, Any] = {}
+
+    gains_check, gains = validate_gains(inputs.controller, inputs.gains, chain.dof)
+    checks.append(gains_check)
+    condition_ids = (
+        ("condition_59",) if inputs.controller == "rmrc" else ("condition_63", "condition_64")
+    )
+    later = (
+        *condition_ids,
+        "jacobian_bounds",
+        "roa_envelope",
+        "e2_unstable",
+        "singularity_margin",
+        "sampled_data",
+    )
+    if gains is None:
+        checks += [_skipped(i, "gains are invalid") for i in later]
+        return ProofReport(
+            checks,
+            certificate,
+            evidence,
+            {"total_s": time.perf_counter() - timer, "sdp_s": sdp.solve_time()},
+        )
+
+    bounds = jacobian_bounds(chain, inputs.jacobian_samples)
+    certificate.update(bounds.as_dict())
+    checks.append(
+        CheckResult(
+            "jacobian_bounds",
+            Status.PASS,
+            f"proved kJp = {bounds.kJp:.4g} (sampled {bounds.kJp_sampled:.4g}, gap "
+            f"{100 * bounds.kJp_gap:.0f}%), kJo = {bounds.kJo:.4g} (sampled "
+            f"{bounds.kJo_sampled:.4g}, gap {100 * bounds.kJo_gap:.0f}%); proofs use the proved values",
+            bounds.as_dict(),
+        )
+    )
+    peak = inputs.trajectory.peak_angular_speed()
+    certificate.update(w_d_max=peak.value, w_d_max_exact=peak.exact)
+    q0 = chain.check_q(inputs.start_q, "start_q")
+    jacobian0 = chain.jacobian(q0)
+    w_d_direction = np.array([0.0, 0.0, peak.value])
+
+    envelope = inputs.envelope
+    if inputs.controller == "rmrc":
+        condition = check_condition_59(gains, bounds.kJp, bounds.kJo, inputs.margin)
+        full = check_full_matrix_rmrc(gains, bounds.kJp, bounds.kJo, inputs.margin)
+        checks.append(condition.check)
+        certificate.update(
+            alpha=condition.chosen,
+            alpha_max=condition.closed_form_max,
+            alpha_max_sdp=condition.sdp_max,
+            lambda_min_Q=condition.lambda_min_q,
+            alpha_full=full.chosen,
+            alpha_max_full=full.closed_form_max,
+            alpha_max_workspace_sampled=sampled_workspace_alpha(
+                gains, chain.jacobian(_workspace_samples(chain))
+            ),
+        )
+        evidence["full_matrix_N"] = full.check.as_dict()
+        candidates = []
+        if condition.check.status is Status.PASS:
+            candidates.append((condition.chosen, "condition_59"))
+        if full.check.status is Status.PASS:
+            candidates.append((full.chosen, "full_matrix_N"))
+        region = RmrcRegion(*max(candidates)) if candidates else None
+        if region is not None:
+            certificate.update(
+                roa_level=region.level, roa_alpha=region.alpha, roa_certificate=region.source
+            )
+        e2_check, _ = check_e2_unstable_rmrc(gains, jacobian0[:3], jacobian0[3:], w_d_direction)
+    else:
+        c63 = check_condition_63(gains, inputs.margin)
+        c64 = check_condition_64(gains, peak.value, inputs.margin)
+        checks += [c63.check, c64.check]
+        if not peak.exact and c64.check.status is Status.PASS:
+            c64.check.status = Status.INCONCLUSIVE
+            c64.check.reason += (
+                "; ||w_d||_M is a numerical estimate (squad), not a proved bound — use slerp "
+                "or angle_axis for a proof"
+            )
+        certificate.update(
+            alpha=c63.chosen,
+            alpha_max=c63.closed_form_max,
+            beta=c64.chosen,
+            beta_max=c64.closed_form_max,
+            lambda_min_Q=c64.lambda_min_q,
+        )
+        region = None
+        if c64.check.status is Status.PASS:
+            region = RacRegion(c64.chosen, gains.Kpo, bounds.kJo)
+            certificate.update(roa_level=region.level, roa_beta=region.beta)
+        e2_check, _ = check_e2_unstable_rac(gains, np.zeros(3))
+    checks.append(e2_check)
+    certificate["e2_max_real_eigenvalue"] = e2_check.details.get("e2_max_real_eigenvalue")
+
+    # ROA envelope membership.
+    if region is None:
+        checks.append(
+            CheckResult(
+                "roa_envelope",
+                Status.INCONCLUSIVE,
+                "no certified region: the gain condition did not pass",
+            )
+        )
+    elif envelope is None:
+        checks.append(_skipped("roa_envelope", "no initial_error envelope requested"))
+    else:
+        worst = region.worst_value(envelope)
+        scale = region.largest_scale(envelope)
+        largest = envelope.scaled(min(scale, 1e6)).as_dict() if math.isfinite(scale) else None
+        certificate.update(
+            largest_envelope=largest, largest_envelope_scale=scale, envelope_worst_V=worst
+        )
+        details = {
+            "requested": envelope.as_dict(),
+            "worst_V": worst,
+            "level": region.level,
+            "largest_envelope": largest,
+            "scale": scale,
+        }
+        if region.contains(envelope):
+            checks.append(
+                CheckResult(
+                    "roa_envelope",
+                    Status.PASS,
+                    f"max V over the envelope is {worst:.4g} < {region.level:.4g} = V(E2); "
+                    f"certified up to {scale:.3g}x the requested envelope",
+                    details,
+                )
+            )
+        else:
+            checks.append(
+                CheckResult(
+                    "roa_envelope",
+                    Status.FAIL,
+                    f"max V over the envelope is {worst:.4g} ≥ {region.level:.4g} = V(E2); only "
+                    f"{scale:.3g}x the requested envelope is certified",
+                    details,
+                )
+            )
+        if inputs.empirical_samples:
+            if inputs.controller == "rmrc":
+                empirical = sample_rmrc_convergence(
+                    gains,
+                    region,
+                    envelope,
+                    jacobian0[:3],
+                    jacobian0[3:],
+                    peak.value,
+                    count=inputs.empirical_samples,
+                    scale_max=max(2.0, min(scale * 1.5, 20.0)),
+                )
+            else:
+                empirical = sample_rac_convergence(
+                    gains,
+                    region,
+                    envelope,
+                    peak.value,
+                    count=inputs.empirical_samples,
+                    scale_max=max(2.0, min(scale * 1.5, 20.0)),
+                )
+            evidence["empirical_roa"] = empirical.summary()
+            if empirical.falsifications:
+                checks[-1] = CheckResult(
+                    "roa_envelope",
+                    Status.FAIL,
+                    f"FALSIFIED: {empirical.falsifications} certified initial states did not "
+                    "converge in the sampled error dynamics",
+                    details,
+                )
+
+    # Singularity margin along the desired path.
+    times = np.linspace(inputs.trajectory.start_time, inputs.trajectory.end_time, 201)
+    try:
+        path = track_trajectory(chain, q0, inputs.trajectory, times, rows)
+        margins = singularity_margin(chain.jacobian(path)[:, rows, :])
+        worst_margin = float(np.min(margins))
+        certificate["min_singularity_margin"] = worst_margin
+        evidence["path_q"] = path
+        evidence["path_t"] = times
+        evidence["path_sigma_min"] = margins
+        if worst_margin >= inputs.min_singularity_margin and worst_margin > 0:
+            checks.append(
+                CheckResult(
+                    "singularity_margin",
+                    Status.PASS,
+                    f"min sigma_min(J) along the desired path is {worst_margin:.4g} "
+                    f"(required {inputs.min_singularity_margin:g})",
+                    {"min_sigma_min": worst_margin},
+                )
+            )
+        else:
+            checks.append(
+                CheckResult(
+                    "singularity_margin",
+                    Status.FAIL,
+                    f"min sigma_min(J) along the desired path is {worst_margin:.4g} < required "
+                    f"{inputs.min_singularity_margin:g}",
+                    {"min_sigma_min": worst_margin},
+                )
+            )
+    except (IKError, QverifyError) as exc:
+        checks.append(CheckResult("singularity_margin", Status.FAIL, str(exc)))
+
+    sampled = check_sampled_data(gains, jacobian0, rows, inputs.control_rate_hz)
+    checks.append(sampled.check)
+    certificate["lowest_stable_rate_hz"] = sampled.lowest_stable_rate_hz
+    certificate["max_stable_kv_T"] = sampled.check.details.get("max_stable_kv_T")
+    evidence["sampled_poles"] = sampled.poles
+    order = {cid: i for i, cid in enumerate(("gains_valid", *later))}
+    checks.sort(key=lambda c: order.get(c.id, len(order)))
+    total = time.perf_counter() - timer
+    return ProofReport(
+        checks,
+        certificate,
+        evidence,
+        {"total_s": total, "sdp_s": sdp.solve_time(), "other_s": total - sdp.solve_time()},
+    )
+
+
+def _workspace_samples(chain: SerialChain, count: int = 2000, seed: int = 1) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    lower = np.where(np.isfinite(chain.lower_limits), chain.lower_limits, -np.pi)
+    upper = np.where(np.isfinite(chain.upper_limits), chain.upper_limits, np.pi)
+    return rng.uniform(lower, upper, size=(count, chain.dof))
