@@ -445,3 +445,34 @@ def test_sampled_workspace_alpha_is_an_estimate_above_the_proof(puma, puma_bound
     estimate = sampled_workspace_alpha(gains, puma.jacobian(q))
     proved = check_full_matrix_rmrc(gains, puma_bounds.kJp, puma_bounds.kJo).closed_form_max
     assert estimate > proved  # the sampled value may be too optimistic: never used to certify
+
+
+def test_sos_bracket_at_v_e2_and_the_false_pass_trap():
+    """MATH.md's measured case: Kpo = 25, kv = 10, β = 0.1, w_d = 0."""
+    from proofs.sos import rac_sos_certificate
+
+    gains = RacGains.from_values(100, 20, 25, 10)
+    below = rac_sos_certificate(gains, 0.1, 3.99)
+    above = rac_sos_certificate(gains, 0.1, 4.01)
+    assert below.verified and below.min_gram_eigenvalue > -1e-7 and below.identity_residual < 1e-6
+    assert not above.verified
+    # The strict term that also vanishes at E2 "certifies" a level beyond V(E2): the trap.
+    trap = rac_sos_certificate(gains, 0.1, 4.1, vanishing_only_at_e1=False)
+    assert trap.verified
+    # CSDP cross-check below the bracket.
+    assert rac_sos_certificate(gains, 0.1, 3.9, solver="csdp").verified
+
+
+def test_e2_unwinding_detected_from_logged_eta(puma):
+    from proofs.evidence import detect_unwinding, e2_unwinding_run
+    from systems.simulation import ClosedLoopSpec
+
+    q0 = puma.named_pose("qn")
+    p, xi = puma.forward_kinematics(q0)
+    spec = ClosedLoopSpec(puma, "rmrc", RmrcGains.from_values(8, 8, 40, 6),
+                          Trajectory(p, xi, []), q0)
+    evidence = e2_unwinding_run(spec)
+    assert evidence.started_near_e2 and evidence.left_e2 and evidence.reached_e1
+    assert 0.0 < evidence.leave_time_s < 6.0
+    staying = detect_unwinding(np.array([0.0, 1.0]), np.array([-0.99, -0.999]))
+    assert staying.started_near_e2 and not staying.left_e2
