@@ -13,8 +13,13 @@ import numpy as np
 from proofs.roa import Envelope
 from systems.simulation import ClosedLoopSpec, InitialError, SimulationError, simulate
 
-__all__ = ["UnwindingEvidence", "detect_unwinding", "e2_unwinding_run", "FullArmEvidence",
-           "full_arm_runs"]
+__all__ = [
+    "UnwindingEvidence",
+    "detect_unwinding",
+    "e2_unwinding_run",
+    "FullArmEvidence",
+    "full_arm_runs",
+]
 
 
 @dataclass
@@ -28,9 +33,14 @@ class UnwindingEvidence:
     result: object = None
 
     def as_dict(self) -> dict:
-        return {"started_near_e2": self.started_near_e2, "left_e2": self.left_e2,
-                "reached_e1": self.reached_e1, "eta_start": self.eta_start,
-                "eta_end": self.eta_end, "leave_time_s": self.leave_time_s}
+        return {
+            "started_near_e2": self.started_near_e2,
+            "left_e2": self.left_e2,
+            "reached_e1": self.reached_e1,
+            "eta_start": self.eta_start,
+            "eta_end": self.eta_end,
+            "leave_time_s": self.leave_time_s,
+        }
 
 
 def detect_unwinding(t: np.ndarray, eta_err: np.ndarray, threshold: float = 0.9):
@@ -39,15 +49,24 @@ def detect_unwinding(t: np.ndarray, eta_err: np.ndarray, threshold: float = 0.9)
     started = bool(eta_err[0] < -threshold)
     crossing = np.nonzero(eta_err > 0.0)[0]
     leave = float(t[crossing[0]]) if started and crossing.size else None
-    return UnwindingEvidence(started, bool(started and crossing.size), bool(eta_err[-1] > threshold),
-                             float(eta_err[0]), float(eta_err[-1]), leave)
+    return UnwindingEvidence(
+        started,
+        bool(started and crossing.size),
+        bool(eta_err[-1] > threshold),
+        float(eta_err[0]),
+        float(eta_err[-1]),
+        leave,
+    )
 
 
-def e2_unwinding_run(spec: ClosedLoopSpec, angle_from_e2_deg: float = 10.0,
-                     duration: float = 6.0) -> UnwindingEvidence:
+def e2_unwinding_run(
+    spec: ClosedLoopSpec, angle_from_e2_deg: float = 10.0, duration: float = 6.0
+) -> UnwindingEvidence:
     """Start ``angle_from_e2_deg`` from E2 (orientation error 360° minus that) and watch."""
-    error = InitialError(orientation_angle=np.radians(360.0 - angle_from_e2_deg),
-                         orientation_axis=np.array([0.0, 0.3, 1.0]))
+    error = InitialError(
+        orientation_angle=np.radians(360.0 - angle_from_e2_deg),
+        orientation_axis=np.array([0.0, 0.3, 1.0]),
+    )
     result = simulate(spec, error, duration)
     evidence = detect_unwinding(result.t, result.eta_err)
     evidence.result = result
@@ -65,10 +84,15 @@ class FullArmEvidence:
     results: list
 
     def as_dict(self) -> dict:
-        return {"runs": self.runs, "converged": self.converged, "failures": self.failures,
-                "peak_torque_ratio": self.peak_torque_ratio, "min_sigma_min": self.min_sigma_min,
-                "joint_limit_violations": self.joint_limits_exceeded,
-                "kind": "evidence (full-arm Drake runs from the envelope's corners)"}
+        return {
+            "runs": self.runs,
+            "converged": self.converged,
+            "failures": self.failures,
+            "peak_torque_ratio": self.peak_torque_ratio,
+            "min_sigma_min": self.min_sigma_min,
+            "joint_limit_violations": self.joint_limits_exceeded,
+            "kind": "evidence (full-arm Drake runs from the envelope's corners)",
+        }
 
 
 def envelope_corners(envelope: Envelope, dof: int, count: int, seed: int = 0):
@@ -80,19 +104,26 @@ def envelope_corners(envelope: Envelope, dof: int, count: int, seed: int = 0):
         axis = np.eye(3)[k % 3] if k < 3 else rng.normal(size=3)
         direction = np.eye(3)[(k + 1) % 3] if k < 3 else rng.normal(size=3)
         velocity = rng.normal(size=dof)
-        errors.append(InitialError(
-            position=envelope.position_m * direction / np.linalg.norm(direction),
-            orientation_angle=envelope.orientation_rad,
-            orientation_axis=axis / np.linalg.norm(axis),
-            velocity=envelope.velocity * velocity / np.linalg.norm(velocity),
-        ))
+        errors.append(
+            InitialError(
+                position=envelope.position_m * direction / np.linalg.norm(direction),
+                orientation_angle=envelope.orientation_rad,
+                orientation_axis=axis / np.linalg.norm(axis),
+                velocity=envelope.velocity * velocity / np.linalg.norm(velocity),
+            )
+        )
     return errors
 
 
-def full_arm_runs(spec: ClosedLoopSpec, envelope: Envelope, count: int = 8,
-                  duration: float | None = None, position_tol: float = 1e-3,
-                  orientation_tol_rad: float = np.radians(0.1)) -> FullArmEvidence:
-    """Drake closed-loop runs from the envelope's corners; converged = within tolerance at the end."""
+def full_arm_runs(
+    spec: ClosedLoopSpec,
+    envelope: Envelope,
+    count: int = 8,
+    duration: float | None = None,
+    position_tol: float = 1e-3,
+    orientation_tol_rad: float = np.radians(0.1),
+) -> FullArmEvidence:
+    """Drake closed-loop runs from the envelope's corners (converged: within tolerance)."""
     duration = duration or spec.trajectory.end_time + 3.0
     results, failures = [], []
     converged = 0
@@ -103,18 +134,28 @@ def full_arm_runs(spec: ClosedLoopSpec, envelope: Envelope, count: int = 8,
             failures.append({"run": index, "reason": str(exc)})
             continue
         results.append(result)
-        ok = (np.linalg.norm(result.p_err[-1]) < position_tol
-              and result.orientation_error_angle[-1] < orientation_tol_rad
-              and np.all(np.isfinite(result.q[-1])))
+        ok = (
+            np.linalg.norm(result.p_err[-1]) < position_tol
+            and result.orientation_error_angle[-1] < orientation_tol_rad
+            and np.all(np.isfinite(result.q[-1]))
+        )
         if ok:
             converged += 1
         else:
-            failures.append({"run": index, "reason": "did not settle within tolerance",
-                             "final_position_error": float(np.linalg.norm(result.p_err[-1])),
-                             "final_orientation_error_deg":
-                                 float(np.degrees(result.orientation_error_angle[-1]))})
+            failures.append(
+                {
+                    "run": index,
+                    "reason": "did not settle within tolerance",
+                    "final_position_error": float(np.linalg.norm(result.p_err[-1])),
+                    "final_orientation_error_deg": float(
+                        np.degrees(result.orientation_error_angle[-1])
+                    ),
+                }
+            )
     return FullArmEvidence(
-        runs=count, converged=converged, failures=failures,
+        runs=count,
+        converged=converged,
+        failures=failures,
         peak_torque_ratio=max((r.peak_torque_ratio for r in results), default=0.0),
         min_sigma_min=min((float(np.min(r.sigma_min)) for r in results), default=float("nan")),
         joint_limits_exceeded=sum(r.joint_limits_exceeded for r in results),
