@@ -225,25 +225,46 @@ def _bin(empirical: EmpiricalRoa, edges: np.ndarray) -> list[dict]:
     return rows
 
 
+def _step_schedule(horizon: float, first: float, largest: float) -> np.ndarray:
+    """Steps growing geometrically from ``first`` to ``largest`` and summing to ``horizon``:
+    small where the fast transients live, large afterwards."""
+    steps = []
+    total, h = 0.0, first
+    while total < horizon:
+        h = min(h, largest, horizon - total)
+        steps.append(h)
+        total += h
+        h *= 1.15
+    return np.array(steps)
+
+
 def _rmrc_chunk(args):
-    (p_err, eta, eps, v_err, gains, j_p, j_o, w_d, horizon, step) = args
-    steps = int(math.ceil(horizon / step))
-    h = horizon / steps
+    (p_err, eta, eps, v_err, gains, j_p, j_o, w_d, horizon, first, largest) = args
+    # v~(t) = expm(-Kv t) v~(0) exactly (53): evaluated in Kv's eigenbasis, so the stiff
+    # velocity loop never limits the RK4 step of (p~, xi~).
+    values, vectors = np.linalg.eigh(gains.Kv)
+    modal = v_err @ vectors
 
-    def rates(state):
-        p, e, s, v = state
-        return rmrc_error_rates(p, e, s, v, gains.Kp, gains.Ko, gains.Kv, j_p, j_o, w_d)
+    def velocity(t):
+        return (modal * np.exp(-values * t)) @ vectors.T
 
-    state = [p_err.copy(), eta.copy(), eps.copy(), v_err.copy()]
-    for _ in range(steps):
-        k1 = rates(state)
-        k2 = rates([x + 0.5 * h * k for x, k in zip(state, k1, strict=True)])
-        k3 = rates([x + 0.5 * h * k for x, k in zip(state, k2, strict=True)])
-        k4 = rates([x + h * k for x, k in zip(state, k3, strict=True)])
+    def rates(state, t):
+        p, e, s = state
+        rate = rmrc_error_rates(p, e, s, velocity(t), gains.Kp, gains.Ko, gains.Kv, j_p, j_o, w_d)
+        return rate[:3]
+
+    state = [p_err.copy(), eta.copy(), eps.copy()]
+    t = 0.0
+    for h in _step_schedule(horizon, first, largest):
+        k1 = rates(state, t)
+        k2 = rates([x + 0.5 * h * k for x, k in zip(state, k1, strict=True)], t + 0.5 * h)
+        k3 = rates([x + 0.5 * h * k for x, k in zip(state, k2, strict=True)], t + 0.5 * h)
+        k4 = rates([x + h * k for x, k in zip(state, k3, strict=True)], t + h)
         state = [
             x + h / 6.0 * (a + 2 * b + 2 * c + d)
             for x, a, b, c, d in zip(state, k1, k2, k3, k4, strict=True)
         ]
+        t += h
         # Stay on S^3: renormalise (eta~, eps~) against integration drift.
         norm = np.sqrt(state[1] ** 2 + np.sum(state[2] ** 2, axis=1))
         state[1] = state[1] / norm
@@ -289,12 +310,16 @@ def sample_rmrc_convergence(
         float(np.linalg.eigvalsh(gains.Kv)[0]),
     )
     horizon = horizon or 25.0 / slowest
-    fastest = max(float(np.linalg.eigvalsh(g)[-1]) for g in (gains.Kp, gains.Ko, gains.Kv))
-    step = min(0.5 / fastest, horizon / 200)
+    slow_fastest = max(
+        float(np.linalg.eigvalsh(gains.Kp)[-1]), float(np.linalg.eigvalsh(gains.Ko)[-1])
+    )
+    largest = min(0.5 / slow_fastest, horizon / 100)
+    first = min(largest, 0.05 / float(np.linalg.eigvalsh(gains.Kv)[-1]))
     workers = workers or min(2, os.cpu_count() or 1)
     splits = np.array_split(np.arange(count), workers)
     chunks = [
-        (p_err[i], eta[i], eps[i], v_err[i], gains, j_p, j_o, w_d[i], horizon, step) for i in splits
+        (p_err[i], eta[i], eps[i], v_err[i], gains, j_p, j_o, w_d[i], horizon, first, largest)
+        for i in splits
     ]
     started = time.perf_counter()
     finals = _parallel(_rmrc_chunk, chunks, workers)

@@ -162,31 +162,40 @@ def prove(inputs: ProofInputs) -> ProofReport:
     )
     peak = inputs.trajectory.peak_angular_speed()
     certificate.update(w_d_max=peak.value, w_d_max_exact=peak.exact)
+    # A reduced task only feels the Jacobian rows it controls (Section 3.2, J J^+ = I on them).
+    kjp = 0.0 if inputs.task == "orientation" else bounds.kJp
+    kjo = 0.0 if inputs.task == "position" else bounds.kJo
+    certificate.update(kJp_used=kjp, kJo_used=kjo)
     q0 = chain.check_q(inputs.start_q, "start_q")
     jacobian0 = chain.jacobian(q0)
     w_d_direction = np.array([0.0, 0.0, peak.value])
 
     envelope = inputs.envelope
     if inputs.controller == "rmrc":
-        condition = check_condition_59(gains, bounds.kJp, bounds.kJo, inputs.margin)
-        full = check_full_matrix_rmrc(gains, bounds.kJp, bounds.kJo, inputs.margin)
+        condition = check_condition_59(gains, kjp, kjo, inputs.margin)
+        full = (
+            check_full_matrix_rmrc(gains, kjp, kjo, inputs.margin)
+            if (inputs.task == "pose")
+            else None
+        )
         checks.append(condition.check)
         certificate.update(
             alpha=condition.chosen,
             alpha_max=condition.closed_form_max,
             alpha_max_sdp=condition.sdp_max,
             lambda_min_Q=condition.lambda_min_q,
-            alpha_full=full.chosen,
-            alpha_max_full=full.closed_form_max,
+            alpha_full=None if full is None else full.chosen,
+            alpha_max_full=None if full is None else full.closed_form_max,
             alpha_max_workspace_sampled=sampled_workspace_alpha(
                 gains, chain.jacobian(_workspace_samples(chain))
             ),
         )
-        evidence["full_matrix_N"] = full.check.as_dict()
+        if full is not None:
+            evidence["full_matrix_N"] = full.check.as_dict()
         candidates = []
         if condition.check.status is Status.PASS:
             candidates.append((condition.chosen, "condition_59"))
-        if full.check.status is Status.PASS:
+        if full is not None and full.check.status is Status.PASS:
             candidates.append((full.chosen, "full_matrix_N"))
         region = RmrcRegion(*max(candidates)) if candidates else None
         if region is not None:
@@ -213,7 +222,7 @@ def prove(inputs: ProofInputs) -> ProofReport:
         )
         region = None
         if c64.check.status is Status.PASS:
-            region = RacRegion(c64.chosen, gains.Kpo, bounds.kJo)
+            region = RacRegion(c64.chosen, gains.Kpo, kjo)
             certificate.update(roa_level=region.level, roa_beta=region.beta)
         e2_check, _ = check_e2_unstable_rac(gains, np.zeros(3))
     checks.append(e2_check)

@@ -2,7 +2,8 @@
 
 A thin layer over library functions; ``main(argv) -> int`` returns the exit code.
 
-Exit codes: 0 success, 2 invalid input or usage.
+Exit codes: 0 success (every check passes), 1 a check fails, 2 invalid input or usage,
+3 inconclusive with nothing failed.
 """
 
 from __future__ import annotations
@@ -77,7 +78,84 @@ def build_parser() -> argparse.ArgumentParser:
     arm.add_argument("--end-effector", help="end-effector frame (URDF link name)")
     arm.add_argument("--pose", action="append", help="named pose to show (repeatable)")
     arm.add_argument("--json", action="store_true", help="print machine-readable JSON")
+
+    check = sub.add_parser(
+        "check",
+        help="CI stability gate: prove and test the gains in one or more gains.yaml files",
+        description="Exit codes: 0 every check passes, 1 a check fails, 2 invalid input or "
+        "usage, 3 inconclusive (for example an inaccurate solver) with nothing failed.",
+    )
+    check.add_argument("files", nargs="+", metavar="FILE", help="gains.yaml file(s)")
+    check.add_argument("--json", action="store_true", help="print one JSON object per file")
+    check.add_argument("--junit", metavar="PATH", help="write JUnit XML (one case per check)")
+    check.add_argument("--report", metavar="PATH", help="write a self-contained HTML report")
+    check.add_argument("--no-sim", action="store_true", help="skip the Drake simulations")
+    check.add_argument(
+        "--samples",
+        type=int,
+        default=10_000,
+        help="empirical ROA samples (default 10000; 0 to skip)",
+    )
+
+    report = sub.add_parser("report", help="write a self-contained HTML report for a gains.yaml")
+    report.add_argument("file", metavar="FILE")
+    report.add_argument("-o", "--output", required=True, metavar="PATH", help="HTML file to write")
+    report.add_argument("--no-sim", action="store_true", help="skip the Drake simulations")
+    report.add_argument("--samples", type=int, default=10_000, help="empirical ROA samples")
     return parser
+
+
+def _report_paths(path: str, files: list[str]) -> list[str]:
+    if len(files) == 1:
+        return [path]
+    from pathlib import Path
+
+    target = Path(path)
+    stem = target.stem if target.suffix else "report"
+    folder = target.parent if target.suffix else target
+    return [str(folder / f"{stem}-{Path(f).stem}.html") for f in files]
+
+
+def _run_check(
+    files: list[str],
+    *,
+    as_json: bool,
+    junit: str | None,
+    report: str | None,
+    no_sim: bool,
+    samples: int,
+) -> int:
+    from qverify.config import load_config
+    from qverify.gate import exit_code, run_gate
+    from qverify.output import human_table, json_line, write_junit
+
+    configs = [load_config(f) for f in files]  # validate every file before running any
+    results = []
+    for index, config in enumerate(configs):
+
+        def progress(message: str, index: int = index) -> None:
+            if not as_json:
+                print(
+                    f"qverify [{index + 1}/{len(configs)}] {message} ...",
+                    file=sys.stderr,
+                    flush=True,
+                )
+
+        result = run_gate(
+            config, simulate=not no_sim, progress=progress, empirical_samples=max(0, samples)
+        )
+        results.append(result)
+        print(json_line(result) if as_json else human_table(result), flush=True)
+    if junit:
+        write_junit(results, junit)
+    if report:
+        from reports.html import write_report
+
+        for result, path in zip(results, _report_paths(report, files), strict=True):
+            write_report(result, path)
+            if not as_json:
+                print(f"report written to {path}", file=sys.stderr)
+    return exit_code(results)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -95,6 +173,24 @@ def main(argv: Sequence[str] | None = None) -> int:
             else:
                 _print_arm(summary)
             return EXIT_OK
+        if args.command == "check":
+            return _run_check(
+                args.files,
+                as_json=args.json,
+                junit=args.junit,
+                report=args.report,
+                no_sim=args.no_sim,
+                samples=args.samples,
+            )
+        if args.command == "report":
+            return _run_check(
+                [args.file],
+                as_json=False,
+                junit=None,
+                report=args.output,
+                no_sim=args.no_sim,
+                samples=args.samples,
+            )
     except QverifyError as exc:
         print(f"qverify: error: {exc}", file=sys.stderr)
         return EXIT_INVALID

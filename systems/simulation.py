@@ -13,8 +13,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import LogVectorOutput
+from pydrake.systems.framework import DiagramBuilder, EventStatus
+from pydrake.systems.primitives import LogVectorOutput, Saturation
 
 from qverify.control_laws import DesiredSample, rmrc_control, solve_task
 from qverify.errors import ModelError, QverifyError
@@ -58,6 +58,7 @@ class ClosedLoopSpec:
     hysteresis: float = 0.4
     control_rate_hz: float | None = None  # None: continuous-time controller
     controller_chain: SerialChain | None = None  # model mismatch; None: ideal
+    saturate_torque: bool = True  # the plant receives torques clipped to its effort limits
     integrator: str = "runge_kutta3"
     accuracy: float = 1e-6
     max_step: float = 0.01
@@ -115,6 +116,7 @@ class SimulationResult:
     joint_upper: np.ndarray
     wall_time_s: float
     steps: int
+    terminated_early: str | None = None  # why the run was stopped before its end, if it was
 
     @property
     def peak_torque_ratio(self) -> float:
@@ -173,7 +175,14 @@ def build_closed_loop(spec: ClosedLoopSpec) -> ClosedLoop:
     builder.Connect(
         source.GetOutputPort("desired_state"), controller.get_desired_state_input_port()
     )
-    builder.Connect(controller.get_torque_output_port(), plant.get_actuation_input_port())
+    if spec.saturate_torque and np.any(np.isfinite(spec.chain.effort_limits)):
+        # Real drives saturate: clip at the effort limits (the log keeps the commanded torque).
+        limits = np.where(np.isfinite(spec.chain.effort_limits), spec.chain.effort_limits, 1e12)
+        saturation = builder.AddSystem(Saturation(-limits, limits))
+        builder.Connect(controller.get_torque_output_port(), saturation.get_input_port())
+        builder.Connect(saturation.get_output_port(), plant.get_actuation_input_port())
+    else:
+        builder.Connect(controller.get_torque_output_port(), plant.get_actuation_input_port())
     loggers = {
         "state": LogVectorOutput(plant.get_state_output_port(), builder),
         "errors": LogVectorOutput(controller.get_errors_output_port(), builder),
@@ -230,8 +239,14 @@ def simulate(
     duration: float | None = None,
     *,
     initial_state: tuple[np.ndarray, np.ndarray] | None = None,
+    max_joint_speed: float = 100.0,
+    max_wall_time_s: float = 60.0,
 ) -> SimulationResult:
-    """Run the closed loop from ``initial_error`` (or an explicit ``(q0, q_dot0)``)."""
+    """Run the closed loop from ``initial_error`` (or an explicit ``(q0, q_dot0)``).
+
+    A run whose joint speeds exceed ``max_joint_speed`` (rad/s) or whose wall time exceeds
+    ``max_wall_time_s`` is stopped there; ``SimulationResult.terminated_early`` says why.
+    """
     if initial_state is None:
         q0, q_dot0 = initial_state_from_error(spec, initial_error or InitialError())
     else:
@@ -253,11 +268,32 @@ def simulate(
         _, xi0 = spec.chain.forward_kinematics(q0)
         initial_sign = 1.0 if float(desired.xi @ xi0) >= 0.0 else -1.0
     loop.controller.set_initial_state(controller_context, initial_sign)
-    simulator.Initialize()
     started = time.perf_counter()
+    termination: list[str] = []
+    n = spec.chain.dof
+
+    def monitor(root_context):
+        # Stop a run that is blowing up (or too slow) instead of grinding through it.
+        x = plant.GetPositionsAndVelocities(plant.GetMyContextFromRoot(root_context))
+        reason = None
+        if not np.all(np.isfinite(x)):
+            reason = "the state became non-finite"
+        elif np.max(np.abs(x[n:])) > max_joint_speed:
+            reason = f"a joint speed exceeded {max_joint_speed:g} rad/s (diverging)"
+        elif time.perf_counter() - started > max_wall_time_s:
+            reason = f"the run exceeded its wall-time budget of {max_wall_time_s:g} s"
+        if reason is None:
+            return EventStatus.Succeeded()
+        termination.append(f"{reason} at t = {root_context.get_time():.4g} s")
+        return EventStatus.ReachedTermination(loop.diagram, reason)
+
+    simulator.set_monitor(monitor)
+    simulator.Initialize()
     simulator.AdvanceTo(duration)
     wall = time.perf_counter() - started
-    return _collect(spec, loop, simulator, wall)
+    result = _collect(spec, loop, simulator, wall)
+    result.terminated_early = termination[0] if termination else None
+    return result
 
 
 def _collect(spec: ClosedLoopSpec, loop: ClosedLoop, simulator: Simulator, wall: float):

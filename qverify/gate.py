@@ -1,0 +1,295 @@
+"""The CI stability gate: every check for one ``gains.yaml``, with stable ids.
+
+Checks, in order: ``gains_valid``, ``condition_59`` (RMRC) or ``condition_63`` and
+``condition_64`` (RAC), ``jacobian_bounds``, ``roa_envelope``, ``e2_unstable``,
+``singularity_margin``, ``sampled_data``, ``torque_limits``, ``simulation``. The proofs come
+from :mod:`proofs.suite`; the last two come from Drake runs (:mod:`systems.simulation`),
+imported only when simulation is requested.
+
+Exit codes of :func:`exit_code`: 0 every check passes (skipped ones do not count), 1 a check
+fails, 3 inconclusive with nothing failed. (2, invalid input, is the CLI's.)
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from proofs.roa import Envelope
+from proofs.status import CheckResult, Status, combine
+from proofs.suite import ProofInputs, prove
+from qverify.config import GateConfig
+
+__all__ = [
+    "GateResult",
+    "run_gate",
+    "exit_code",
+    "EXIT_OK",
+    "EXIT_FAIL",
+    "EXIT_INVALID",
+    "EXIT_INCONCLUSIVE",
+]
+
+EXIT_OK, EXIT_FAIL, EXIT_INVALID, EXIT_INCONCLUSIVE = 0, 1, 2, 3
+
+Progress = Callable[[str], None]
+
+
+@dataclass
+class GateResult:
+    file: str
+    arm: str
+    controller: str
+    checks: list[CheckResult]
+    certificate: dict[str, Any]
+    evidence: dict[str, Any] = field(default_factory=dict)
+    timing: dict[str, float] = field(default_factory=dict)
+    config: GateConfig | None = None
+
+    @property
+    def verdict(self) -> Status:
+        return combine([c.status for c in self.checks if c.status is not Status.SKIPPED])
+
+    def as_json(self) -> dict[str, Any]:
+        return {
+            "file": self.file,
+            "arm": self.arm,
+            "controller": self.controller,
+            "verdict": self.verdict.value,
+            "checks": [c.as_dict() for c in self.checks],
+            "certificate": _jsonable(self.certificate),
+            "timing_s": self.timing,
+        }
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _jsonable(value.tolist())
+    if isinstance(value, (np.floating, float)):
+        v = float(value)
+        return v if math.isfinite(v) else (None if math.isnan(v) else ("inf" if v > 0 else "-inf"))
+    if isinstance(value, (np.integer,)):
+        return int(value)
+    if isinstance(value, (np.bool_,)):
+        return bool(value)
+    if isinstance(value, complex):
+        return {"re": value.real, "im": value.imag}
+    if isinstance(value, Status):
+        return value.value
+    return value
+
+
+def envelope_of(config: GateConfig) -> Envelope | None:
+    req = config.requirements
+    if not req.has_initial_error:
+        return None
+    return Envelope(req.position_m, math.radians(req.orientation_deg), req.velocity)
+
+
+def run_gate(
+    config: GateConfig,
+    *,
+    simulate: bool = True,
+    progress: Progress | None = None,
+    empirical_samples: int = 10_000,
+) -> GateResult:
+    """Run every check for ``config``; never raises for a failed proof or run."""
+    say = progress or (lambda message: None)
+    started = time.perf_counter()
+    envelope = envelope_of(config)
+    req = config.requirements
+    say("proofs: gain conditions, Jacobian bounds, regions of attraction, E2, sampled data")
+    report = prove(
+        ProofInputs(
+            chain=config.chain,
+            controller=config.controller,
+            gains=config.gains,
+            trajectory=config.trajectory,
+            start_q=config.start_q,
+            task=config.task,
+            control_rate_hz=req.control_rate_hz,
+            envelope=envelope,
+            min_singularity_margin=req.min_singularity_margin,
+            empirical_samples=empirical_samples if envelope is not None else 0,
+        )
+    )
+    checks = list(report.checks)
+    evidence = dict(report.evidence)
+    certificate = dict(report.certificate)
+    timing = {"proofs_s": report.timing["total_s"], "sdp_s": report.timing["sdp_s"]}
+    gains_ok = checks[0].status is Status.PASS
+    if not simulate:
+        checks += [
+            CheckResult("torque_limits", Status.SKIPPED, "simulation disabled (--no-sim)"),
+            CheckResult("simulation", Status.SKIPPED, "simulation disabled (--no-sim)"),
+        ]
+    elif not gains_ok:
+        checks += [
+            CheckResult("torque_limits", Status.SKIPPED, "gains are invalid"),
+            CheckResult("simulation", Status.SKIPPED, "gains are invalid"),
+        ]
+    else:
+        sim_started = time.perf_counter()
+        sim_checks, sim_evidence = _simulation_checks(config, envelope, say)
+        checks += sim_checks
+        evidence.update(sim_evidence)
+        certificate["peak_torque_ratio"] = sim_evidence.get("peak_torque_ratio")
+        certificate["min_singularity_margin_sim"] = sim_evidence.get("min_sigma_min")
+        timing["simulation_s"] = time.perf_counter() - sim_started
+    timing["total_s"] = time.perf_counter() - started
+    return GateResult(
+        config.file,
+        config.chain.name,
+        config.controller,
+        checks,
+        certificate,
+        evidence,
+        timing,
+        config,
+    )
+
+
+def _closed_loop_spec(config: GateConfig):
+    from qverify.gains import RacGains, RmrcGains
+    from systems.simulation import ClosedLoopSpec
+
+    g = config.gains
+    if config.controller == "rmrc":
+        gains = RmrcGains.from_values(g["Kp"], g["Ko"], g["Kv"], config.chain.dof)
+    else:
+        gains = RacGains.from_values(g["Kpp"], g["Kvp"], g["Kpo"], g["kv"])
+    model = None
+    if config.payload_scale != 1.0:
+        model = config.chain.with_payload_scale(config.payload_scale)
+    return ClosedLoopSpec(
+        config.chain,
+        config.controller,
+        gains,
+        config.trajectory,
+        config.start_q,
+        task=config.task,
+        lift=config.lift,
+        hysteresis=config.hysteresis,
+        control_rate_hz=config.requirements.control_rate_hz,
+        controller_chain=model,
+    )
+
+
+def _simulation_checks(config: GateConfig, envelope: Envelope | None, say: Progress):
+    from proofs.evidence import detect_unwinding, envelope_corners
+    from systems.simulation import InitialError, SimulationError, simulate
+
+    req = config.requirements
+    spec = _closed_loop_spec(config)
+    settle = req.settle_time_s if req.settle_time_s is not None else config.trajectory.end_time
+    duration = max(settle, config.trajectory.end_time) + 1.0
+    errors = (
+        envelope_corners(envelope, config.chain.dof, config.simulation_runs)
+        if envelope
+        else [InitialError()]
+    )
+    runs, failures = [], []
+    for index, error in enumerate(errors):
+        say(f"simulation {index + 1}/{len(errors)}: Drake closed loop from the envelope's corner")
+        try:
+            result = simulate(spec, error, duration)
+        except SimulationError as exc:
+            failures.append(f"run {index + 1}: {exc}")
+            continue
+        runs.append(result)
+        if result.terminated_early:
+            failures.append(f"run {index + 1}: stopped early: {result.terminated_early}")
+            continue
+        after = result.t >= settle
+        position = np.linalg.norm(result.p_err[after], axis=1)
+        angle = np.degrees(result.orientation_error_angle[after])
+        if (
+            (not np.all(np.isfinite(result.q)))
+            or np.max(position, initial=0) > (req.tolerance_position_m)
+            or np.max(angle, initial=0) > req.tolerance_orientation_deg
+        ):
+            failures.append(
+                f"run {index + 1}: after {settle:g} s the error reaches "
+                f"{np.max(position, initial=0):.3g} m and {np.max(angle, initial=0):.3g}° "
+                f"(tolerance {req.tolerance_position_m:g} m, {req.tolerance_orientation_deg:g}°)"
+            )
+    evidence: dict[str, Any] = {"simulation_runs": runs}
+    peak = max((r.peak_torque_ratio for r in runs), default=0.0)
+    evidence["peak_torque_ratio"] = peak
+    evidence["min_sigma_min"] = min((float(np.min(r.sigma_min)) for r in runs), default=np.nan)
+    details = {
+        "runs": len(errors),
+        "settle_time_s": settle,
+        "failures": failures,
+        "joint_limit_violations": sum(r.joint_limits_exceeded for r in runs),
+    }
+    if failures:
+        simulation_check = CheckResult(
+            "simulation",
+            Status.FAIL,
+            failures[0] + (f" (and {len(failures) - 1} more)" if len(failures) > 1 else ""),
+            details,
+        )
+    else:
+        simulation_check = CheckResult(
+            "simulation",
+            Status.PASS,
+            f"{len(runs)} Drake run(s) from the envelope settle within "
+            f"{req.tolerance_position_m:g} m and {req.tolerance_orientation_deg:g}° by {settle:g} s",
+            details,
+        )
+    torque_details = {"peak_torque_ratio": peak, "effort_limits": config.chain.effort_limits}
+    if not runs:
+        torque_check = CheckResult(
+            "torque_limits", Status.INCONCLUSIVE, "no simulation completed", torque_details
+        )
+    elif not np.any(np.isfinite(config.chain.effort_limits)):
+        torque_check = CheckResult(
+            "torque_limits", Status.SKIPPED, "the arm declares no effort limits", torque_details
+        )
+    elif peak <= 1.0:
+        torque_check = CheckResult(
+            "torque_limits",
+            Status.PASS,
+            f"peak |tau| is {100 * peak:.0f}% of the effort limits",
+            torque_details,
+        )
+    else:
+        torque_check = CheckResult(
+            "torque_limits",
+            Status.FAIL,
+            f"peak |tau| reaches {100 * peak:.0f}% of the effort limits",
+            torque_details,
+        )
+    say("simulation: E2 unwinding run")
+    try:
+        e2_error = InitialError(
+            orientation_angle=np.radians(350.0), orientation_axis=np.array([0.0, 0.3, 1.0])
+        )
+        # The E2 analysis is about the paper's controller: the continuous lift.
+        e2_spec = spec if spec.lift == "continuous" else replace(spec, lift="continuous")
+        e2_run = simulate(e2_spec, e2_error, max(4.0, duration))
+        unwinding = detect_unwinding(e2_run.t, e2_run.eta_err)
+        evidence["e2_run"] = e2_run
+        evidence["e2_unwinding"] = unwinding.as_dict()
+    except SimulationError as exc:
+        evidence["e2_unwinding"] = {"error": str(exc)}
+    return [torque_check, simulation_check], evidence
+
+
+def exit_code(results: list[GateResult]) -> int:
+    verdicts = [r.verdict for r in results]
+    if Status.FAIL in verdicts:
+        return EXIT_FAIL
+    if Status.INCONCLUSIVE in verdicts:
+        return EXIT_INCONCLUSIVE
+    return EXIT_OK
