@@ -244,7 +244,8 @@ def _simulation_checks(config: GateConfig, envelope: Envelope | None, say: Progr
             "simulation",
             Status.PASS,
             f"{len(runs)} Drake run(s) from the envelope settle within "
-            f"{req.tolerance_position_m:g} m and {req.tolerance_orientation_deg:g}° by {settle:g} s",
+            f"{req.tolerance_position_m:g} m and {req.tolerance_orientation_deg:g}° "
+            f"by {settle:g} s",
             details,
         )
     torque_details = {"peak_torque_ratio": peak, "effort_limits": config.chain.effort_limits}
