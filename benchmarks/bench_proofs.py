@@ -36,17 +36,30 @@ def main() -> None:
     print(f"# Proofs, PUMA 560, {os.cpu_count()} cores, best of {args.repeat}\n")
     print("| controller | total (s) | SDP (s) | everything else (s) |")
     print("|---|---|---|---|")
-    for controller, gains in (("rmrc", {"Kp": 8, "Ko": 8, "Kv": 40}),
-                              ("rac", {"Kpp": 100, "Kvp": 20, "Kpo": 100, "kv": 20})):
+    for controller, gains in (
+        ("rmrc", {"Kp": 8, "Ko": 8, "Kv": 40}),
+        ("rac", {"Kpp": 100, "Kvp": 20, "Kpo": 100, "kv": 20}),
+    ):
         runs = []
         for _ in range(args.repeat):
-            report = prove(ProofInputs(puma, controller, gains, trajectory, q0,
-                                       control_rate_hz=1000.0, envelope=envelope,
-                                       min_singularity_margin=0.02))
+            report = prove(
+                ProofInputs(
+                    puma,
+                    controller,
+                    gains,
+                    trajectory,
+                    q0,
+                    control_rate_hz=1000.0,
+                    envelope=envelope,
+                    min_singularity_margin=0.02,
+                )
+            )
             runs.append(report.timing)
         best = min(runs, key=lambda r: r["total_s"])
-        print(f"| {controller} | {best['total_s']:.3f} | {best['sdp_s']:.3f} "
-              f"| {best['other_s']:.3f} |")
+        print(
+            f"| {controller} | {best['total_s']:.3f} | {best['sdp_s']:.3f} "
+            f"| {best['other_s']:.3f} |"
+        )
     gains = RmrcGains.from_values(8, 8, 40, 6)
     kjp, kjo = proved_jacobian_bounds(puma)
     region = RmrcRegion(check_condition_59(gains, kjp, kjo).chosen, "condition_59")
@@ -56,8 +69,17 @@ def main() -> None:
     rates = {}
     for workers in (1, 2):
         started = time.perf_counter()
-        sample_rmrc_convergence(gains, region, envelope, jacobian[:3], jacobian[3:], 0.5,
-                                count=args.samples, scale_max=8.0, workers=workers)
+        sample_rmrc_convergence(
+            gains,
+            region,
+            envelope,
+            jacobian[:3],
+            jacobian[3:],
+            0.5,
+            count=args.samples,
+            scale_max=8.0,
+            workers=workers,
+        )
         wall = time.perf_counter() - started
         rates[workers] = args.samples / wall
         print(f"| {workers} worker(s) | {wall:.2f} | {rates[workers]:.0f} |")

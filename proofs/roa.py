@@ -167,13 +167,16 @@ def _random_unit(rng: np.random.Generator, count: int, size: int) -> np.ndarray:
 
 
 def sample_initial_states(envelope: Envelope, count: int, dof: int, seed: int, scale_max: float):
-    """Initial errors with magnitudes uniform in ``[0, scale_max] ×`` the envelope's."""
+    """Initial errors whose position, orientation and velocity magnitudes are drawn
+    independently, each uniform in ``[0, scale_max] ×`` the envelope's; a sample's ``scale``
+    is the largest of its three (so ``scale <= 1`` means inside the requested envelope)."""
     rng = np.random.default_rng(seed)
-    scale = rng.uniform(0.0, scale_max, size=count)
-    theta = np.minimum(scale * envelope.orientation_rad, 2 * np.pi - 1e-9)
+    scales = rng.uniform(0.0, scale_max, size=(count, 3))
+    scale = np.max(scales, axis=1)
+    theta = np.minimum(scales[:, 0] * envelope.orientation_rad, 2 * np.pi - 1e-3)
     axis = _random_unit(rng, count, 3)
-    p_err = _random_unit(rng, count, 3) * (scale * envelope.position_m)[:, None]
-    v_err = _random_unit(rng, count, dof) * (scale * envelope.velocity)[:, None]
+    p_err = _random_unit(rng, count, 3) * (scales[:, 1] * envelope.position_m)[:, None]
+    v_err = _random_unit(rng, count, dof) * (scales[:, 2] * envelope.velocity)[:, None]
     eta = np.cos(theta / 2.0)
     eps = np.sin(theta / 2.0)[:, None] * axis
     return scale, theta, p_err, eta, eps, v_err
@@ -190,6 +193,8 @@ class EmpiricalRoa:
     theta: np.ndarray
     bins: list[dict] = field(default_factory=list)
     states_per_second: float = 0.0
+    position: np.ndarray | None = None  # |p~(0)| per sample (m)
+    velocity: np.ndarray | None = None  # |v~(0)| (RMRC) or |w~(0)| (RAC) per sample
 
     @property
     def falsifications(self) -> int:
@@ -331,7 +336,14 @@ def sample_rmrc_convergence(
     )
     certified = region.contains_states(p_err, eta, eps, v_err)
     empirical = EmpiricalRoa(
-        count, converged, certified, scale, theta, states_per_second=count / elapsed
+        count,
+        converged,
+        certified,
+        scale,
+        theta,
+        states_per_second=count / elapsed,
+        position=np.linalg.norm(p_err, axis=1),
+        velocity=np.linalg.norm(v_err, axis=1),
     )
     empirical.bins = _bin(empirical, np.linspace(0.0, scale_max, 9))
     return empirical
@@ -398,7 +410,14 @@ def sample_rac_convergence(
     converged = final_eta > 1.0 - 1e-6
     certified = region.contains_states(eta, eps, w_err)
     empirical = EmpiricalRoa(
-        count, converged, certified, scale, theta, states_per_second=count / elapsed
+        count,
+        converged,
+        certified,
+        scale,
+        theta,
+        states_per_second=count / elapsed,
+        position=np.zeros(count),
+        velocity=np.linalg.norm(w_err, axis=1),
     )
     empirical.bins = _bin(empirical, np.linspace(0.0, scale_max, 9))
     return empirical

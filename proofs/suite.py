@@ -228,6 +228,8 @@ def prove(inputs: ProofInputs) -> ProofReport:
     checks.append(e2_check)
     certificate["e2_max_real_eigenvalue"] = e2_check.details.get("e2_max_real_eigenvalue")
 
+    evidence["region"] = region
+    evidence["gains_object"] = gains
     # ROA envelope membership.
     if region is None:
         checks.append(
@@ -295,6 +297,7 @@ def prove(inputs: ProofInputs) -> ProofReport:
                     scale_max=max(2.0, min(scale * 1.5, 20.0)),
                 )
             evidence["empirical_roa"] = empirical.summary()
+            evidence["empirical_samples"] = empirical
             if empirical.falsifications:
                 checks[-1] = CheckResult(
                     "roa_envelope",

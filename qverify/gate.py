@@ -61,7 +61,7 @@ class GateResult:
             "arm": self.arm,
             "controller": self.controller,
             "verdict": self.verdict.value,
-            "checks": [c.as_dict() for c in self.checks],
+            "checks": [_jsonable(c.as_dict()) for c in self.checks],
             "certificate": _jsonable(self.certificate),
             "timing_s": self.timing,
         }

@@ -88,4 +88,5 @@ def write_junit(results: list[GateResult], path: str | Path) -> None:
             else:
                 ET.SubElement(case, "system-out").text = check.reason
     ET.indent(root)
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
     Path(path).write_text(ET.tostring(root, encoding="unicode", xml_declaration=True) + "\n")

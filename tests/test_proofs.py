@@ -469,8 +469,9 @@ def test_e2_unwinding_detected_from_logged_eta(puma):
 
     q0 = puma.named_pose("qn")
     p, xi = puma.forward_kinematics(q0)
-    spec = ClosedLoopSpec(puma, "rmrc", RmrcGains.from_values(8, 8, 40, 6),
-                          Trajectory(p, xi, []), q0)
+    spec = ClosedLoopSpec(
+        puma, "rmrc", RmrcGains.from_values(8, 8, 40, 6), Trajectory(p, xi, []), q0
+    )
     evidence = e2_unwinding_run(spec)
     assert evidence.started_near_e2 and evidence.left_e2 and evidence.reached_e1
     assert 0.0 < evidence.leave_time_s < 6.0
