@@ -180,7 +180,8 @@ def render(result: GateResult) -> str:
             "lyapunov",
             "λ_min(Q) against " + ("α" if controller == "rmrc" else "β"),
             plots.lyapunov_margin(certificate, gains, controller) if has_lyapunov else None,
-            "Q is positive definite where the curve is above zero; the chosen value keeps the margin δ.",
+            "Q is positive definite where the curve is above zero; the chosen value keeps "
+            "the margin δ.",
             "Not available: the gains are invalid.",
         )
     )
