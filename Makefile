@@ -1,12 +1,12 @@
 # Two commands set up and run everything on a fresh machine:
-#   make demo   install (if needed) and run the main job on a bundled example
+#   make demo   install (if needed) and run the CI gate on a bundled example, with a report
 #   make test   install (if needed), lint, and run the whole test suite
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test lint bench clean
+.PHONY: demo test lint bench browser clean
 
 $(STAMP): pyproject.toml requirements.lock
 	$(PYTHON) -m venv $(VENV)
@@ -14,17 +14,25 @@ $(STAMP): pyproject.toml requirements.lock
 	$(BIN)/pip install --quiet -c requirements.lock -e ".[dev]"
 	touch $(STAMP)
 
+# Debian's headless Chromium, for the report test (needs root, as on CI).
+browser:
+	@command -v chromium >/dev/null 2>&1 || { \
+	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium; }
+
 demo: $(STAMP)
-	$(BIN)/qverify arm puma560
+	$(BIN)/qverify check examples/puma560_rmrc.yaml --report build/report-puma560_rmrc.html
 
 lint: $(STAMP)
 	$(BIN)/ruff check qverify systems proofs reports tests benchmarks
 
-test: $(STAMP) lint
+test: $(STAMP) browser lint
 	$(BIN)/python -m pytest -q
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_forward_kinematics.py
+	$(BIN)/python benchmarks/bench_closed_loop.py
+	$(BIN)/python benchmarks/bench_proofs.py
+	$(BIN)/python benchmarks/bench_check.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info

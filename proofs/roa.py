@@ -314,11 +314,13 @@ def sample_rmrc_convergence(
         0.5 * float(np.linalg.eigvalsh(gains.Ko)[0]),
         float(np.linalg.eigvalsh(gains.Kv)[0]),
     )
-    horizon = horizon or 25.0 / slowest
+    # 15 time constants of the slowest mode: enough to unwind from next to E2 and settle to
+    # eta~ > 1 - 1e-6 (the convergence test below).
+    horizon = horizon or 15.0 / slowest
     slow_fastest = max(
         float(np.linalg.eigvalsh(gains.Kp)[-1]), float(np.linalg.eigvalsh(gains.Ko)[-1])
     )
-    largest = min(0.5 / slow_fastest, horizon / 100)
+    largest = min(1.0 / slow_fastest, horizon / 60)
     first = min(largest, 0.05 / float(np.linalg.eigvalsh(gains.Kv)[-1]))
     workers = workers or min(2, os.cpu_count() or 1)
     splits = np.array_split(np.arange(count), workers)

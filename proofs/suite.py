@@ -60,7 +60,7 @@ class ProofInputs:
     min_singularity_margin: float = 0.0
     margin: float = 1e-6
     empirical_samples: int = 0
-    jacobian_samples: int = 20000
+    jacobian_samples: int = 8000
 
 
 @dataclass

@@ -118,6 +118,7 @@ def render(result: GateResult) -> str:
         "alpha": "α chosen (Q ⪰ δI, re-checked)",
         "alpha_max": "α bound (59) or (63)",
         "alpha_full": "α from the full-matrix form N ≻ 0",
+        "roa_alpha": "α of the certified region", "roa_certificate": "certificate of the region",
         "beta": "β chosen",
         "beta_max": "β bound (64)",
         "kJp": "kJp (proved)",

@@ -1,0 +1,47 @@
+"""Wall time of `qverify check` against a bare `import pydrake.all`, side by side.
+
+Run:  .venv/bin/python benchmarks/bench_check.py [--repeat 3]
+
+Each command is run as a fresh process, ``--repeat`` times, interleaved; the best time of
+each is reported, and the ratio of the `--no-sim` check to the import.
+"""
+
+from __future__ import annotations
+
+import argparse
+import pathlib
+import subprocess
+import sys
+import time
+
+ROOT = pathlib.Path(__file__).parents[1]
+QVERIFY = str(pathlib.Path(sys.executable).parent / "qverify")
+EXAMPLE = "examples/puma560_rmrc.yaml"
+
+COMMANDS = {
+    "python -c 'import pydrake.all'": [sys.executable, "-c", "import pydrake.all"],
+    f"qverify check {EXAMPLE} --no-sim": [QVERIFY, "check", EXAMPLE, "--no-sim"],
+    f"qverify check {EXAMPLE} (with simulation)": [QVERIFY, "check", EXAMPLE],
+}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--repeat", type=int, default=3)
+    args = parser.parse_args()
+    best = {name: float("inf") for name in COMMANDS}
+    for _ in range(args.repeat):
+        for name, command in COMMANDS.items():
+            started = time.perf_counter()
+            subprocess.run(command, cwd=ROOT, capture_output=True, check=False)
+            best[name] = min(best[name], time.perf_counter() - started)
+    print(f"# qverify check, best of {args.repeat} (fresh processes)\n")
+    print("| command | wall (s) | ratio to `import pydrake.all` |")
+    print("|---|---|---|")
+    reference = best["python -c 'import pydrake.all'"]
+    for name, wall in best.items():
+        print(f"| `{name}` | {wall:.2f} | {wall / reference:.2f} |")
+
+
+if __name__ == "__main__":
+    main()
