@@ -85,7 +85,7 @@ def rmrc_q_matrix(alpha: float, lm_kp: float, lm_ko: float, lm_kv: float, kjp: f
     )
 
 
-def _largest_parameter(build, margin: float, size: int):
+def _largest_parameter(build, margin: float):
     """Maximise a scalar ``x`` subject to ``build(x) ⪰ margin I`` (one or more LMIs)."""
     x = cp.Variable()
     constraints = []
@@ -146,6 +146,33 @@ def _verdict(name, outcome, closed, sdp_zero, chosen, lambda_min, margin, rechec
     return CheckResult(name, Status.PASS, "")
 
 
+def _scalar_condition(
+    name: str, build, lambda_min_of, closed: float, margin: float, scale: float
+) -> tuple[CheckResult, float | None, float | None, float | None, str]:
+    """Largest scalar with the LMIs of ``build`` at margin 0 and ``δ``, re-checked by numpy.
+
+    Returns (check without reason text, SDP maximum at δ = 0, chosen value at δ, λ_min at the
+    chosen value, solver status). ``pass`` needs an optimal solve, a numpy re-check of the
+    returned matrix and agreement with the closed form (δ = 0) and with an independent
+    bisection (δ > 0).
+    """
+    outcome_zero, sdp_zero = _largest_parameter(build, 0.0)
+    outcome, chosen = _largest_parameter(build, margin)
+    if outcome_zero.status is not Status.PASS or sdp_zero is None:
+        outcome = outcome_zero
+    lambda_min = None if chosen is None else lambda_min_of(chosen)
+    recheck = _rechecks(lambda_min, margin, scale)
+    independent = _bisect_margin(lambda_min_of, closed, margin)
+    agree = (
+        sdp_zero is not None
+        and abs(sdp_zero - closed) <= AGREEMENT * closed
+        and chosen is not None
+        and abs(chosen - independent) <= AGREEMENT * max(closed, 1e-12)
+    )
+    check = _verdict(name, outcome, closed, sdp_zero, chosen, lambda_min, margin, recheck, agree)
+    return check, sdp_zero, chosen, lambda_min, outcome.solver_status
+
+
 def check_condition_59(
     gains: RmrcGains, kjp: float, kjo: float, margin: float = DEFAULT_MARGIN
 ) -> ConditionResult:
@@ -163,25 +190,16 @@ def check_condition_59(
         )
         return [0.5 * (a + a.T)]
 
-    outcome_zero, sdp_zero = _largest_parameter(build, 0.0, 3)
-    outcome, chosen = _largest_parameter(build, margin, 3)
-    if outcome_zero.status is not Status.PASS or sdp_zero is None:
-        outcome = outcome_zero
-
     def lambda_min_of(alpha):
         return float(np.linalg.eigvalsh(rmrc_q_matrix(alpha, lm_kp, lm_ko, lm_kv, kjp, kjo))[0])
 
-    lambda_min = None if chosen is None else lambda_min_of(chosen)
-    recheck = _rechecks(lambda_min, margin, max(lm_kp, lm_ko, lm_kv) * max(1.0, closed))
-    independent = _bisect_margin(lambda_min_of, closed, margin)
-    agree = (
-        sdp_zero is not None
-        and abs(sdp_zero - closed) <= AGREEMENT * closed
-        and chosen is not None
-        and abs(chosen - independent) <= AGREEMENT * max(independent, 1e-12)
-    )
-    check = _verdict(
-        "condition_59", outcome, closed, sdp_zero, chosen, lambda_min, margin, recheck, agree
+    check, sdp_zero, chosen, lambda_min, solver_status = _scalar_condition(
+        "condition_59",
+        build,
+        lambda_min_of,
+        closed,
+        margin,
+        max(lm_kp, lm_ko, lm_kv) * max(1.0, closed),
     )
     if check.status is Status.PASS:
         check.reason = (
@@ -194,7 +212,7 @@ def check_condition_59(
         alpha=chosen,
         lambda_min_Q=lambda_min,
         margin=margin,
-        solver_status=outcome.solver_status,
+        solver_status=solver_status,
     )
     return ConditionResult(check, closed, sdp_zero, chosen, lambda_min)
 
@@ -336,21 +354,13 @@ def check_condition_63(gains: RacGains, margin: float = DEFAULT_MARGIN) -> Condi
             float(np.linalg.eigvalsh(gains.Kvp - alpha * np.eye(3))[0]),
         )
 
-    outcome_zero, sdp_zero = _largest_parameter(build, 0.0, 3)
-    outcome, chosen = _largest_parameter(build, margin, 3)
-    if outcome_zero.status is not Status.PASS:
-        outcome = outcome_zero
-    lambda_min = None if chosen is None else lambda_min_of(chosen)
-    recheck = _rechecks(lambda_min, margin, float(np.max(np.abs(gains.Kvp))) * max(1.0, closed))
-    independent = _bisect_margin(lambda_min_of, closed, margin)
-    agree = (
-        sdp_zero is not None
-        and abs(sdp_zero - closed) <= AGREEMENT * closed
-        and chosen is not None
-        and abs(chosen - independent) <= AGREEMENT * closed
-    )
-    check = _verdict(
-        "condition_63", outcome, closed, sdp_zero, chosen, lambda_min, margin, recheck, agree
+    check, sdp_zero, chosen, lambda_min, _ = _scalar_condition(
+        "condition_63",
+        build,
+        lambda_min_of,
+        closed,
+        margin,
+        float(np.max(np.abs(gains.Kvp))) * max(1.0, closed),
     )
     if check.status is Status.PASS:
         check.reason = f"0 < α < λm(Kvp) = {closed:.6g} (63); SDP max {sdp_zero:.6g}"
@@ -410,21 +420,8 @@ def check_condition_64(
             float(np.linalg.eigvalsh(np.array(_rac_positivity_matrix(beta, lm_inverse)))[0]),
         )
 
-    outcome_zero, sdp_zero = _largest_parameter(build, 0.0, 2)
-    outcome, chosen = _largest_parameter(build, margin, 2)
-    if outcome_zero.status is not Status.PASS:
-        outcome = outcome_zero
-    lambda_min = None if chosen is None else lambda_min_of(chosen)
-    recheck = _rechecks(lambda_min, margin, max(lm, 2.0 * kv * lm_inverse, 1.0))
-    independent = _bisect_margin(lambda_min_of, closed, margin)
-    agree = (
-        sdp_zero is not None
-        and abs(sdp_zero - closed) <= AGREEMENT * closed
-        and chosen is not None
-        and abs(chosen - independent) <= AGREEMENT * closed
-    )
-    check = _verdict(
-        "condition_64", outcome, closed, sdp_zero, chosen, lambda_min, margin, recheck, agree
+    check, sdp_zero, chosen, lambda_min, _ = _scalar_condition(
+        "condition_64", build, lambda_min_of, closed, margin, max(lm, 2.0 * kv * lm_inverse, 1.0)
     )
     if check.status is Status.PASS:
         check.reason = (

@@ -243,6 +243,26 @@ def _step_schedule(horizon: float, first: float, largest: float) -> np.ndarray:
     return np.array(steps)
 
 
+def _integrate_on_sphere(rates, state: list, eta_index: int, steps: np.ndarray) -> list:
+    """Classic RK4 over ``steps`` of a state list whose entries ``eta_index`` and
+    ``eta_index + 1`` are ``eta~`` and ``eps~``, renormalised onto S^3 after every step."""
+    t = 0.0
+    for h in steps:
+        k1 = rates(state, t)
+        k2 = rates([x + 0.5 * h * k for x, k in zip(state, k1, strict=True)], t + 0.5 * h)
+        k3 = rates([x + 0.5 * h * k for x, k in zip(state, k2, strict=True)], t + 0.5 * h)
+        k4 = rates([x + h * k for x, k in zip(state, k3, strict=True)], t + h)
+        state = [
+            x + h / 6.0 * (a + 2 * b + 2 * c + d)
+            for x, a, b, c, d in zip(state, k1, k2, k3, k4, strict=True)
+        ]
+        t += h
+        norm = np.sqrt(state[eta_index] ** 2 + np.sum(state[eta_index + 1] ** 2, axis=1))
+        state[eta_index] = state[eta_index] / norm
+        state[eta_index + 1] = state[eta_index + 1] / norm[:, None]
+    return state
+
+
 def _rmrc_chunk(args):
     (p_err, eta, eps, v_err, gains, j_p, j_o, w_d, horizon, first, largest) = args
     # v~(t) = expm(-Kv t) v~(0) exactly (53): evaluated in Kv's eigenbasis, so the stiff
@@ -258,23 +278,9 @@ def _rmrc_chunk(args):
         rate = rmrc_error_rates(p, e, s, velocity(t), gains.Kp, gains.Ko, gains.Kv, j_p, j_o, w_d)
         return rate[:3]
 
-    state = [p_err.copy(), eta.copy(), eps.copy()]
-    t = 0.0
-    for h in _step_schedule(horizon, first, largest):
-        k1 = rates(state, t)
-        k2 = rates([x + 0.5 * h * k for x, k in zip(state, k1, strict=True)], t + 0.5 * h)
-        k3 = rates([x + 0.5 * h * k for x, k in zip(state, k2, strict=True)], t + 0.5 * h)
-        k4 = rates([x + h * k for x, k in zip(state, k3, strict=True)], t + h)
-        state = [
-            x + h / 6.0 * (a + 2 * b + 2 * c + d)
-            for x, a, b, c, d in zip(state, k1, k2, k3, k4, strict=True)
-        ]
-        t += h
-        # Stay on S^3: renormalise (eta~, eps~) against integration drift.
-        norm = np.sqrt(state[1] ** 2 + np.sum(state[2] ** 2, axis=1))
-        state[1] = state[1] / norm
-        state[2] = state[2] / norm[:, None]
-    return state
+    return _integrate_on_sphere(
+        rates, [p_err.copy(), eta.copy(), eps.copy()], 1, _step_schedule(horizon, first, largest)
+    )
 
 
 def _parallel(function, chunks, workers: int):
@@ -353,26 +359,14 @@ def sample_rmrc_convergence(
 
 def _rac_chunk(args):
     (eta, eps, w_err, kpo, kv, w_d, horizon, step) = args
-    steps = int(math.ceil(horizon / step))
-    h = horizon / steps
+    count = int(math.ceil(horizon / step))
 
-    def rates(state):
+    def rates(state, t):
         return rac_orientation_rates(state[0], state[1], state[2], kpo, kv, w_d)
 
-    state = [eta.copy(), eps.copy(), w_err.copy()]
-    for _ in range(steps):
-        k1 = rates(state)
-        k2 = rates([x + 0.5 * h * k for x, k in zip(state, k1, strict=True)])
-        k3 = rates([x + 0.5 * h * k for x, k in zip(state, k2, strict=True)])
-        k4 = rates([x + h * k for x, k in zip(state, k3, strict=True)])
-        state = [
-            x + h / 6.0 * (a + 2 * b + 2 * c + d)
-            for x, a, b, c, d in zip(state, k1, k2, k3, k4, strict=True)
-        ]
-        norm = np.sqrt(state[0] ** 2 + np.sum(state[1] ** 2, axis=1))
-        state[0] = state[0] / norm
-        state[1] = state[1] / norm[:, None]
-    return state
+    return _integrate_on_sphere(
+        rates, [eta.copy(), eps.copy(), w_err.copy()], 0, np.full(count, horizon / count)
+    )
 
 
 def sample_rac_convergence(
