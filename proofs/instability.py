@@ -19,6 +19,7 @@ python-control's ``lyap(A, Q)`` solves ``A X + X A^T + Q = 0``, so ``A^T P + P A
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import control
@@ -121,7 +122,10 @@ def chetaev_certificate(
     sdp_certificate = None if p.value is None else _recheck(a, p.value, "sdp")
     lyap_certificate = None
     try:
-        lyap_certificate = _recheck(a, control.lyap(a.T, -np.eye(n)), "lyap")
+        with warnings.catch_warnings():
+            # A near-singular Lyapunov operator is fine here: the answer is re-checked.
+            warnings.simplefilter("ignore", RuntimeWarning)
+            lyap_certificate = _recheck(a, control.lyap(a.T, -np.eye(n)), "lyap")
     except Exception:  # noqa: BLE001 — singular Lyapunov operator: no certificate this way
         lyap_certificate = None
     if outcome.status is Status.PASS and sdp_certificate is not None and sdp_certificate.valid:

@@ -283,7 +283,10 @@ def _rmrc_chunk(args):
     )
 
 
-def _parallel(function, chunks, workers: int):
+def _parallel(function, chunks, workers: int, client=None):
+    """Run the chunks in this process, in a process pool, or on a Dask ``client``."""
+    if client is not None:
+        return client.gather(client.map(function, chunks, pure=False))
     if workers <= 1 or len(chunks) == 1:
         return [function(chunk) for chunk in chunks]
     with ProcessPoolExecutor(max_workers=workers) as pool:
@@ -302,6 +305,7 @@ def sample_rmrc_convergence(
     horizon: float | None = None,
     seed: int = 0,
     workers: int | None = None,
+    client=None,
 ) -> EmpiricalRoa:
     """Integrate (57) from ``count`` sampled initial errors (RK4, vectorised, ``workers``
     processes). ``J`` is frozen at the given matrices (the arm's start configuration) and
@@ -329,13 +333,15 @@ def sample_rmrc_convergence(
     largest = min(1.0 / slow_fastest, horizon / 60)
     first = min(largest, 0.05 / float(np.linalg.eigvalsh(gains.Kv)[-1]))
     workers = workers or min(2, os.cpu_count() or 1)
+    if client is not None:  # one chunk per Dask worker
+        workers = max(1, len(client.scheduler_info()["workers"]))
     splits = np.array_split(np.arange(count), workers)
     chunks = [
         (p_err[i], eta[i], eps[i], v_err[i], gains, j_p, j_o, w_d[i], horizon, first, largest)
         for i in splits
     ]
     started = time.perf_counter()
-    finals = _parallel(_rmrc_chunk, chunks, workers)
+    finals = _parallel(_rmrc_chunk, chunks, workers, client)
     elapsed = time.perf_counter() - started
     final_p = np.concatenate([f[0] for f in finals])
     final_eta = np.concatenate([f[1] for f in finals])
@@ -379,6 +385,7 @@ def sample_rac_convergence(
     horizon: float | None = None,
     seed: int = 0,
     workers: int | None = None,
+    client=None,
 ) -> EmpiricalRoa:
     """Integrate the RAC orientation loop (62) from sampled ``(xi~, w~)`` (``|w~| <=
     kJo × velocity``); ``w_d`` constant of magnitude ``||w_d||_M``, random direction."""
@@ -400,7 +407,7 @@ def sample_rac_convergence(
         (eta[i], eps[i], w_err[i], gains.Kpo, gains.kv, w_d[i], horizon, step) for i in splits
     ]
     started = time.perf_counter()
-    finals = _parallel(_rac_chunk, chunks, workers)
+    finals = _parallel(_rac_chunk, chunks, workers, client)
     elapsed = time.perf_counter() - started
     final_eta = np.concatenate([f[0] for f in finals])
     converged = final_eta > 1.0 - 1e-6

@@ -102,7 +102,115 @@ def build_parser() -> argparse.ArgumentParser:
     report.add_argument("-o", "--output", required=True, metavar="PATH", help="HTML file to write")
     report.add_argument("--no-sim", action="store_true", help="skip the Drake simulations")
     report.add_argument("--samples", type=int, default=10_000, help="empirical ROA samples")
+
+    def add_sweep_options(command, simulate_default: bool) -> None:
+        command.add_argument("file", metavar="FILE")
+        command.add_argument(
+            "--grid",
+            action="append",
+            required=True,
+            metavar="KEY=START:STOP:N",
+            help="e.g. gains.Kv=10:80:8 (add :log for a geometric grid)",
+        )
+        command.add_argument("--executor", choices=("dask", "local"), default="dask")
+        command.add_argument(
+            "--scheduler",
+            metavar="ADDRESS",
+            help="an existing Dask scheduler (default: a LocalCluster)",
+        )
+        command.add_argument("--workers", type=int, default=2, help="LocalCluster workers")
+        command.add_argument("--samples", type=int, default=0, help="empirical ROA samples")
+        if simulate_default:
+            command.add_argument("--no-sim", action="store_true", help="skip Drake runs")
+        else:
+            command.add_argument("--sim", action="store_true", help="include Drake runs")
+        command.add_argument("--report", metavar="PATH", help="HTML report")
+
+    sweep = sub.add_parser("sweep", help="evaluate the gate over a grid of gains (Dask)")
+    add_sweep_options(sweep, simulate_default=False)
+    sweep.add_argument(
+        "-o",
+        "--output",
+        metavar="PREFIX",
+        help="write PREFIX.csv and PREFIX.json (default: sweep-<file stem>)",
+    )
+    tune = sub.add_parser("tune", help="best gains on a grid with every check passing")
+    add_sweep_options(tune, simulate_default=True)
+    tune.add_argument("--objective", choices=("envelope", "decay"), default="envelope")
+    tune.add_argument(
+        "-o", "--output", required=True, metavar="PATH", help="the tuned gains.yaml to write"
+    )
     return parser
+
+
+def _current_values(file: str, keys: list[str]) -> dict:
+    from qverify.config import load_config
+
+    config = load_config(file)
+    current = {}
+    for key in keys:
+        section, _, name = key.partition(".")
+        if section == "gains" and name in config.gains:
+            value = config.gains[name]
+            current[key] = float(np.linalg.eigvalsh(value)[0]) if np.ndim(value) else float(value)
+        elif key == "requirements.control_rate_hz":
+            current[key] = config.requirements.control_rate_hz
+    return current
+
+
+def _run_sweep(args, tuning: bool) -> int:
+    from pathlib import Path
+
+    from qverify.sweep import OBJECTIVES, parse_grid, run_sweep, tune, write_tuned_yaml
+
+    axes = [parse_grid(spec) for spec in args.grid]
+    simulate = (not args.no_sim) if tuning else args.sim
+    options = dict(
+        executor=args.executor,
+        scheduler=args.scheduler,
+        workers=args.workers,
+        simulate=simulate,
+        samples=args.samples,
+    )
+    keys = [a.key for a in axes]
+    if tuning:
+        table, best = tune(args.file, axes, args.objective, **options)
+    else:
+        table, best = run_sweep(args.file, axes, **options), None
+    for row in table.errors:
+        point = {k: row[k] for k in keys}
+        print(f"qverify: point {point} failed: {row['error']}", file=sys.stderr)
+    if args.report:
+        from reports.sweep_html import write_sweep_report
+
+        write_sweep_report(
+            table,
+            _current_values(args.file, keys),
+            args.report,
+            f"qverify {'tune' if tuning else 'sweep'}: {Path(args.file).name}",
+        )
+    if not tuning:
+        prefix = args.output or f"sweep-{Path(args.file).stem}"
+        Path(prefix).parent.mkdir(parents=True, exist_ok=True)
+        Path(f"{prefix}.csv").write_text(table.to_csv())
+        Path(f"{prefix}.json").write_text(table.to_json())
+        counts = {
+            v: sum(r["verdict"] == v for r in table.rows)
+            for v in ("pass", "fail", "inconclusive", "error")
+        }
+        print(
+            f"{len(table.rows)} points in {table.wall_s:.1f} s on {table.executor} "
+            f"({table.workers} worker(s)): {counts}; wrote {prefix}.csv and {prefix}.json"
+        )
+        return EXIT_OK if not table.errors else 1
+    if best is None:
+        print("qverify tune: no grid point passes every check", file=sys.stderr)
+        return 1
+    column, label = OBJECTIVES[args.objective]
+    written = write_tuned_yaml(args.file, best, keys, args.output)
+    point = {k: best[k] for k in keys}
+    print(f"best point {point}: {label} = {best[column]:.4g}; wrote {written}")
+    return EXIT_OK
 
 
 def _report_paths(path: str, files: list[str]) -> list[str]:
@@ -182,6 +290,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 no_sim=args.no_sim,
                 samples=args.samples,
             )
+        if args.command in ("sweep", "tune"):
+            return _run_sweep(args, tuning=args.command == "tune")
         if args.command == "report":
             return _run_check(
                 [args.file],
