@@ -299,12 +299,9 @@ def test_roa_level_is_bracketed_by_e2(puma_bounds):
         np.array([0.0, 0.3, 0.0]),
     )
     assert all(np.allclose(r, 0.0) for r in rates)  # E2 is an equilibrium
-    # Every state just below the level is certified and just above is not, along a ray.
-    theta = 2 * np.arccos(1 - 1e-9)
-    below = Envelope(0.0, 2 * np.pi - 1e-3, 0.0)
-    assert region.contains(below)
+    # Along the orientation axis the certified set ends exactly at E2's angle, 2π.
+    assert region.contains(Envelope(0.0, 2 * np.pi - 1e-3, 0.0))
     assert not region.contains(Envelope(0.0, 2 * np.pi, 0.0))
-    assert theta > 0
 
 
 def test_envelope_membership_and_largest_envelope(puma_bounds):

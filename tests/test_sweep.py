@@ -48,12 +48,6 @@ def test_local_and_dask_local_cluster_give_the_same_table():
 
 
 def test_a_point_that_raises_is_an_error_row(monkeypatch):
-    real = sweep_module.evaluate_point.__globals__["parse_config"]
-
-    def flaky(text, file, base):
-        config = real(text, file, base)
-        return config
-
     original_apply = sweep_module._apply
 
     def apply(config, overrides):
@@ -62,7 +56,6 @@ def test_a_point_that_raises_is_an_error_row(monkeypatch):
         return original_apply(config, overrides)
 
     monkeypatch.setattr(sweep_module, "_apply", apply)
-    monkeypatch.setattr(sweep_module, "parse_config", flaky)
     table = run_sweep(EXAMPLE, [parse_grid("gains.Kv=20:60:2")], executor="local", progress=None)
     assert [r["verdict"] for r in table.rows] == ["pass", "error"]
     assert table.errors[0]["error"] == "RuntimeError: synthetic failure at Kv = 60"
