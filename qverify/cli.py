@@ -183,11 +183,21 @@ def _run_sweep(args, tuning: bool) -> int:
     if args.report:
         from reports.sweep_html import write_sweep_report
 
+        comparison = None
+        if tuning and best is not None:
+            from qverify.sweep import evaluate_point
+
+            path = Path(args.file)
+            old = evaluate_point(
+                path.read_text(), str(path), str(path.parent.resolve()), {}, simulate, args.samples
+            )
+            comparison = (old, best)
         write_sweep_report(
             table,
             _current_values(args.file, keys),
             args.report,
             f"qverify {'tune' if tuning else 'sweep'}: {Path(args.file).name}",
+            comparison,
         )
     if not tuning:
         prefix = args.output or f"sweep-{Path(args.file).stem}"

@@ -95,7 +95,45 @@ def _extent(xs, ys):
     return (x0, x1, y0, y1)
 
 
-def write_sweep_report(table, current: dict, path: str | Path, title: str) -> Path:
+COMPARED = (
+    "verdict",
+    "alpha_max",
+    "beta_max",
+    "roa_level",
+    "largest_envelope_scale",
+    "decay_margin",
+    "peak_torque_ratio",
+    "sampled_data",
+    "spectral_radius",
+)
+
+
+def _comparison(old: dict, new: dict, keys: list[str], current: dict) -> str:
+    rows = "".join(
+        f"<tr><td><code>{html.escape(k)}</code></td><td>{_fmt(current.get(k))}</td>"
+        f"<td>{_fmt(new.get(k))}</td></tr>"
+        for k in keys
+    ) + "".join(
+        f"<tr><td>{html.escape(c)}</td><td>{_fmt(old.get(c))}</td><td>{_fmt(new.get(c))}</td></tr>"
+        for c in COMPARED
+    )
+    return (
+        '<section id="comparison"><h2>Tuned against current gains</h2><table><tr><th></th>'
+        f"<th>current</th><th>tuned</th></tr>{rows}</table></section>"
+    )
+
+
+def _fmt(value) -> str:
+    if value is None:
+        return "—"
+    if isinstance(value, float):
+        return f"{value:.5g}"
+    return html.escape(str(value))
+
+
+def write_sweep_report(
+    table, current: dict, path: str | Path, title: str, comparison: tuple[dict, dict] | None = None
+) -> Path:
     parts = [
         f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>"
         f"{html.escape(title)}</title><style>{_STYLE}</style></head><body>"
@@ -103,6 +141,8 @@ def write_sweep_report(table, current: dict, path: str | Path, title: str) -> Pa
         f"({table.workers} worker(s)) in {table.wall_s:.1f} s; "
         f"{len(table.errors)} error row(s).</p>"
     ]
+    if comparison is not None:
+        parts.append(_comparison(comparison[0], comparison[1], table.keys, current))
     parts.append(
         f'<section id="verdict"><h2>Verdict</h2>'
         f"{_figure(table, 'verdict', 'verdict of the gate', current)}</section>"

@@ -105,9 +105,13 @@ def test_tune_writes_a_file_that_passes_the_full_check(tmp_path):
             "envelope",
             "-o",
             str(tuned),
+            "--report",
+            str(tmp_path / "tune.html"),
         ]
     )
     assert code == 0
+    text = (tmp_path / "tune.html").read_text()
+    assert 'id="comparison"' in text and "tuned" in text and "current" in text
     # The tuned Kv is a grid value whose every check (simulation and torque included) passed.
     assert re.search(r"\n  Kv: (30|60)\.0\n", tuned.read_text())
     check = subprocess.run(
