@@ -172,11 +172,13 @@ class _TaskSpaceController(LeafSystem):
 
     def _UpdateSampled(self, context, discrete_state) -> None:  # noqa: N802
         lift_sign = context.get_discrete_state(self._state_index).value()[0]
+        torque, errors, eta_err = self._control(context, lift_sign)
         if self.lift == "hybrid":
-            # Decide the jump on this sample's eta~, then compute the torque with the new h.
-            _, _, eta_err = self._control(context, lift_sign)
-            lift_sign = hybrid_lift_update(lift_sign, eta_err, self.hysteresis)
-        torque, errors, _ = self._control(context, lift_sign)
+            # Decide the jump on this sample's eta~; recompute only if h actually flips.
+            new_sign = hybrid_lift_update(lift_sign, eta_err, self.hysteresis)
+            if new_sign != lift_sign:
+                lift_sign = new_sign
+                torque, errors, _ = self._control(context, lift_sign)
         discrete_state.get_mutable_vector(self._state_index).SetFromVector(
             np.concatenate([[lift_sign], torque, errors])
         )

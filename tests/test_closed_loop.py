@@ -301,3 +301,51 @@ def test_position_only_task_on_redundant_rows(puma):
     rac = ClosedLoopSpec(puma, "rac", RAC_GAINS, _motion(puma, q0), q0, task="position")
     rac_result = simulate(rac, InitialError(position=np.array([0.03, -0.02, 0.01])), duration=4.0)
     assert np.max(np.abs(rac_result.p_err[-1])) < 1e-7
+
+
+def test_hybrid_switch_has_hysteresis_and_does_not_chatter_on_noise():
+    from qverify.control_laws import hybrid_lift_update
+
+    assert hybrid_lift_update(1.0, -0.41, 0.4) == -1.0
+    assert hybrid_lift_update(1.0, -0.39, 0.4) == 1.0
+    assert hybrid_lift_update(-1.0, 0.39, 0.4) == -1.0
+    assert hybrid_lift_update(-1.0, 0.41, 0.4) == 1.0
+    # eta~ jittering around 0 with noise smaller than delta: h never changes, whereas a
+    # memoryless sign(eta~) lift would flip on every sign change.
+    rng = np.random.default_rng(5)
+    eta = 0.1 * rng.standard_normal(2000)
+    h, flips = 1.0, 0
+    for value in eta:
+        new = hybrid_lift_update(h, value, 0.4)
+        flips += new != h
+        h = new
+    assert flips == 0
+    assert np.count_nonzero(np.diff(np.sign(eta))) > 500
+
+
+def test_sampled_hybrid_controller_flips_once_when_started_on_the_wrong_sheet(puma):
+    """Sampled hybrid lift with h(0) = +1 forced next to E2: the first sample flips h, the
+    torque is recomputed with the new sign, and the arm settles at eta~ = -1."""
+    from systems.simulation import _make_simulator, build_closed_loop, initial_state_from_error
+
+    q0 = puma.named_pose("qn")
+    spec = ClosedLoopSpec(
+        puma, "rmrc", RMRC_GAINS, _rest(puma, q0), q0, lift="hybrid", control_rate_hz=1000.0
+    )
+    error = InitialError(orientation_angle=np.radians(340), orientation_axis=np.array([0, 0, 1.0]))
+    q, q_dot = initial_state_from_error(spec, error)
+    loop = build_closed_loop(spec)
+    simulator = _make_simulator(spec, loop)
+    context = simulator.get_mutable_context()
+    plant = loop.plant_arm.plant
+    plant.SetPositionsAndVelocities(
+        plant.GetMyMutableContextFromRoot(context), np.concatenate([q, q_dot])
+    )
+    loop.controller.set_initial_state(loop.controller.GetMyMutableContextFromRoot(context), 1.0)
+    simulator.Initialize()
+    simulator.AdvanceTo(3.0)
+    log = loop.loggers["errors"].FindLog(simulator.get_context()).data()
+    h = log[-1]
+    assert h[0] == 1.0 and h[-1] == -1.0
+    assert np.count_nonzero(np.diff(h)) == 1
+    assert log[3, -1] < -0.999999  # eta~ settled at -1: the same orientation as E1
