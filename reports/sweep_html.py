@@ -11,6 +11,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from qverify.sweep import COLUMNS  # noqa: E402
 from reports.html import _STYLE  # noqa: E402
 from reports.plots import _svg  # noqa: E402
 
@@ -95,17 +96,7 @@ def _extent(xs, ys):
     return (x0, x1, y0, y1)
 
 
-COMPARED = (
-    "verdict",
-    "alpha_max",
-    "beta_max",
-    "roa_level",
-    "largest_envelope_scale",
-    "decay_margin",
-    "peak_torque_ratio",
-    "sampled_data",
-    "spectral_radius",
-)
+COMPARED = tuple(column for column in COLUMNS if column != "error")
 
 
 def _comparison(old: dict, new: dict, keys: list[str], current: dict) -> str:
