@@ -1,7 +1,7 @@
 """Drake ``MultibodyPlant`` built from a qverify :class:`~qverify.kinematics.SerialChain`.
 
 Works entirely offline: bodies, joints, actuators (with effort limits and reflected rotor
-inertia) and frames come from the chain itself, never from ``package://drake_models``.
+inertia) and frames come from the chain itself, never from a network model package.
 Drake's twist order is ``[w; v]``; :func:`paper_jacobian_from_drake` is the one place where
 rows are reordered to the paper's ``[v; w]``.
 """
