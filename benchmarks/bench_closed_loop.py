@@ -40,9 +40,8 @@ from systems.plant import add_arm_to_plant
 from systems.simulation import (
     ClosedLoopSpec,
     InitialError,
-    _make_simulator,
-    build_closed_loop,
     initial_state_from_error,
+    prepare_simulation,
 )
 
 KP, KD = 100.0, 20.0
@@ -132,14 +131,7 @@ def main() -> None:
     q_start, v_start = initial_state_from_error(spec, error)
 
     def rmrc_once():
-        loop = build_closed_loop(spec)
-        simulator = _make_simulator(spec, loop)
-        context = simulator.get_mutable_context()
-        plant = loop.plant_arm.plant
-        plant.SetPositionsAndVelocities(
-            plant.GetMyMutableContextFromRoot(context), np.concatenate([q_start, v_start])
-        )
-        loop.controller.set_initial_state(loop.controller.GetMyMutableContextFromRoot(context), 1.0)
+        loop, simulator = prepare_simulation(spec, q_start, v_start)
         simulator.Initialize()
         started = time.perf_counter()
         simulator.AdvanceTo(args.duration)

@@ -36,6 +36,7 @@ __all__ = [
     "SimulationResult",
     "build_closed_loop",
     "initial_state_from_error",
+    "prepare_simulation",
     "simulate",
 ]
 
@@ -233,6 +234,34 @@ def _make_simulator(spec: ClosedLoopSpec, loop: ClosedLoop) -> Simulator:
     return simulator
 
 
+def prepare_simulation(
+    spec: ClosedLoopSpec,
+    q0: np.ndarray,
+    q_dot0: np.ndarray,
+    lift_sign: float | None = None,
+) -> tuple[ClosedLoop, Simulator]:
+    """A built closed loop and its simulator, with the arm at ``(q0, q_dot0)`` and the
+    controller's ``h`` set (default: ``+1``, or for the hybrid lift the sheet nearer
+    ``xi_d(0)``). Not yet initialised: call ``simulator.Initialize()``."""
+    loop = build_closed_loop(spec)
+    simulator = _make_simulator(spec, loop)
+    context = simulator.get_mutable_context()
+    plant = loop.plant_arm.plant
+    plant.SetPositionsAndVelocities(
+        plant.GetMyMutableContextFromRoot(context), np.concatenate([q0, q_dot0])
+    )
+    if lift_sign is None:
+        lift_sign = 1.0
+        if spec.lift == "hybrid":
+            desired = DesiredSample.from_vector(spec.trajectory.sample(0.0))
+            _, xi0 = spec.chain.forward_kinematics(q0)
+            lift_sign = 1.0 if float(desired.xi @ xi0) >= 0.0 else -1.0
+    loop.controller.set_initial_state(
+        loop.controller.GetMyMutableContextFromRoot(context), lift_sign
+    )
+    return loop, simulator
+
+
 def simulate(
     spec: ClosedLoopSpec,
     initial_error: InitialError | None = None,
@@ -254,20 +283,8 @@ def simulate(
     duration = duration if duration is not None else spec.trajectory.end_time + 2.0
     if not duration > 0:
         raise SimulationError(f"duration: expected a positive number of seconds, found {duration}")
-    loop = build_closed_loop(spec)
-    simulator = _make_simulator(spec, loop)
-    context = simulator.get_mutable_context()
+    loop, simulator = prepare_simulation(spec, q0, q_dot0)
     plant = loop.plant_arm.plant
-    plant_context = plant.GetMyMutableContextFromRoot(context)
-    plant.SetPositions(plant_context, q0)
-    plant.SetVelocities(plant_context, q_dot0)
-    controller_context = loop.controller.GetMyMutableContextFromRoot(context)
-    initial_sign = 1.0
-    if spec.lift == "hybrid":
-        desired = DesiredSample.from_vector(spec.trajectory.sample(0.0))
-        _, xi0 = spec.chain.forward_kinematics(q0)
-        initial_sign = 1.0 if float(desired.xi @ xi0) >= 0.0 else -1.0
-    loop.controller.set_initial_state(controller_context, initial_sign)
     started = time.perf_counter()
     termination: list[str] = []
     n = spec.chain.dof

@@ -326,7 +326,7 @@ def test_hybrid_switch_has_hysteresis_and_does_not_chatter_on_noise():
 def test_sampled_hybrid_controller_flips_once_when_started_on_the_wrong_sheet(puma):
     """Sampled hybrid lift with h(0) = +1 forced next to E2: the first sample flips h, the
     torque is recomputed with the new sign, and the arm settles at eta~ = -1."""
-    from systems.simulation import _make_simulator, build_closed_loop, initial_state_from_error
+    from systems.simulation import initial_state_from_error, prepare_simulation
 
     q0 = puma.named_pose("qn")
     spec = ClosedLoopSpec(
@@ -334,14 +334,7 @@ def test_sampled_hybrid_controller_flips_once_when_started_on_the_wrong_sheet(pu
     )
     error = InitialError(orientation_angle=np.radians(340), orientation_axis=np.array([0, 0, 1.0]))
     q, q_dot = initial_state_from_error(spec, error)
-    loop = build_closed_loop(spec)
-    simulator = _make_simulator(spec, loop)
-    context = simulator.get_mutable_context()
-    plant = loop.plant_arm.plant
-    plant.SetPositionsAndVelocities(
-        plant.GetMyMutableContextFromRoot(context), np.concatenate([q, q_dot])
-    )
-    loop.controller.set_initial_state(loop.controller.GetMyMutableContextFromRoot(context), 1.0)
+    loop, simulator = prepare_simulation(spec, q, q_dot, lift_sign=1.0)
     simulator.Initialize()
     simulator.AdvanceTo(3.0)
     log = loop.loggers["errors"].FindLog(simulator.get_context()).data()
