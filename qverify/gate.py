@@ -152,8 +152,13 @@ def run_gate(
     simulate: bool = True,
     progress: Progress | None = None,
     empirical_samples: int = 10_000,
+    falsify_runs: int | None = None,
 ) -> GateResult:
-    """Run every check for ``config``; never raises for a failed proof or run."""
+    """Run every check for ``config``; never raises for a failed proof or run.
+
+    ``falsify_runs``: how many full-arm falsification runs the ``falsification`` check makes
+    (``None``: its default).
+    """
     say = progress or (lambda message: None)
     started = time.perf_counter()
     envelope = envelope_of(config)
