@@ -241,7 +241,11 @@ def _settle_time(inputs, gains, certificate, kjp, kjo, w_d_max) -> CheckResult:
             "check did not pass)",
         )
     certificate.update(
-        certified_decay_rate=decay.rate, proved_settle_time_s=decay.settle_time_s
+        certified_decay_rate=decay.rate,
+        proved_settle_time_s=decay.settle_time_s,
+        decay_loop=decay.loop,
+        decay_parameter=decay.parameter,
+        decay_initial_level=decay.initial_level,
     )
     details = decay.as_dict()
     proved = (

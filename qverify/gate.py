@@ -2,9 +2,11 @@
 
 Checks, in order: ``gains_valid``, ``condition_59`` (RMRC) or ``condition_63`` and
 ``condition_64`` (RAC), ``jacobian_bounds``, ``roa_envelope``, ``e2_unstable``,
-``singularity_margin``, ``sampled_data``, ``torque_limits``, ``simulation``. The proofs come
-from :mod:`qverify.proofs.suite`; the last two come from Drake runs
-(:mod:`qverify.systems.simulation`), imported only when simulation is requested.
+``settle_time``, ``singularity_margin``, ``joint_limits``, ``sampled_data``, ``torque_limits``,
+``simulation``, ``model_error``, ``falsification``. The proofs come from
+:mod:`qverify.proofs.suite`; ``torque_limits``, ``simulation`` and ``model_error`` from Drake
+runs (:mod:`qverify.systems.simulation`), ``falsification`` from compiled full-arm runs
+(:mod:`qverify.proofs.falsify`), all three only when simulation is requested.
 
 Exit codes of :func:`exit_code`: 0 every check passes (skipped ones do not count), 1 a check
 fails, 3 inconclusive with nothing failed. (2, invalid input, is the CLI's.)
@@ -191,12 +193,14 @@ def run_gate(
             CheckResult("torque_limits", Status.SKIPPED, "simulation disabled (--no-sim)"),
             CheckResult("simulation", Status.SKIPPED, "simulation disabled (--no-sim)"),
             _model_error_check(config, None),
+            CheckResult("falsification", Status.SKIPPED, "simulation disabled (--no-sim)"),
         ]
     elif not gains_ok:
         checks += [
             CheckResult("torque_limits", Status.SKIPPED, "gains are invalid"),
             CheckResult("simulation", Status.SKIPPED, "gains are invalid"),
             CheckResult("model_error", Status.SKIPPED, "gains are invalid"),
+            CheckResult("falsification", Status.SKIPPED, "gains are invalid"),
         ]
     else:
         sim_started = time.perf_counter()
@@ -210,6 +214,9 @@ def run_gate(
         checks.append(
             _model_error_check(config, next(c for c in sim_checks if c.id == "simulation"))
         )
+        say("falsification: compiled full-arm runs from the envelope and the certified set")
+        falsification = _falsification_check(config, envelope, certificate, falsify_runs)
+        checks.append(falsification)
         evidence.update(sim_evidence)
         certificate["peak_torque_ratio"] = sim_evidence.get("peak_torque_ratio")
         certificate["min_singularity_margin_sim"] = sim_evidence.get("min_sigma_min")
@@ -272,7 +279,7 @@ def _simulation_checks(config: GateConfig, envelope: Envelope | None, say: Progr
     )
     judge_position = task != "orientation"
     judge_orientation = task != "position"
-    runs, failures = [], []
+    runs, failures, labels = [], [], []
     for index, error in enumerate(errors):
         say(f"simulation {index + 1}/{len(errors)}: Drake closed loop from the envelope's corner")
         try:
@@ -281,6 +288,7 @@ def _simulation_checks(config: GateConfig, envelope: Envelope | None, say: Progr
             failures.append(f"run {index + 1}: {exc}")
             continue
         runs.append(result)
+        labels.append(_corner_label(index, error, task))
         if result.terminated_early:
             failures.append(f"run {index + 1}: stopped early: {result.terminated_early}")
             continue
@@ -303,7 +311,7 @@ def _simulation_checks(config: GateConfig, envelope: Envelope | None, say: Progr
                 f"run {index + 1}: after {settle:g} s the error reaches "
                 f"{' and '.join(reached)} (tolerance {', '.join(allowed)})"
             )
-    evidence: dict[str, Any] = {"simulation_runs": runs}
+    evidence: dict[str, Any] = {"simulation_runs": runs, "simulation_run_labels": labels}
     peak = max((r.peak_torque_ratio for r in runs), default=0.0)
     evidence["peak_torque_ratio"] = peak
     evidence["min_sigma_min"] = min((float(np.min(r.sigma_min)) for r in runs), default=np.nan)
@@ -374,6 +382,62 @@ def _simulation_checks(config: GateConfig, envelope: Envelope | None, say: Progr
     except SimulationError as exc:
         evidence["e2_unwinding"] = {"error": str(exc)}
     return [torque_check, simulation_check, *limit_checks], evidence
+
+
+def _falsification_check(
+    config: GateConfig, envelope: Envelope | None, certificate: dict, runs: int | None
+) -> CheckResult:
+    """``falsification``: compiled full-arm runs that try to break the pass
+    (:mod:`qverify.proofs.falsify`); sampled evidence, a fail only on a confirmed
+    counterexample."""
+    from qverify.gains import build_gains
+    from qverify.proofs.falsify import DEFAULT_RUNS, falsify
+
+    req = config.requirements
+    if config.payload_scale != 1.0:
+        return CheckResult(
+            "falsification", Status.SKIPPED,
+            "the compiled runs assume ideal inverse dynamics; with a controller model that "
+            "differs from the plant the Drake runs (simulation, model_error) judge instead",
+        )  # fmt: skip
+    settle = req.settle_time_s if req.settle_time_s is not None else config.trajectory.end_time
+    horizon = max(settle, config.trajectory.end_time) + 1.0
+    try:
+        result = falsify(
+            config.chain, config.controller,
+            build_gains(config.controller, config.task, config.gains, config.chain.dof),
+            config.task, config.trajectory, config.start_q, certificate, envelope,
+            runs=DEFAULT_RUNS if runs is None else runs, horizon_s=horizon,
+            hysteresis=config.hysteresis if config.lift == "hybrid" else None,
+            tolerance_position_m=req.tolerance_position_m,
+            tolerance_orientation_deg=req.tolerance_orientation_deg,
+            min_singularity_margin=req.min_singularity_margin,
+        )  # fmt: skip
+    except Exception as exc:  # noqa: BLE001 — evidence that could not be gathered
+        return CheckResult(
+            "falsification", Status.INCONCLUSIVE,
+            f"the falsification runs could not be made: {type(exc).__name__}: {exc}",
+        )  # fmt: skip
+    certificate["falsification"] = {
+        k: v for k, v in result.as_dict().items() if k != "counterexamples"
+    }
+    return result.check()
+
+
+def _corner_label(index: int, error, task: str) -> str:
+    """A run's name in the report: the envelope corner it starts from."""
+    parts = []
+    position = np.asarray(error.position, dtype=float).reshape(-1)
+    if task != "orientation" and np.any(position):
+        axis = "xyz"[int(np.argmax(np.abs(position)))]
+        parts.append(f"p~ {1000 * np.linalg.norm(position):.3g} mm along ~{axis}")
+    if task != "position" and error.orientation_angle:
+        u = np.asarray(error.orientation_axis, dtype=float)
+        axis = "xyz"[int(np.argmax(np.abs(u)))]
+        parts.append(f"{math.degrees(error.orientation_angle):.3g}° about ~{axis}")
+    if error.velocity is not None and np.any(error.velocity):
+        parts.append(f"|v~| {np.linalg.norm(error.velocity):.3g} rad/s")
+    return f"run {index + 1}: " + (", ".join(parts) if parts else "no initial error")
 
 
 def _model_error_check(config: GateConfig, simulation: CheckResult | None) -> CheckResult:

@@ -40,11 +40,43 @@ from qverify.kernels.kinematics import CompiledChain, compiled_chain
 from qverify.kinematics import SerialChain
 from qverify.trajectory import Trajectory
 
-__all__ = ["BatchResult", "desired_grid", "rk4_batch", "simulate_batch"]
+__all__ = ["BatchResult", "LyapunovMonitor", "desired_grid", "rk4_batch", "simulate_batch"]
 
 # Columns of the kernel's ``monitors`` output.
 _LIMIT, _SIGMA, _P_ERR, _ETA_ERR, _EPS_ERR, _VEL_ERR, _P_ERR_DOT, _DIVERGED_AT = range(8)
-_MONITORS = 8
+_V0, _V_RISE, _V_RISE_AT, _DECAY0, _DECAY_EXCESS, _DECAY_AT, _LIMIT_AT = range(8, 15)
+_MONITORS = 15
+
+# Entries of the ``lyapunov`` parameter vector of :func:`rk4_batch` (0 turns a monitor off).
+LYAPUNOV_SIZE = 7  # [invariance on, its α/β, decay on, its α/β, decay rate γ, position on,
+#                    orientation on]
+
+
+@njit(cache=True, error_model="numpy")
+def _lyapunov(controller, errors, h, parameter, position_on, orientation_on, kpo_inverse):
+    """The Lyapunov function of the paper at the error vector ``errors`` (lift sign ``h``).
+
+    RMRC (Section 5.2): ``V = α [eps~^T eps~ + (h eta~ - 1)^2 + 1/2 p~^T p~] + 1/2 v~^T v~``,
+    with only the terms of the task's loops. RAC orientation (Section 5.3):
+    ``V_o = (h eta~ - 1)^2 + eps~^T eps~ + 1/2 w~^T Kpo^-1 w~ + β h eps~^T w~``.
+    """
+    if controller == RMRC:
+        value = 0.0
+        if position_on:
+            value += 0.5 * (errors[0] ** 2 + errors[1] ** 2 + errors[2] ** 2)
+        if orientation_on:
+            value += (h * errors[3] - 1.0) ** 2 + errors[4] ** 2 + errors[5] ** 2 + errors[6] ** 2
+        value *= parameter
+        for j in range(7, errors.shape[0]):
+            value += 0.5 * errors[j] ** 2
+        return value
+    value = (h * errors[6] - 1.0) ** 2 + errors[7] ** 2 + errors[8] ** 2 + errors[9] ** 2
+    cross = 0.0
+    for i in range(3):
+        cross += errors[7 + i] * errors[10 + i]
+        for j in range(3):
+            value += 0.5 * errors[10 + i] * kpo_inverse[i, j] * errors[10 + j]
+    return value + parameter * h * cross
 
 
 @njit(cache=True, error_model="numpy")
@@ -66,7 +98,7 @@ def _sigma_min(jac, r0, r1, gram):
 def _run(
     b, controller, g1, g2, g3, gn, kv, null_damping, r0, r1, op, oq, axes, revolute, tp, tq,
     desired, step, q0, q_dot0, lift_signs, hysteresis, lower, upper, max_joint_speed,
-    monitor_sigma, trace, q_out, q_dot_out, h_out, monitors,
+    monitor_sigma, lyapunov, kpo_inverse, trace, q_out, q_dot_out, h_out, monitors,
 ):  # fmt: skip
     """Run ``b`` of :func:`rk4_batch`, writing row ``b`` of the outputs."""
     n = q0.shape[1]
@@ -87,13 +119,24 @@ def _run(
         x[n + i] = q_dot0[b, i]
     h = lift_signs[b]
     violation = 0.0
+    limit_at = np.nan
     sigma = np.inf if monitor_sigma else np.nan
     diverged_at = np.nan
     half = 0.5 * step
+    invariance_on = lyapunov[0] != 0.0
+    decay_on = lyapunov[2] != 0.0
+    rate = lyapunov[4]
+    position_on = lyapunov[5] != 0.0
+    orientation_on = lyapunov[6] != 0.0
+    v0 = rise = rise_at = np.nan
+    decay0 = excess = excess_at = np.nan
     for k in range(steps + 1):
         # Monitors at the grid point t_k.
         for i in range(n):
-            violation = max(violation, lower[i] - x[i], x[i] - upper[i])
+            beyond = max(lower[i] - x[i], x[i] - upper[i])
+            if beyond > 0.0 and np.isnan(limit_at):
+                limit_at = k * step
+            violation = max(violation, beyond)
         if record:
             for i in range(2 * n):
                 trace[b, k, i] = x[i]
@@ -123,6 +166,26 @@ def _run(
             )  # fmt: skip
         if monitor_sigma:
             sigma = min(sigma, _sigma_min(jac, r0, r1, mats[0]))
+        if invariance_on:
+            value = _lyapunov(
+                controller, errors, h, lyapunov[1], position_on, orientation_on, kpo_inverse
+            )
+            if k == 0:
+                v0, rise, rise_at = value, -np.inf, 0.0
+            elif value - v0 > rise:
+                rise, rise_at = value - v0, k * step
+        if decay_on:
+            value = _lyapunov(
+                controller, errors, h, lyapunov[3], position_on, orientation_on, kpo_inverse
+            )
+            if k == 0:
+                decay0, excess, excess_at = value, -np.inf, 0.0
+            elif decay0 > 0.0:
+                # V(t) <= V(0) e^{-γ t} is the certificate's claim; the excess is how far
+                # a run rises above it, relative to V(0).
+                over = value * np.exp(rate * k * step) / decay0 - 1.0
+                if over > excess:
+                    excess, excess_at = over, k * step
         if k == steps:
             break  # errors hold those of the final state
         for i in range(n):
@@ -153,6 +216,9 @@ def _run(
     monitors[b, _LIMIT] = violation
     monitors[b, _SIGMA] = sigma
     monitors[b, _DIVERGED_AT] = diverged_at
+    monitors[b, _V0], monitors[b, _V_RISE], monitors[b, _V_RISE_AT] = v0, rise, rise_at
+    monitors[b, _DECAY0], monitors[b, _DECAY_EXCESS] = decay0, excess
+    monitors[b, _DECAY_AT], monitors[b, _LIMIT_AT] = excess_at, limit_at
     if np.isnan(diverged_at):
         if controller == RMRC:
             p_norm = np.sqrt(errors[0] ** 2 + errors[1] ** 2 + errors[2] ** 2)
@@ -181,20 +247,26 @@ def _run(
 def rk4_batch(
     controller, g1, g2, g3, gn, kv, null_damping, r0, r1, op, oq, axes, revolute, tp, tq,
     desired, step, q0, q_dot0, lift_signs, hysteresis, lower, upper, max_joint_speed,
-    monitor_sigma, trace, threads,
+    monitor_sigma, lyapunov, kpo_inverse, trace, threads,
 ):  # fmt: skip
     """Integrate ``q_ddot = a(t, q, q_dot)`` by RK4 from each of ``B`` initial states.
 
     ``desired`` is (2N + 1, 19): the desired 19-vector at ``t = k step / 2``; the runs take N
     steps. ``q0``, ``q_dot0`` are (B, n), ``lift_signs`` (B,). ``hysteresis <= 0`` keeps each
-    run's ``h`` fixed (continuous lift). ``trace`` is (B, N + 1, 2n) to record the state at
-    every grid point, or (B, 0, 2n) to record nothing. ``threads`` is the number of chunks
-    the runs are split into (``numba.get_num_threads()``; passed in so the kernel can be cached).
+    run's ``h`` fixed (continuous lift). ``lyapunov`` (:data:`LYAPUNOV_SIZE`) and
+    ``kpo_inverse`` (3, 3; the RAC's ``Kpo^-1``) set the Lyapunov monitors: the largest rise of
+    ``V`` above its initial value (invariance of a sublevel set) and the largest excess of
+    ``V(t) e^{γ t} / V(0)`` over 1 (a certified decay rate γ). ``trace`` is (B, N + 1, 2n) to
+    record the state at every grid point, or (B, 0, 2n) to record nothing. ``threads`` is the
+    number of chunks the runs are split into (``numba.get_num_threads()``; passed in so the
+    kernel can be cached).
 
     Returns ``(q, q_dot, lift_signs, monitors)``: final states (B, n), final ``h`` (B,), and
-    (B, 8) monitors ``[max joint-limit violation, min sigma_min (nan if not monitored),
+    (B, 15) monitors ``[max joint-limit violation, min sigma_min (nan if not monitored),
     |p~|, eta~, |eps~|, |v~| (RMRC) or |w~| (RAC), |p~_dot| (RAC; nan for RMRC),
-    time of divergence (nan if none)]``, the errors at the final state.
+    time of divergence (nan if none), V(0), max rise of V, its time, V_c(0), max decay
+    excess, its time, first time beyond a joint limit]`` (the errors at the final state; the
+    Lyapunov entries nan when off).
     """
     batch, n = q0.shape
     q_out = np.empty((batch, n))
@@ -215,12 +287,13 @@ def rk4_batch(
             tq.copy(),
         )
         desired_c, lower_c, upper_c = desired.copy(), lower.copy(), upper.copy()
+        lyapunov_c, kpo_inverse_c = lyapunov.copy(), kpo_inverse.copy()
         for b in range(c, batch, chunks):
             _run(
                 b, controller, g1c, g2c, g3c, gnc, kv, null_damping, r0, r1, opc, oqc, axc,
                 rvc, tpc, tqc, desired_c, step, q0, q_dot0, lift_signs, hysteresis, lower_c,
-                upper_c, max_joint_speed, monitor_sigma, trace, q_out, q_dot_out, h_out,
-                monitors,
+                upper_c, max_joint_speed, monitor_sigma, lyapunov_c, kpo_inverse_c, trace,
+                q_out, q_dot_out, h_out, monitors,
             )  # fmt: skip
     return q_out, q_dot_out, h_out, monitors
 
@@ -253,6 +326,47 @@ def _step_count(duration: float, step: float) -> int:
 
 
 @dataclass(frozen=True)
+class LyapunovMonitor:
+    """What :func:`simulate_batch` watches along each run (Section 5 of the paper).
+
+    ``invariance_parameter``: the α (RMRC) or β (RAC) of a certified sublevel set; the run
+    reports how far ``V`` rises above ``V(0)``. ``decay_parameter`` and ``decay_rate``: a
+    certified ``V(t) <= V(0) e^{-γ t}`` (:mod:`qverify.proofs.decay`); the run reports the
+    excess of ``V(t) e^{γ t} / V(0)`` over 1. The RAC's functions are those of its orientation
+    loop (``kpo`` needed); its position loop is linear and is judged by convergence.
+    """
+
+    controller: str
+    task: str = "pose"
+    invariance_parameter: float | None = None
+    decay_parameter: float | None = None
+    decay_rate: float = 0.0
+    kpo: np.ndarray | None = None
+
+    def packed(self) -> tuple[np.ndarray, np.ndarray]:
+        vector = np.zeros(LYAPUNOV_SIZE)
+        if self.invariance_parameter is not None:
+            vector[0], vector[1] = 1.0, float(self.invariance_parameter)
+        if self.decay_parameter is not None:
+            vector[2], vector[3] = 1.0, float(self.decay_parameter)
+            vector[4] = float(self.decay_rate)
+        vector[5] = float(self.task != "orientation")
+        vector[6] = float(self.task != "position")
+        kpo_inverse = np.eye(3)
+        if self.controller == "rac":
+            if self.task == "position":
+                vector[0] = vector[2] = 0.0  # no orientation loop, no V_o
+            elif self.kpo is None:
+                raise ModelError("LyapunovMonitor: the RAC's V_o needs kpo (3, 3)")
+            else:
+                kpo_inverse = np.linalg.inv(np.asarray(self.kpo, dtype=float))
+        return vector, np.ascontiguousarray(kpo_inverse)
+
+
+_NO_LYAPUNOV = (np.zeros(LYAPUNOV_SIZE), np.eye(3))
+
+
+@dataclass(frozen=True)
 class BatchResult:
     """Final states and per-run monitors of :func:`simulate_batch` (``B`` runs)."""
 
@@ -269,6 +383,13 @@ class BatchResult:
     diverged_at: np.ndarray  # (B,) time (s) the run was stopped as diverging; nan if not
     t: np.ndarray  # (N + 1,) the grid
     trace: np.ndarray | None  # (B, N + 1, 2n) states [q, q_dot] on the grid, if recorded
+    joint_limit_at: np.ndarray | None = None  # (B,) first time beyond a limit; nan if never
+    v0: np.ndarray | None = None  # (B,) V(0) of the invariance monitor (nan if off)
+    v_rise: np.ndarray | None = None  # (B,) max_t V(t) - V(0)
+    v_rise_at: np.ndarray | None = None  # (B,) when
+    decay_v0: np.ndarray | None = None  # (B,) V_c(0) of the decay monitor (nan if off)
+    decay_excess: np.ndarray | None = None  # (B,) max_t V_c(t) e^{γ t} / V_c(0) - 1
+    decay_excess_at: np.ndarray | None = None  # (B,) when
 
     @property
     def diverged(self) -> np.ndarray:
@@ -293,13 +414,14 @@ def simulate_batch(
     max_joint_speed: float = 100.0,
     monitor_sigma: bool = False,
     record: bool = False,
+    lyapunov: LyapunovMonitor | None = None,
 ) -> BatchResult:
     """Run :func:`rk4_batch` from ``B`` initial states ``(q0, q_dot0)``, each (B, n) or (n,).
 
     ``controller`` is ``rmrc`` or ``rac``; ``lift_signs`` defaults to ``+1`` for every run;
     ``hysteresis`` (in (0, 1)) turns on the hybrid lift. The joint limits default to the
     chain's. The desired trajectory is sampled at ``t = k step / 2`` from ``t = 0``, as the
-    Drake simulation's trajectory source is.
+    Drake simulation's trajectory source is. ``lyapunov`` turns on the Lyapunov monitors.
     """
     compiled = chain if isinstance(chain, CompiledChain) else compiled_chain(chain)
     source = compiled.source
@@ -328,11 +450,12 @@ def simulate_batch(
     desired = desired_grid(trajectory, duration, step)
     steps = (desired.shape[0] - 1) // 2
     trace = np.empty((batch, steps + 1 if record else 0, 2 * n))
+    lyapunov_vector, kpo_inverse = _NO_LYAPUNOV if lyapunov is None else lyapunov.packed()
     q, q_dot, h, monitors = rk4_batch(
         code, g1, g2, g3, gn, kv, null, start, stop, *compiled.arrays, desired, float(step),
         q0, q_dot0, signs, float(hysteresis or 0.0), np.ascontiguousarray(lower, dtype=float),
         np.ascontiguousarray(upper, dtype=float), float(max_joint_speed), bool(monitor_sigma),
-        trace, numba.get_num_threads(),
+        lyapunov_vector, kpo_inverse, trace, numba.get_num_threads(),
     )  # fmt: skip
     return BatchResult(
         q=q,
@@ -348,4 +471,11 @@ def simulate_batch(
         diverged_at=monitors[:, _DIVERGED_AT],
         t=np.arange(steps + 1) * float(step),
         trace=trace if record else None,
+        joint_limit_at=monitors[:, _LIMIT_AT],
+        v0=monitors[:, _V0],
+        v_rise=monitors[:, _V_RISE],
+        v_rise_at=monitors[:, _V_RISE_AT],
+        decay_v0=monitors[:, _DECAY0],
+        decay_excess=monitors[:, _DECAY_EXCESS],
+        decay_excess_at=monitors[:, _DECAY_AT],
     )

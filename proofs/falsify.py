@@ -1,0 +1,570 @@
+"""Full-arm falsification: thousands of compiled closed-loop runs that try to break a pass.
+
+Each run integrates the closed loop of the *actual arm* (``q`` evolves; the pose, ``J(q)``,
+``J_dot(q, q_dot)`` and the lift are evaluated along the motion; ideal inverse dynamics, so
+``q_ddot`` is the commanded acceleration of (52) or (60)) by the compiled RK4 of
+:mod:`qverify.kernels.integrate`, from initial states chosen to stress the certificate:
+
+* ``envelope``: on the boundary of the requested envelope (every error at full size, as the
+  Drake runs start) and just inside it (0.9–1 of full size). Each must stay within the joint
+  limits, keep the certified Lyapunov function from rising (the sublevel set is invariant),
+  respect the certified decay ``V(t) <= V(0) e^{-γ t}`` (:mod:`qverify.proofs.decay`), and be
+  within tolerance at the end of the horizon (the settle time plus 1 s, as the Drake runs).
+* ``certified_set``: 0.95–0.999 of the certified level (``{V < 4α}``, or ``{V_o < 4}`` of the
+  RAC), far beyond the envelope where the level allows. ``V`` must not rise while the arm is
+  within the joint box where the Jacobian bounds are proved; a run that leaves the box first is
+  not judged (the certificate's assumption is gone), and is counted as such.
+* ``near_2pi``: orientation errors of 340°–359.5°, the neighbourhood of E2. With the hybrid lift
+  they must settle like the envelope's; with the paper's continuous lift they unwind (E2 is
+  unstable, not a claim), so they are evidence only and never fail the check.
+
+A violation is a *candidate* until a re-integration at a quarter of the step confirms it; only a
+confirmed counterexample fails the check, and it is reported with its initial state. Sampled
+evidence, never a proof: a pass here says that no counterexample was found.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from qverify.proofs.roa import Envelope
+from qverify.proofs.status import CheckResult, Status
+
+from qverify.gains import RacGains
+
+__all__ = ["FalsificationResult", "falsify", "DEFAULT_RUNS", "choose_step"]
+
+DEFAULT_RUNS = 1000
+PLACEMENT_TOLERANCE = 1e-9  # task error residual below which a start counts as placed
+RISE_TOLERANCE = 1e-7  # relative rise of V (RK4 round-off is orders of magnitude below)
+LIMIT_TOLERANCE = 1e-9  # rad (m) beyond a joint limit before it counts
+
+
+@dataclass
+class FalsificationResult:
+    runs: int  # integrated
+    requested: int
+    placed: dict[str, int]  # per family
+    unplaced: int  # starts the limits or a singularity blocked
+    judged: int
+    unjudged: dict[str, int]  # reason -> count
+    counterexamples: list[dict]  # confirmed
+    unconfirmed: int  # candidates a finer step did not reproduce
+    step_s: float
+    horizon_s: float
+    wall_s: float
+    max_relative_rise: float  # of V over V(0), envelope + certified-set runs
+    max_decay_excess: float
+    unwound: int  # near_2pi runs with the continuous lift that crossed to E1's side
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def runs_per_s(self) -> float:
+        return self.runs / self.wall_s if self.wall_s > 0 else math.inf
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "runs": self.runs,
+            "requested": self.requested,
+            "placed": self.placed,
+            "unplaced": self.unplaced,
+            "judged": self.judged,
+            "unjudged": self.unjudged,
+            "counterexamples": self.counterexamples[:20],
+            "counterexample_count": len(self.counterexamples),
+            "unconfirmed_candidates": self.unconfirmed,
+            "step_s": self.step_s,
+            "horizon_s": self.horizon_s,
+            "wall_s": self.wall_s,
+            "runs_per_s": self.runs_per_s,
+            "max_relative_V_rise": self.max_relative_rise,
+            "max_decay_excess": self.max_decay_excess,
+            "near_2pi_unwound": self.unwound,
+            "notes": self.notes,
+            "kind": "evidence (compiled full-arm runs, ideal inverse dynamics)",
+        }
+
+    def check(self) -> CheckResult:
+        details = self.as_dict()
+        where = ", ".join(f"{count} {family}" for family, count in self.placed.items() if count)
+        if self.counterexamples:
+            first = self.counterexamples[0]
+            more = len(self.counterexamples) - 1
+            return CheckResult(
+                "falsification",
+                Status.FAIL,
+                f"counterexample ({first['family']} start {first['index']}): {first['what']}"
+                + (f" (and {more} more)" if more else "")
+                + f"; confirmed at a {self.step_s / 4:g} s step",
+                details,
+            )
+        if self.judged == 0:
+            return CheckResult(
+                "falsification",
+                Status.INCONCLUSIVE,
+                "no falsification run could be judged"
+                + (f" ({self.unplaced} starts could not be placed)" if self.unplaced else ""),
+                details,
+            )
+        extra = []
+        if self.unjudged:
+            extra.append(
+                "not judged: " + ", ".join(f"{n} {why}" for why, n in self.unjudged.items())
+            )
+        if self.unconfirmed:
+            extra.append(f"{self.unconfirmed} candidate(s) not confirmed at a finer step")
+        return CheckResult(
+            "falsification",
+            Status.PASS,
+            f"{self.runs} full-arm runs ({where}; {self.horizon_s:g} s each, "
+            f"{self.runs_per_s:.0f} runs/s): no counterexample (sampled evidence, not a proof)"
+            + ("; " + "; ".join(extra) if extra else ""),
+            details,
+        )
+
+
+# --------------------------------------------------------------------------- the grid
+def _fastest_rate(gains) -> float:
+    if isinstance(gains, RacGains):
+        values = [
+            np.max(np.linalg.eigvalsh(gains.Kvp)),
+            math.sqrt(np.max(np.linalg.eigvalsh(gains.Kpp))),
+            math.sqrt(np.max(np.linalg.eigvalsh(gains.Kpo))),
+            gains.kv,
+        ]
+    else:
+        values = [np.max(np.linalg.eigvalsh(g)) for g in (gains.Kp, gains.Ko, gains.Kv)]
+    return float(max(values))
+
+
+def choose_step(gains, trajectory, horizon: float) -> float:
+    """The largest RK4 step in {10, 5, 2, 1, 0.5, 0.2, 0.1} ms with ``λ_max h <= 0.5`` (RK4's
+    error per step ~ (λh)^5/120 <= 3e-4 of the fastest mode, which has decayed by then; every
+    candidate is re-run at a quarter of the step) that puts every segment boundary of the
+    trajectory (where the time law's jerk jumps) and the horizon on the grid."""
+    fastest = _fastest_rate(gains)
+    times = [horizon] + [t for extent in trajectory.segment_extents() for t in extent[:2]]
+    for step in (1e-2, 5e-3, 2e-3, 1e-3, 5e-4, 2e-4, 1e-4):
+        if fastest * step > 0.5:
+            continue
+        if all(abs(t / step - round(t / step)) < 1e-6 for t in times):
+            return step
+    return 1e-4
+
+
+# ----------------------------------------------------------------------------- starts
+def _unit(rng, count: int, size: int) -> np.ndarray:
+    vectors = rng.normal(size=(count, size))
+    return vectors / np.linalg.norm(vectors, axis=1, keepdims=True)
+
+
+@dataclass
+class _Starts:
+    family: list[str]
+    p_err: np.ndarray  # (B, 3)
+    angle: np.ndarray  # (B,)
+    axis: np.ndarray  # (B, 3)
+    joint_velocity_err: np.ndarray | None  # (B, n), or None where a task-space one is given
+    task_velocity_err: np.ndarray | None  # (B, 6) [p~_dot; w~] (RAC certified set)
+
+
+def _envelope_starts(envelope: Envelope, count: int, dof: int, task: str, rng) -> _Starts:
+    scale = np.where(np.arange(count) % 2 == 0, 1.0, rng.uniform(0.9, 1.0, count))
+    position = envelope.position_m if task != "orientation" else 0.0
+    angle = min(envelope.orientation_rad, 2 * math.pi - 1e-3) if task != "position" else 0.0
+    return _Starts(
+        ["envelope"] * count,
+        position * scale[:, None] * _unit(rng, count, 3),
+        angle * scale,
+        _unit(rng, count, 3),
+        envelope.velocity * scale[:, None] * _unit(rng, count, dof),
+        None,
+    )
+
+
+def _rmrc_level_starts(alpha, level, count, dof, task, reach, rng) -> _Starts:
+    """``V = α [2 - 2cos(θ/2) + |p~|^2/2] + |v~|^2/2`` split at random over its terms; the
+    position part is capped at ``reach`` (the arm cannot start farther off) and the velocity
+    part takes the rest."""
+    target = level * rng.uniform(0.95, 0.999, count)
+    share = rng.dirichlet(np.ones(3), count)
+    if task == "orientation":
+        share[:, 0] = 0.0
+    share /= share.sum(axis=1, keepdims=True)
+    position_part = np.minimum(share[:, 0] * target, 0.5 * alpha * reach**2)
+    orientation_part = np.minimum(share[:, 1] * target, 4.0 * alpha * (1.0 - 1e-9))
+    position = np.sqrt(2.0 * position_part / alpha)
+    w = orientation_part / (2.0 * alpha)  # 1 - cos(θ/2)
+    speed = np.sqrt(2.0 * np.maximum(target - position_part - orientation_part, 0.0))
+    return _Starts(
+        ["certified_set"] * count,
+        position[:, None] * _unit(rng, count, 3),
+        2.0 * np.arccos(1.0 - w),
+        _unit(rng, count, 3),
+        speed[:, None] * _unit(rng, count, dof),
+        None,
+    )
+
+
+def _rac_level_starts(beta, kpo, level, envelope, count, rng) -> _Starts:
+    """``V_o = 2 - 2cos(θ/2) + w~^T Kpo^-1 w~ / 2 + β sin(θ/2) u·w~`` solved for |w~|."""
+    target = level * rng.uniform(0.95, 0.999, count)
+    share = rng.uniform(0.05, 0.95, count)
+    w = np.clip(share * target / 2.0, 0.0, 2.0 - 1e-9)
+    angle = 2.0 * np.arccos(1.0 - w)
+    axis = _unit(rng, count, 3)
+    direction = _unit(rng, count, 3)
+    kpo_inverse = np.linalg.inv(kpo)
+    a = 0.5 * np.einsum("bi,ij,bj->b", direction, kpo_inverse, direction)
+    b = beta * np.sin(angle / 2.0) * np.einsum("bi,bi->b", axis, direction)
+    c = 2.0 * w - target  # < 0
+    speed = (-b + np.sqrt(b * b - 4.0 * a * c)) / (2.0 * a)
+    task_velocity = np.zeros((count, 6))
+    task_velocity[:, 3:] = speed[:, None] * direction
+    return _Starts(
+        ["certified_set"] * count,
+        envelope.position_m * _unit(rng, count, 3) if envelope else np.zeros((count, 3)),
+        angle,
+        axis,
+        None,
+        task_velocity,
+    )
+
+
+def _near_2pi_starts(envelope: Envelope | None, count: int, dof: int, task: str, rng) -> _Starts:
+    small = 0.1 if envelope is None else 0.25
+    position = (envelope.position_m if envelope else 0.0) * small if task == "pose" else 0.0
+    speed = (envelope.velocity if envelope else 0.0) * small
+    return _Starts(
+        ["near_2pi"] * count,
+        position * _unit(rng, count, 3),
+        np.radians(rng.uniform(340.0, 359.5, count)),
+        _unit(rng, count, 3),
+        speed * _unit(rng, count, dof),
+        None,
+    )
+
+
+def _concatenate(parts: list[_Starts], dof: int) -> _Starts:
+    joint = [
+        p.joint_velocity_err if p.joint_velocity_err is not None else np.full((len(p.family), dof),
+                                                                            np.nan)
+        for p in parts
+    ]
+    task = [
+        p.task_velocity_err if p.task_velocity_err is not None else np.full((len(p.family), 6),
+                                                                           np.nan)
+        for p in parts
+    ]
+    return _Starts(
+        sum((p.family for p in parts), []),
+        np.concatenate([p.p_err for p in parts]),
+        np.concatenate([p.angle for p in parts]),
+        np.concatenate([p.axis for p in parts]),
+        np.concatenate(joint),
+        np.concatenate(task),
+    )
+
+
+# ----------------------------------------------------------------------------- the runs
+@dataclass(frozen=True)
+class _Setup:
+    chain: Any
+    controller: str
+    gains: Any
+    task: str
+    trajectory: Any
+    start_q: np.ndarray
+    hysteresis: float | None
+    monitor: Any  # LyapunovMonitor
+    decay_level: float | None  # V_0 of the decay certificate (its rate holds below it)
+    tolerance_position_m: float
+    tolerance_orientation_rad: float
+    min_singularity_margin: float = 0.0
+
+
+def _place(setup: _Setup, starts: _Starts, compiled):
+    from qverify.kernels.control import gain_pack, task_range
+    from qverify.kernels.placement import nominal_velocity_batch, place_batch
+
+    chain = setup.chain
+    r0, r1 = task_range(setup.task)
+    desired0 = np.ascontiguousarray(setup.trajectory.sample(setup.trajectory.start_time))
+    q0, residual = place_batch(
+        np.ascontiguousarray(setup.start_q, dtype=float), desired0,
+        np.ascontiguousarray(starts.p_err), np.ascontiguousarray(starts.angle),
+        np.ascontiguousarray(starts.axis), r0, r1, chain.lower_limits, chain.upper_limits,
+        *compiled.arrays,
+    )  # fmt: skip
+    _, g1, g2, *_ = gain_pack(setup.gains, chain.dof, setup.task)
+    code = 0 if setup.controller == "rmrc" else 1
+    nominal = nominal_velocity_batch(code, q0, desired0, g1, g2, r0, r1, *compiled.arrays)
+    velocity_err = starts.joint_velocity_err.copy()
+    for b in np.flatnonzero(np.isnan(velocity_err[:, 0])):
+        # A task-space velocity error [p~_dot; w~] = J_t δq_dot, so δq_dot = J_t^+ [..].
+        _, _, jac = compiled.jacobian(q0[b])
+        rows = slice(r0, r1)
+        velocity_err[b] = np.linalg.lstsq(jac[rows], starts.task_velocity_err[b, rows],
+                                          rcond=None)[0]
+    return q0, nominal - velocity_err, residual
+
+
+def _integrate(setup: _Setup, q0, q_dot0, horizon, step, lift_signs=None):
+    from qverify.kernels.integrate import simulate_batch
+
+    # The divergence guard sits well above any speed a start begins with.
+    guard = max(100.0, 10.0 * float(np.max(np.abs(q_dot0), initial=0.0)))
+    return simulate_batch(
+        setup.chain, setup.controller, setup.gains, setup.trajectory, q0, q_dot0, horizon, step,
+        task=setup.task, lift_signs=lift_signs, hysteresis=setup.hysteresis,
+        lyapunov=setup.monitor, max_joint_speed=guard, monitor_sigma=True,
+    )  # fmt: skip
+
+
+def _final_angle(result) -> np.ndarray:
+    """Orientation error angle at the end, on the side the lift is on (h eta~)."""
+    eta = np.clip(result.lift_sign * result.eta_err, -1.0, 1.0)
+    return 2.0 * np.arccos(eta)
+
+
+def _verdicts(setup: _Setup, families: list[str], result, judged_mask=None):
+    """Per run: ``(what, judged)`` — ``what`` the first violated claim (None if none)."""
+    count = len(families)
+    limit_at = result.joint_limit_at
+    left_box = result.joint_limit_violation > LIMIT_TOLERANCE
+    rise = result.v_rise / np.maximum(np.abs(result.v0), 1e-300)
+    settled = np.ones(count, dtype=bool)
+    if setup.task != "orientation":
+        settled &= result.p_err <= setup.tolerance_position_m
+    if setup.task != "position":
+        settled &= _final_angle(result) <= setup.tolerance_orientation_rad
+    hybrid = setup.hysteresis is not None
+    sigma = result.sigma_min
+    singular = (sigma < setup.min_singularity_margin) | result.diverged
+    out = []
+    for b, family in enumerate(families):
+        if family == "near_2pi" and not hybrid:
+            out.append((None, False))  # evidence of unwinding, not a claim
+            continue
+        if family == "certified_set" and (singular[b] or left_box[b]):
+            # Beyond the envelope the assumptions (full rank, the joint box) may fail first;
+            # a rise of V before that would still count.
+            rose = np.isfinite(rise[b]) and rise[b] > RISE_TOLERANCE
+            early = not left_box[b] or result.v_rise_at[b] < limit_at[b]
+            if rose and early and not result.diverged[b]:
+                out.append((
+                    f"V rose by {rise[b]:.3g} of V(0) at t = {result.v_rise_at[b]:.3g} s from "
+                    "inside the certified set, within the joint limits",
+                    True,
+                ))
+            else:
+                out.append((None, False))
+            continue
+        if result.diverged[b]:
+            out.append((
+                f"the motion runs into a singularity: the joint speed blows up at t = "
+                f"{result.diverged_at[b]:.3g} s (sigma_min of J down to {sigma[b]:.3g})",
+                True,
+            ))
+            continue
+        if sigma[b] < setup.min_singularity_margin:
+            out.append((
+                f"sigma_min of J falls to {sigma[b]:.3g}, below the required "
+                f"{setup.min_singularity_margin:g}",
+                True,
+            ))
+            continue
+        if family == "certified_set":
+            rose = np.isfinite(rise[b]) and rise[b] > RISE_TOLERANCE
+            before_exit = not left_box[b] or result.v_rise_at[b] < limit_at[b]
+            if rose and before_exit:
+                out.append((
+                    f"V rose by {rise[b]:.3g} of V(0) at t = {result.v_rise_at[b]:.3g} s from "
+                    "inside the certified set, within the joint limits",
+                    True,
+                ))
+            else:
+                out.append((None, True))
+            continue
+        if left_box[b]:
+            out.append((
+                f"left the joint limits at t = {limit_at[b]:.3g} s (by "
+                f"{result.joint_limit_violation[b]:.3g})",
+                True,
+            ))
+            continue
+        if family == "envelope" and np.isfinite(rise[b]) and rise[b] > RISE_TOLERANCE:
+            out.append((
+                f"V rose by {rise[b]:.3g} of V(0) at t = {result.v_rise_at[b]:.3g} s", True
+            ))
+            continue
+        excess = result.decay_excess[b]
+        below = setup.decay_level is None or result.decay_v0[b] <= setup.decay_level * (1 + 1e-9)
+        if family == "envelope" and below and np.isfinite(excess) and excess > RISE_TOLERANCE:
+            out.append((
+                f"V exceeds the certified V(0) e^(-γt) by {excess:.3g} of V(0) at t = "
+                f"{result.decay_excess_at[b]:.3g} s",
+                True,
+            ))
+            continue
+        if not settled[b]:
+            reached = []
+            if setup.task != "orientation":
+                reached.append(f"|p~| = {result.p_err[b]:.3g} m")
+            if setup.task != "position":
+                reached.append(f"{math.degrees(_final_angle(result)[b]):.3g}°")
+            out.append((f"not within tolerance at the end ({', '.join(reached)})", True))
+            continue
+        out.append((None, True))
+    return out
+
+
+def falsify(
+    chain,
+    controller: str,
+    gains,
+    task: str,
+    trajectory,
+    start_q,
+    certificate: dict,
+    envelope: Envelope | None,
+    *,
+    runs: int = DEFAULT_RUNS,
+    horizon_s: float,
+    hysteresis: float | None = None,
+    tolerance_position_m: float = 1e-3,
+    tolerance_orientation_deg: float = 0.1,
+    min_singularity_margin: float = 0.0,
+    seed: int = 0,
+) -> FalsificationResult:
+    """Run the falsification; see the module docstring. ``certificate`` is the proof suite's
+    (``roa_alpha``/``roa_level`` or ``roa_beta``; ``decay_loop``, ``decay_parameter``,
+    ``certified_decay_rate``, ``decay_initial_level`` of the envelope's decay certificate)."""
+    from qverify.kernels.integrate import LyapunovMonitor
+    from qverify.kernels.kinematics import compiled_chain
+
+    started = time.perf_counter()
+    rng = np.random.default_rng(seed)
+    dof = chain.dof
+    rac = controller == "rac"
+    level = certificate.get("roa_level")
+    parameter = certificate.get("roa_beta" if rac else "roa_alpha")
+    has_level = (
+        level is not None and parameter is not None and math.isfinite(level) and task != "position"
+    )
+    orientation = task != "position"
+    shares = {"envelope": 0.5 if envelope else 0.0, "certified_set": 0.3 if has_level else 0.0,
+              "near_2pi": 0.2 if orientation else 0.0}
+    total = sum(shares.values())
+    notes = []
+    if total == 0:
+        notes.append("no envelope, no finite certified level and no orientation task")
+    counts = {k: int(round(runs * v / total)) if total else 0 for k, v in shares.items()}
+    parts = []
+    if counts["envelope"]:
+        parts.append(_envelope_starts(envelope, counts["envelope"], dof, task, rng))
+    if counts["certified_set"]:
+        if rac:
+            parts.append(_rac_level_starts(parameter, gains.Kpo, level, envelope,
+                                           counts["certified_set"], rng))
+        else:
+            reach = max(2.0 * envelope.position_m, 0.05) if envelope else 0.05
+            parts.append(_rmrc_level_starts(parameter, level, counts["certified_set"], dof,
+                                            task, reach, rng))
+    if counts["near_2pi"]:
+        parts.append(_near_2pi_starts(envelope, counts["near_2pi"], dof, task, rng))
+    decay_parameter = None
+    decay_rate = 0.0
+    decay_level = None
+    if certificate.get("decay_loop") in ("rmrc", "rac_orientation"):
+        decay_parameter = certificate["decay_parameter"]
+        decay_rate = certificate["certified_decay_rate"]
+        decay_level = certificate["decay_initial_level"]
+    monitor = LyapunovMonitor(
+        controller, task,
+        invariance_parameter=parameter if has_level else None,
+        decay_parameter=decay_parameter, decay_rate=decay_rate,
+        kpo=gains.Kpo if rac else None,
+    )  # fmt: skip
+    setup = _Setup(
+        chain, controller, gains, task, trajectory, np.asarray(start_q, dtype=float), hysteresis,
+        monitor, decay_level, tolerance_position_m, math.radians(tolerance_orientation_deg),
+        min_singularity_margin,
+    )  # fmt: skip
+    step = choose_step(gains, trajectory, horizon_s)
+    empty = FalsificationResult(
+        0, runs, dict.fromkeys(counts, 0), 0, 0, {}, [], 0, step, horizon_s,
+        time.perf_counter() - started, 0.0, 0.0, 0, notes,
+    )  # fmt: skip
+    if not parts:
+        return empty
+    compiled = compiled_chain(chain)
+    starts = _concatenate(parts, dof)
+    q0, q_dot0, residual = _place(setup, starts, compiled)
+    placed = residual < PLACEMENT_TOLERANCE
+    families = [f for f, ok in zip(starts.family, placed, strict=True) if ok]
+    q0, q_dot0 = q0[placed], q_dot0[placed]
+    if not families:
+        empty.unplaced = int(np.sum(~placed))
+        empty.wall_s = time.perf_counter() - started
+        return empty
+    result = _integrate(setup, q0, q_dot0, horizon_s, step)
+    verdicts = _verdicts(setup, families, result)
+    candidates = [b for b, (what, _) in enumerate(verdicts) if what is not None]
+    confirmed: list[dict] = []
+    if candidates:
+        # A finer step must reproduce the violation before it counts.
+        fine = _integrate(setup, q0[candidates], q_dot0[candidates], horizon_s, step / 4)
+        fine_verdicts = _verdicts(setup, [families[b] for b in candidates], fine)
+        for b, (what, _) in zip(candidates, fine_verdicts, strict=True):
+            if what is None:
+                continue
+            original = np.flatnonzero(placed)[b]
+            confirmed.append({
+                "family": families[b],
+                "index": int(b),
+                "what": what,
+                "q0": q0[b].tolist(),
+                "q_dot0": q_dot0[b].tolist(),
+                "initial_error": {
+                    "position_m": float(np.linalg.norm(starts.p_err[original])),
+                    "orientation_deg": float(np.degrees(starts.angle[original])),
+                    "axis": starts.axis[original].tolist(),
+                },
+                "V0": float(result.v0[b]) if np.isfinite(result.v0[b]) else None,
+            })
+    unjudged: dict[str, int] = {}
+    for family, (_, judged) in zip(families, verdicts, strict=True):
+        if not judged:
+            why = ("near 2π with the continuous lift (evidence only)" if family == "near_2pi"
+                   else "certified-set starts that left the joint box or the full-rank "
+                   "region first")
+            unjudged[why] = unjudged.get(why, 0) + 1
+    judged = sum(1 for _, j in verdicts if j)
+    near = np.array([f == "near_2pi" for f in families])
+    unwound = int(np.sum(near & (result.lift_sign * result.eta_err > 0))) if near.any() else 0
+    rise = result.v_rise / np.maximum(np.abs(result.v0), 1e-300)
+    clean = np.array([j and what is None for what, j in verdicts])
+    monitored = clean & np.array([f != "near_2pi" for f in families]) & np.isfinite(rise)
+    excess = np.where(clean & np.isfinite(result.decay_excess), result.decay_excess, np.nan)
+    return FalsificationResult(
+        runs=len(families),
+        requested=runs,
+        placed={k: sum(1 for f in families if f == k) for k in counts},
+        unplaced=int(np.sum(~placed)),
+        judged=judged,
+        unjudged=unjudged,
+        counterexamples=confirmed,
+        unconfirmed=len(candidates) - len(confirmed),
+        step_s=step,
+        horizon_s=horizon_s,
+        wall_s=time.perf_counter() - started,
+        max_relative_rise=float(np.max(rise[monitored], initial=0.0)),
+        max_decay_excess=float(np.nanmax(excess)) if np.any(np.isfinite(excess)) else math.nan,
+        unwound=unwound,
+        notes=notes,
+    )
