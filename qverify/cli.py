@@ -45,6 +45,10 @@ MAX_SAMPLES = 1_000_000
 """Empirical ROA samples (--samples); 10 000, the default, take about a second."""
 MAX_MESSAGE_CHARS = 1000
 """An error line is cut to this length."""
+MAX_FALSIFY_RUNS = 1000
+"""Falsification runs (--falsify): each is a full-arm Drake run of a few seconds."""
+VERSION_PACKAGES = ("drake", "numpy", "scipy", "cvxpy", "clarabel", "control")
+"""The libraries whose versions ``qverify --version`` shows after its own."""
 
 
 class UsageError(QverifyError, ValueError):
@@ -57,6 +61,58 @@ def _say(line: str) -> None:
     if len(text) > MAX_MESSAGE_CHARS:
         text = text[: MAX_MESSAGE_CHARS - 1] + "…"
     print(text, file=sys.stderr, flush=True)
+
+
+def _say_errors(exc: QverifyError) -> None:
+    """Every error an exception carries (a :class:`~qverify.config.ConfigErrors` holds all
+    the problems of the files read), one ``qverify: error:`` line each."""
+    errors = getattr(exc, "errors", None) or [exc]
+    for error in errors:
+        _say(f"qverify: error: {error}")
+    if len(errors) > 1:
+        files = sorted({getattr(e, "file", "") for e in errors} - {""})
+        where = f" in {', '.join(files)}" if files else ""
+        _say(f"qverify: {len(errors)} errors{where}; nothing was run")
+
+
+def version_text() -> str:
+    """``qverify X.Y.Z``, then the Python version and one line per library that shapes the
+    results (:data:`VERSION_PACKAGES`), read from the installed metadata."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    def installed(name: str) -> str:
+        try:
+            return version(name)
+        except PackageNotFoundError:
+            return "not installed"
+
+    lines = [f"qverify {installed('qverify')}", f"  python   {sys.version.split()[0]}"]
+    lines += [f"  {name:<8} {installed(name)}" for name in VERSION_PACKAGES]
+    return "\n".join(lines)
+
+
+class _VersionAction(argparse.Action):
+    def __init__(
+        self, option_strings, dest=argparse.SUPPRESS, default=argparse.SUPPRESS, help=None
+    ):
+        super().__init__(option_strings, dest=dest, default=default, nargs=0, help=help)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        print(version_text())
+        parser.exit()
+
+
+def _falsify_runs(text: str) -> int:
+    """``--falsify N``: a whole number from 1 to :data:`MAX_FALSIFY_RUNS`."""
+    try:
+        runs = int(text.strip())
+    except ValueError:
+        runs = None
+    if runs is None or not 1 <= runs <= MAX_FALSIFY_RUNS:
+        raise argparse.ArgumentTypeError(
+            f"expected a whole number of runs from 1 to {MAX_FALSIFY_RUNS}, found {quote(text)}"
+        )
+    return runs
 
 
 def _check_samples(samples: int) -> int:
@@ -76,10 +132,17 @@ def _arm_summary(name: str, end_effector: str | None, poses: list[str] | None) -
 
         check_urdf_file(name)
     chain = load_arm(name, end_effector)
-    selected = poses or sorted(chain.named_poses)
+    known = {"zero": np.zeros(chain.dof), **chain.named_poses}  # zero first, for every arm
+    for pose in poses or []:
+        if pose not in known:
+            raise UsageError(
+                f"--pose: arm {quote(chain.name)} has no pose {quote(pose)}; its poses are "
+                f"{list(known)}"
+            )
+    selected = poses or list(known)
     rows = []
     for pose in selected:
-        q = chain.named_pose(pose)
+        q = np.array(known[pose], dtype=float)
         position, quaternion = chain.forward_kinematics(q)
         jacobian = chain.jacobian(q)
         rows.append(
@@ -90,6 +153,9 @@ def _arm_summary(name: str, end_effector: str | None, poses: list[str] | None) -
                 "quaternion_wxyz": quaternion.tolist(),
                 "jacobian": jacobian.tolist(),
                 "sigma_min": float(singularity_margin(jacobian)),
+                "within_limits": bool(
+                    np.all(q >= chain.lower_limits) and np.all(q <= chain.upper_limits)
+                ),
             }
         )
     return {
@@ -108,7 +174,8 @@ def _print_arm(summary: dict) -> None:
         print(f"  source: {summary['source']}")
     with np.printoptions(precision=4, suppress=True, linewidth=100):
         for row in summary["poses"]:
-            print(f"\npose {row['pose']}: q = {np.array(row['q'])} rad")
+            outside = "" if row["within_limits"] else "  (outside the joint limits)"
+            print(f"\npose {row['pose']}: q = {np.array(row['q'])} rad{outside}")
             print(f"  p(q)  = {np.array(row['position'])} m")
             print(f"  xi(q) = {np.array(row['quaternion_wxyz'])} (wxyz, continuous lift)")
             print(f"  sigma_min(J) = {row['sigma_min']:.4g}")
@@ -140,6 +207,12 @@ def build_parser() -> argparse.ArgumentParser:
         "4 internal error (a bug in qverify; --debug shows the traceback). See docs/cli.md.",
         parents=[debug],
     )
+    parser.add_argument(
+        "--version",
+        action=_VersionAction,
+        help="print qverify's version, then Python's and those of drake, numpy, scipy, cvxpy, "
+        "clarabel and control, and exit",
+    )
     sub = parser.add_subparsers(dest="command", required=True)
     arm = sub.add_parser(
         "arm",
@@ -160,7 +233,15 @@ def build_parser() -> argparse.ArgumentParser:
         parents=[debug],
     )
     check.add_argument("files", nargs="+", metavar="FILE", help="gains.yaml file(s)")
-    check.add_argument("--json", action="store_true", help="print one JSON object per file")
+    formats = check.add_mutually_exclusive_group()
+    formats.add_argument(
+        "--format",
+        choices=("text", "json"),
+        default="text",
+        help="text: a table per file; json: one JSON object per file, also for invalid files "
+        "(their validation errors)",
+    )
+    formats.add_argument("--json", action="store_true", help="the same as --format json")
     check.add_argument("--junit", metavar="PATH", help="write JUnit XML (one case per check)")
     check.add_argument(
         "--report",
@@ -173,6 +254,12 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         default=10_000,
         help=f"empirical ROA samples (default 10000; 0 to skip; at most {MAX_SAMPLES})",
+    )
+    check.add_argument(
+        "--falsify",
+        type=_falsify_runs,
+        metavar="N",
+        help=f"full-arm falsification runs (1 to {MAX_FALSIFY_RUNS}; default: the gate's own)",
     )
 
     report = sub.add_parser(
@@ -232,8 +319,21 @@ def build_parser() -> argparse.ArgumentParser:
     )
     add_sweep_options(tune, simulate_default=True)
     tune.add_argument("--objective", choices=("envelope", "decay"), default="envelope")
-    tune.add_argument(
-        "-o", "--output", required=True, metavar="PATH", help="the tuned gains.yaml to write"
+    target = tune.add_mutually_exclusive_group(required=True)
+    target.add_argument("-o", "--output", metavar="PATH", help="the tuned gains.yaml to write")
+    target.add_argument(
+        "--in-place",
+        action="store_true",
+        help="write the tuned gains onto FILE itself (atomically; comments and layout kept)",
+    )
+
+    schema = sub.add_parser(
+        "schema",
+        help="print the JSON Schema of gains.yaml (for editors and check-jsonschema)",
+        parents=[debug],
+    )
+    schema.add_argument(
+        "--path", action="store_true", help="print the path of the installed schema file instead"
     )
     return parser
 
@@ -302,8 +402,13 @@ def _run_sweep(args, tuning: bool, debug: bool) -> int:
     validate_grid(config, axes, simulate)
     plan = OutputPlan(_input_files([args.file], [config]), notify=_say)
     prefix = None
+    in_place = tuning and args.in_place
     if tuning:
-        plan.add(args.output, "-o/--output")
+        output = args.file if in_place else args.output
+        if in_place:  # the one case where an output replaces an input, asked for by name
+            plan.add(output, "--in-place", replaces_input=args.file)
+        else:
+            plan.add(output, "-o/--output")
     else:
         default = f"sweep-{Path(args.file).stem}"
         prefix = _sweep_prefix(default if args.output is None else args.output)
@@ -370,11 +475,10 @@ def _run_sweep(args, tuning: bool, debug: bool) -> int:
         _say("qverify tune: no grid point passes every check")
         return EXIT_FAIL
     column, label = OBJECTIVES[args.objective]
-    plan.write_text(
-        args.output, tuned_yaml_text(read_config_text(args.file), args.file, best, keys)
-    )
+    plan.write_text(output, tuned_yaml_text(read_config_text(args.file), args.file, best, keys))
     point = {k: best[k] for k in keys}
-    print(f"best point {point}: {label} = {best[column]:.4g}; wrote {args.output}")
+    wrote = f"{output} in place" if in_place else output
+    print(f"best point {point}: {label} = {best[column]:.4g}; wrote {wrote}")
     return EXIT_OK
 
 
@@ -425,6 +529,44 @@ def _report_paths(path: str, files: list[str]) -> list[str]:
     return [str(folder / f"{stem}-{label}{suffix}") for label in _labels(files)]
 
 
+def _load_all(files: list[str], simulate: bool):
+    """Every file validated; every error of every file raised together (ConfigErrors)."""
+    from qverify.config import ConfigError, ConfigErrors, check_simulation_budget, load_config
+
+    configs, errors = [], []
+    for file in files:
+        try:
+            config = load_config(file)
+            if simulate:
+                check_simulation_budget(config)
+        except ConfigError as exc:
+            errors.extend(exc.errors)
+            continue
+        configs.append(config)
+    if errors:
+        raise ConfigErrors(errors)
+    return configs
+
+
+def _invalid_json_lines(exc, files: list[str]) -> list[str]:
+    """One JSON object per invalid file: ``{"file", "verdict": "invalid", "errors": [...]}``."""
+    by_file: dict[str, list] = {}
+    for error in exc.errors:
+        by_file.setdefault(getattr(error, "file", ""), []).append(error)
+    lines = []
+    for file in dict.fromkeys([*files, *by_file]):
+        if file in by_file:
+            entries = [
+                e.as_json() if hasattr(e, "as_json") else {"message": str(e)} for e in by_file[file]
+            ]
+            lines.append(
+                json.dumps(
+                    {"file": file, "verdict": "invalid", "errors": entries}, ensure_ascii=False
+                )
+            )
+    return lines
+
+
 def _run_check(
     files: list[str],
     *,
@@ -433,18 +575,22 @@ def _run_check(
     report: str | None,
     no_sim: bool,
     samples: int,
+    falsify_runs: int | None = None,
     report_option: str = "--report",
 ) -> int:
-    from qverify.config import check_simulation_budget, load_config
+    from qverify.config import ConfigError
     from qverify.gate import exit_code, run_gate
-    from qverify.output import human_table, json_line, junit_xml
+    from qverify.output import CheckProgress, human_table, json_line, junit_xml, output_width
 
     # Validate every file, option and output before running anything.
     _check_samples(samples)
-    configs = [load_config(f) for f in files]
-    if not no_sim:
-        for config in configs:
-            check_simulation_budget(config)
+    try:
+        configs = _load_all(files, simulate=not no_sim)
+    except ConfigError as exc:
+        if as_json:
+            for line in _invalid_json_lines(exc, files):
+                print(line, flush=True)
+        raise
     plan = OutputPlan(_input_files(files, configs), notify=_say)
     if junit is not None:
         plan.add(junit, "--junit")
@@ -453,19 +599,20 @@ def _run_check(
         plan.add(path, report_option)
 
     results = []
-    for index, config in enumerate(configs):
-
-        def progress(message: str, index: int = index) -> None:
-            if not as_json:
-                print(
-                    f"qverify [{index + 1}/{len(configs)}] {message} ...",
-                    file=sys.stderr,
-                    flush=True,
-                )
-
-        result = run_gate(config, simulate=not no_sim, progress=progress, empirical_samples=samples)
-        results.append(result)
-        print(json_line(result) if as_json else human_table(result), flush=True)
+    options = {} if falsify_runs is None else {"falsify_runs": falsify_runs}
+    with CheckProgress(configs, simulate=not no_sim, enabled=not as_json) as progress:
+        for index, config in enumerate(configs):
+            result = run_gate(
+                config,
+                simulate=not no_sim,
+                progress=lambda message, index=index: progress.step(index, message),
+                empirical_samples=samples,
+                **options,
+            )
+            progress.done(index)
+            results.append(result)
+            text = json_line(result) if as_json else human_table(result, output_width(sys.stdout))
+            progress.write(text)
 
     # Write each output atomically; a failed write is reported and the others still written.
     failed = False
@@ -500,12 +647,20 @@ def _dispatch(args, debug: bool) -> int:
     if args.command == "check":
         return _run_check(
             args.files,
-            as_json=args.json,
+            as_json=args.json or args.format == "json",
             junit=args.junit,
             report=args.report,
             no_sim=args.no_sim,
             samples=args.samples,
+            falsify_runs=args.falsify,
         )
+    if args.command == "schema":
+        from qverify.config import schema_path
+
+        print(schema_path() if args.path else schema_path().read_text(encoding="utf-8"), end="")
+        if args.path:
+            print()
+        return EXIT_OK
     if args.command in ("sweep", "tune"):
         return _run_sweep(args, tuning=args.command == "tune", debug=debug)
     if args.command == "report":
@@ -551,7 +706,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         with _warnings_shown_on_one_line(debug):
             return _dispatch(args, debug)
     except QverifyError as exc:
-        _say(f"qverify: error: {exc}")
+        _say_errors(exc)
         return EXIT_INVALID
     except KeyboardInterrupt:
         _say("qverify: interrupted")

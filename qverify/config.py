@@ -32,7 +32,7 @@ import difflib
 import math
 import os
 import re
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -51,7 +51,9 @@ from qverify.safe_io import (
 
 __all__ = [
     "ConfigError",
+    "ConfigErrors",
     "GateConfig",
+    "KEYS",
     "LIMITS",
     "Range",
     "Requirements",
@@ -59,19 +61,85 @@ __all__ = [
     "check_simulation_budget",
     "load_config",
     "parse_config",
+    "schema_path",
 ]
 
 
 class ConfigError(QverifyError, ValueError):
-    """An invalid ``gains.yaml``: one message naming the file, line and key."""
+    """An invalid ``gains.yaml``: one message naming the file, line and key.
 
-    def __init__(self, message: str, key: str = "", line: int | None = None, file: str = ""):
+    ``expected`` and ``found`` repeat, when known, the two halves of the message ("expected
+    a number in [0.001, 600] s", "-2.0") for machine-readable output (:meth:`as_json`).
+    """
+
+    def __init__(
+        self,
+        message: str,
+        key: str = "",
+        line: int | None = None,
+        file: str = "",
+        *,
+        expected: str | None = None,
+        found: str | None = None,
+    ):
         self.key, self.line, self.file, self.detail = key, line, file, message
+        self.expected, self.found = expected, found
         where = file
         if line is not None:
             where = f"{where}:{line}" if where else f"line {line}"
         prefix = f"{where}: " if where else ""
         super().__init__(f"{prefix}{key + ': ' if key else ''}{message}")
+
+    @property
+    def errors(self) -> list[ConfigError]:
+        """Every problem found: this one alone (see :class:`ConfigErrors`)."""
+        return [self]
+
+    def in_file(self, file: str) -> ConfigError:
+        """The same error, naming ``file``."""
+        return ConfigError(
+            self.detail, self.key, self.line, file, expected=self.expected, found=self.found
+        )
+
+    def as_json(self) -> dict[str, Any]:
+        return {
+            "file": self.file,
+            "line": self.line,
+            "key": self.key,
+            "message": self.detail,
+            "expected": self.expected,
+            "found": self.found,
+        }
+
+
+class ConfigErrors(ConfigError):
+    """Every independent problem of one ``gains.yaml``, found in one reading.
+
+    It is the first error (its ``key``, ``line``, ``file`` and message), and carries all of
+    them in ``errors``, in the order the file is checked; ``str()`` has one line per error.
+    """
+
+    def __init__(self, errors: list[ConfigError]):
+        if not errors:
+            raise ValueError("ConfigErrors needs at least one error")
+        first = errors[0]
+        super().__init__(
+            first.detail,
+            first.key,
+            first.line,
+            first.file,
+            expected=first.expected,
+            found=first.found,
+        )
+        self._errors = list(errors)
+        self.args = ("\n".join(str(error) for error in errors),)
+
+    @property
+    def errors(self) -> list[ConfigError]:
+        return list(self._errors)
+
+    def in_file(self, file: str) -> ConfigErrors:
+        return ConfigErrors([error.in_file(file) for error in self._errors])
 
 
 # ------------------------------------------------------------------------ physical ranges
@@ -102,8 +170,10 @@ class Range:
 
 def _short(value: float) -> str:
     """``1e6`` rather than ``1e+06`` or ``1000000``."""
-    text = f"{value:.0e}" if value and abs(value) >= 1e4 and value == float(f"{value:.0e}") else (
-        f"{value:g}"
+    text = (
+        f"{value:.0e}"
+        if value and abs(value) >= 1e4 and value == float(f"{value:.0e}")
+        else (f"{value:g}")
     )
     return re.sub(r"e([+-])0*(\d)", lambda m: "e" + m[1].replace("+", "") + m[2], text)
 
@@ -358,10 +428,14 @@ def _number_hint(value: Any) -> str:
         return ""
     if not math.isfinite(number):
         return ""
-    mantissa, _, exponent = re.split("([eE])", text, maxsplit=1) if re.search("[eE]", text) else (
-        text,
-        "",
-        "",
+    mantissa, _, exponent = (
+        re.split("([eE])", text, maxsplit=1)
+        if re.search("[eE]", text)
+        else (
+            text,
+            "",
+            "",
+        )
     )
     if "." not in mantissa:
         mantissa += ".0"
@@ -377,20 +451,62 @@ def _number_hint(value: Any) -> str:
 
 
 class _Reader:
-    """Typed access to the loaded YAML, raising :class:`ConfigError` with key and line."""
+    """Typed access to the loaded YAML, raising :class:`ConfigError` with key and line.
+
+    Problems that do not stop the reading of what follows (an unknown key, a missing key, a
+    bad entry of a list) are recorded in :attr:`problems`; :meth:`attempt` runs one
+    independent part of the file and records its error instead of raising, so that one run
+    reports every independent problem of a file.
+    """
 
     def __init__(self, file: str) -> None:
         self.file = file
+        self.problems: list[ConfigError] = []
 
-    def error(self, message: str, key: str, line: int | None) -> ConfigError:
-        return ConfigError(message, key, line, self.file)
+    def error(
+        self,
+        message: str,
+        key: str,
+        line: int | None,
+        expected: str | None = None,
+        found: str | None = None,
+    ) -> ConfigError:
+        return ConfigError(message, key, line, self.file, expected=expected, found=found)
+
+    def record(self, error: ConfigError) -> None:
+        self.problems.extend(error.errors)
+
+    def attempt(self, read: Callable[[], Any], default: Any = None) -> Any:
+        """``read()``, or ``default`` with its error recorded."""
+        try:
+            return read()
+        except ConfigError as exc:
+            self.record(exc)
+            return default
+
+    def failed_since(self, count: int) -> bool:
+        return len(self.problems) > count
+
+    def stop_if_failed_since(self, count: int) -> None:
+        """Raise the problems recorded after the first ``count`` (taking them back), if any:
+        what follows cannot be read without the parts they concern."""
+        if len(self.problems) > count:
+            errors = self.problems[count:]
+            del self.problems[count:]
+            raise ConfigErrors(errors)
 
     def mapping(self, value: Any, key: str, line: int | None, allowed: dict[str, bool]):
-        """Check ``value`` is a mapping whose keys are in ``allowed`` (name -> required)."""
+        """Check ``value`` is a mapping (raises otherwise) whose keys are in ``allowed``
+        (name -> required); every unknown and missing key is recorded."""
         if not isinstance(value, dict):
             raise self.error(
-                f"expected a mapping of {sorted(allowed)}, found {_show(value)}", key, line
+                f"expected a mapping of {sorted(allowed)}, found {_show(value)}",
+                key,
+                line,
+                f"a mapping of {sorted(allowed)}",
+                _show(value),
             )
+        suggested = set()
         for name in value:
             if name not in allowed:
                 close = (
@@ -398,49 +514,61 @@ class _Reader:
                     if len(name) <= 100
                     else []
                 )
+                suggested.update(close)
                 hint = (
                     f"; did you mean {close[0]!r}?"
                     if close
                     else (f"; expected one of {sorted(allowed)}")
                 )
-                raise self.error(
-                    f"unknown key {quote(name)}{hint}", _join(key, name), _line(value, name)
+                self.record(
+                    self.error(
+                        f"unknown key {quote(name)}{hint}",
+                        _join(key, name),
+                        _line(value, name),
+                        f"one of {sorted(allowed)}",
+                        quote(name),
+                    )
                 )
         for name, required in allowed.items():
-            if required and name not in value:
-                raise self.error(f"missing required key {name!r}", key or name, line)
+            if required and name not in value and name not in suggested:
+                self.record(
+                    self.error(
+                        f"missing required key {name!r}", key or name, line, f"key {name!r}", "none"
+                    )
+                )
         return value
 
     def number(self, value: Any, key: str, line: int | None, limits: Range) -> float:
         """A number within ``limits`` (a YAML int or float; bool and text are refused)."""
+        expected = limits.describe()
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise self.error(
-                f"expected {limits.describe()}, found {_show(value)}{_number_hint(value)}",
-                key,
-                line,
-            )
+            found = f"{_show(value)}{_number_hint(value)}"
+            raise self.error(f"expected {expected}, found {found}", key, line, expected, found)
         if isinstance(value, float) and not math.isfinite(value):
-            raise self.error(
-                f"expected {limits.describe()}, found {_show(value)}, which is not finite",
-                key,
-                line,
-            )
+            found = f"{_show(value)}, which is not finite"
+            raise self.error(f"expected {expected}, found {found}", key, line, expected, found)
         if not limits.contains(value):
-            raise self.error(f"expected {limits.describe()}, found {_show(value)}", key, line)
+            found = _show(value)
+            raise self.error(f"expected {expected}, found {found}", key, line, expected, found)
         return float(value)
 
     def vector(
         self, value: Any, size: int, key: str, line: int | None, limits: Range
     ) -> np.ndarray:
+        """A list of ``size`` numbers in ``limits``; every bad entry is reported."""
         if not isinstance(value, list) or len(value) != size:
             found = f"a list of {len(value)}" if isinstance(value, list) else _show(value)
-            raise self.error(
-                f"expected a list of {size} numbers, found {found}{_number_hint(value)}",
-                key,
-                line,
-            )
+            found += _number_hint(value)
+            expected = f"a list of {size} numbers"
+            raise self.error(f"expected {expected}, found {found}", key, line, expected, found)
+        errors = []
         for index, item in enumerate(value):
-            self.number(item, f"{key}[{index}]", _line(value, index) or line, limits)
+            try:
+                self.number(item, f"{key}[{index}]", _line(value, index) or line, limits)
+            except ConfigError as exc:
+                errors.append(exc)
+        if errors:
+            raise ConfigErrors(errors)
         return np.array(value, dtype=float)
 
     def choice(self, value: Any, options: tuple[str, ...], key: str, line: int | None) -> str:
@@ -452,7 +580,11 @@ class _Reader:
             )
             hint = f"; did you mean {close[0]!r}?" if close else ""
             raise self.error(
-                f"expected one of {list(options)}, found {_show(value)}{hint}", key, line
+                f"expected one of {list(options)}, found {_show(value)}{hint}",
+                key,
+                line,
+                f"one of {list(options)}",
+                _show(value),
             )
         return value
 
@@ -465,29 +597,34 @@ class _Reader:
         if isinstance(value, list) and value and all(isinstance(r, list) for r in value):
             if len(value) != size or any(len(r) != size for r in value):
                 lengths = [len(r) for r in value[:12]] + (["…"] if len(value) > 12 else [])
+                found = f"{len(value)} rows of lengths {lengths}"
                 raise self.error(
-                    f"expected a {size}x{size} matrix (nested lists), found "
-                    f"{len(value)} rows of lengths {lengths}",
+                    f"expected a {size}x{size} matrix (nested lists), found {found}",
                     key,
                     line,
+                    f"a {size}x{size} matrix (nested lists)",
+                    found,
                 )
+            errors = []
             for i, row in enumerate(value):
                 for j, item in enumerate(row):
-                    self.number(
-                        item,
-                        f"{key}[{i}][{j}]",
-                        _line(row, j) or _line(value, i) or line,
-                        limits if i == j else replace(limits, tiny=0.0),
-                    )
+                    try:
+                        self.number(
+                            item,
+                            f"{key}[{i}][{j}]",
+                            _line(row, j) or _line(value, i) or line,
+                            limits if i == j else replace(limits, tiny=0.0),
+                        )
+                    except ConfigError as exc:
+                        errors.append(exc)
+            if errors:
+                raise ConfigErrors(errors)
             return np.array(value, dtype=float)
         if isinstance(value, list):
             return np.diag(self.vector(value, size, key, line, limits))
-        raise self.error(
-            f"expected a number, a list of {size} numbers or a {size}x{size} matrix, found "
-            f"{_show(value)}{_number_hint(value)}",
-            key,
-            line,
-        )
+        expected = f"a number, a list of {size} numbers or a {size}x{size} matrix"
+        found = f"{_show(value)}{_number_hint(value)}"
+        raise self.error(f"expected {expected}, found {found}", key, line, expected, found)
 
 
 def _join(prefix: str, name: str | int) -> str:
@@ -578,6 +715,50 @@ TOP_KEYS = {
     "simulation": False,
 }
 
+KEYS: dict[str, dict[str, bool]] = {
+    "": TOP_KEYS,
+    "trajectory": {"start_q": True, "interpolation": False, "time_law": False, "waypoints": False},
+    "trajectory.waypoints[]": {
+        "position": False,
+        "delta_position": False,
+        "orientation": False,
+        "delta_orientation": False,
+        "duration": True,
+    },
+    "orientation": {"wxyz": False, "axis_angle_deg": False, "rpy_deg": False},
+    "requirements": {
+        "initial_error": False,
+        "min_singularity_margin": False,
+        "control_rate_hz": False,
+        "settle_time_s": False,
+        "tolerance": False,
+    },
+    "requirements.initial_error": {
+        "position_m": False,
+        "orientation_deg": False,
+        "velocity": False,
+    },
+    "requirements.tolerance": {"position_m": False, "orientation_deg": False},
+    "controller_model": {"payload_scale": False},
+    "simulation": {"runs": False},
+}
+"""The keys of every mapping of a gains.yaml (name -> required), by key path; ``[]`` stands
+for any list index, ``orientation`` for both ``orientation`` and ``delta_orientation`` of a
+waypoint. The gains are :data:`qverify.gains.ALL_GAINS`. The published JSON Schema
+(``qverify/schema/gains.schema.json``) is tested against this table."""
+
+MAX_SIMULATION_RUNS = 64
+DEFAULT_SIMULATION_RUNS = 4
+DEFAULT_HYSTERESIS = 0.4
+
+
+def schema_path() -> Path:
+    """The JSON Schema of a gains.yaml installed with qverify (draft 2020-12; see
+    docs/gains_yaml.md for editors and ``check-jsonschema``)."""
+    from importlib import resources
+
+    return Path(str(resources.files("qverify") / "schema" / "gains.schema.json"))
+
 
 def read_config_text(path: str | Path) -> str:
     """The UTF-8 text of a gains file (bounded size); raises :class:`ConfigError`."""
@@ -648,19 +829,169 @@ def parse_config(text: str, file: str = "<string>", base: Path | None = None) ->
 
 
 def _build(reader: _Reader, top: dict, base: Path) -> GateConfig:
-    from qverify.arms import BUNDLED_ARMS, load_arm
-    from qverify.errors import ModelError, UnknownFrameError
+    """The typed configuration; each independent part of the file is checked even when
+    another one is wrong, and every problem is raised at the end in one :class:`ConfigErrors`.
+    A problem that makes a later check meaningless skips that check only: without a chain
+    (a wrong ``arm``), the gains and the trajectory are not read."""
     from qverify.gains import ALL_GAINS, TASK_GAINS
     from qverify.kinematics import TASK_ROWS
     from qverify.trajectory import INTERPOLATIONS
 
+    chain = reader.attempt(lambda: _chain(reader, top, base)) if "arm" in top else None
+    controller = None
+    if "controller" in top:
+        controller = reader.attempt(
+            lambda: reader.choice(
+                top["controller"], ("rmrc", "rac"), "controller", _line(top, "controller")
+            )
+        )
+    task = reader.attempt(
+        lambda: reader.choice(top.get("task", "pose"), tuple(TASK_ROWS), "task", _line(top, "task"))
+    )
+    if task == "pose" and chain is not None and chain.dof < 6:
+        reader.record(
+            reader.error(
+                f"the pose task needs 6 joints; arm {quote(chain.name)} has {chain.dof}: "
+                "use task: orientation or task: position",
+                "task",
+                _line(top, "task") or _line(top, "arm"),
+                "6 joints or more",
+                f"{chain.dof} joints",
+            )
+        )
+    lift = reader.attempt(
+        lambda: reader.choice(
+            top.get("orientation_lift", "continuous"),
+            ("continuous", "hybrid"),
+            "orientation_lift",
+            _line(top, "orientation_lift"),
+        )
+    )
+    hysteresis = reader.attempt(
+        lambda: reader.number(
+            top.get("hysteresis", DEFAULT_HYSTERESIS),
+            "hysteresis",
+            _line(top, "hysteresis"),
+            LIMITS["hysteresis"],
+        )
+    )
+
+    gains: dict[str, Any] = {}
+    if "gains" in top and controller is not None and task is not None:
+        gains_node = top["gains"]
+        required = TASK_GAINS[(controller, task)]
+        known = {k: k in required for k in ALL_GAINS[controller]}
+        accepted = dict(known)
+        if controller == "rmrc" and isinstance(gains_node, dict) and "Kn" in gains_node:
+            reader.record(
+                reader.error(
+                    "the RMRC has no gain Kn: its velocity loop (53) already damps self-motion "
+                    "(Kn is the RAC's self-motion damping)",
+                    "gains.Kn",
+                    _line(gains_node, "Kn"),
+                    f"one of {list(known)}",
+                    "'Kn'",
+                )
+            )
+            accepted["Kn"] = False  # reported above, not again as an unknown key
+        node = reader.attempt(
+            lambda: reader.mapping(gains_node, "gains", _line(top, "gains"), accepted)
+        )
+        if node is not None and chain is not None:
+            for name in known:
+                if name in node:
+                    value = reader.attempt(lambda name=name: _gain(reader, node, name, chain))
+                    if value is not None:
+                        gains[name] = value
+
+    start_q = trajectory = None
+    if "trajectory" in top and chain is not None:
+        start_q, trajectory = reader.attempt(
+            lambda: _trajectory(reader, top, chain, INTERPOLATIONS), (None, None)
+        )
+    requirements = reader.attempt(lambda: _requirements(reader, top))
+    payload_scale = 1.0
+    if "controller_model" in top:
+        model = reader.attempt(
+            lambda: reader.mapping(
+                top["controller_model"],
+                "controller_model",
+                _line(top, "controller_model"),
+                KEYS["controller_model"],
+            ),
+            {},
+        )
+        if "payload_scale" in model:
+            payload_scale = reader.attempt(
+                lambda: reader.number(
+                    model["payload_scale"],
+                    "controller_model.payload_scale",
+                    _line(model, "payload_scale"),
+                    LIMITS["payload_scale"],
+                )
+            )
+    runs = DEFAULT_SIMULATION_RUNS
+    if "simulation" in top:
+        sim = reader.attempt(
+            lambda: reader.mapping(
+                top["simulation"], "simulation", _line(top, "simulation"), KEYS["simulation"]
+            ),
+            {},
+        )
+        if "runs" in sim:
+            value = sim["runs"]
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, int)
+                or not 1 <= value <= MAX_SIMULATION_RUNS
+            ):
+                expected = f"a whole number from 1 to {MAX_SIMULATION_RUNS}"
+                reader.record(
+                    reader.error(
+                        f"expected {expected}, found {_show(value)}",
+                        "simulation.runs",
+                        _line(sim, "runs"),
+                        expected,
+                        _show(value),
+                    )
+                )
+            else:
+                runs = value
+    if reader.problems:
+        raise ConfigErrors(reader.problems)
+    return GateConfig(
+        reader.file,
+        top["arm"],
+        chain,
+        controller,
+        task,
+        lift,
+        hysteresis,
+        gains,
+        start_q,
+        trajectory,
+        requirements,
+        payload_scale,
+        runs,
+        dict(top),
+    )
+
+
+def _chain(reader: _Reader, top: dict, base: Path):
+    """The arm's kinematic chain from ``arm`` and ``end_effector``; raises (a wrong arm makes
+    the gains and the trajectory unreadable)."""
+    from qverify.arms import BUNDLED_ARMS, load_arm
+    from qverify.errors import ModelError, UnknownFrameError
+
     arm_value = top["arm"]
     if not isinstance(arm_value, str):
+        expected = f"a bundled arm name {list(BUNDLED_ARMS)} or a URDF path"
         raise reader.error(
-            f"expected a bundled arm name {list(BUNDLED_ARMS)} or a URDF path, "
-            f"found {_show(arm_value)}",
+            f"expected {expected}, found {_show(arm_value)}",
             "arm",
             _line(top, "arm"),
+            expected,
+            _show(arm_value),
         )
     end_effector = top.get("end_effector")
     if end_effector is not None and not isinstance(end_effector, str):
@@ -668,6 +999,8 @@ def _build(reader: _Reader, top: dict, base: Path) -> GateConfig:
             f"expected a frame name, found {_show(end_effector)}",
             "end_effector",
             _line(top, "end_effector"),
+            "a frame name",
+            _show(end_effector),
         )
     arm_path = arm_value
     if arm_value not in BUNDLED_ARMS:
@@ -678,11 +1011,13 @@ def _build(reader: _Reader, top: dict, base: Path) -> GateConfig:
                 else []
             )
             hint = f"; did you mean {close[0]!r}?" if close else ""
+            expected = f"one of {list(BUNDLED_ARMS)} or a path to a .urdf file"
             raise reader.error(
-                f"expected one of {list(BUNDLED_ARMS)} or a path to a .urdf file, "
-                f"found {quote(arm_value)}{hint}",
+                f"expected {expected}, found {quote(arm_value)}{hint}",
                 "arm",
                 _line(top, "arm"),
+                expected,
+                quote(arm_value),
             )
         if "\x00" in arm_value:
             raise reader.error("a path cannot hold a NUL character", "arm", _line(top, "arm"))
@@ -692,6 +1027,8 @@ def _build(reader: _Reader, top: dict, base: Path) -> GateConfig:
                 f"URDF file {quote(arm_value, 120)} not found (relative to this file)",
                 "arm",
                 _line(top, "arm"),
+                "an existing .urdf file",
+                quote(arm_value, 120),
             )
         from qverify.urdf_preflight import check_urdf_file
 
@@ -712,111 +1049,38 @@ def _build(reader: _Reader, top: dict, base: Path) -> GateConfig:
             f"{MAX_CHAIN_JOINTS} (see docs/cli.md)",
             "arm",
             _line(top, "arm"),
+            f"at most {MAX_CHAIN_JOINTS} moving joints",
+            f"{chain.dof}",
         )
+    return chain
 
-    controller = reader.choice(
-        top["controller"], ("rmrc", "rac"), "controller", _line(top, "controller")
-    )
-    task = reader.choice(top.get("task", "pose"), tuple(TASK_ROWS), "task", _line(top, "task"))
-    if task == "pose" and chain.dof < 6:
-        raise reader.error(
-            f"the pose task needs 6 joints; arm {quote(chain.name)} has {chain.dof}: "
-            "use task: orientation or task: position",
-            "task",
-            _line(top, "task") or _line(top, "arm"),
-        )
-    lift = reader.choice(
-        top.get("orientation_lift", "continuous"),
-        ("continuous", "hybrid"),
-        "orientation_lift",
-        _line(top, "orientation_lift"),
-    )
-    hysteresis = reader.number(
-        top.get("hysteresis", 0.4), "hysteresis", _line(top, "hysteresis"), LIMITS["hysteresis"]
-    )
 
-    gains_node = top["gains"]
-    required = TASK_GAINS[(controller, task)]
-    allowed = {k: k in required for k in ALL_GAINS[controller]}
-    if controller == "rmrc" and isinstance(gains_node, dict) and "Kn" in gains_node:
-        raise reader.error(
-            "the RMRC has no gain Kn: its velocity loop (53) already damps self-motion "
-            "(Kn is the RAC's self-motion damping)",
-            "gains.Kn",
-            _line(gains_node, "Kn"),
-        )
-    reader.mapping(gains_node, "gains", _line(top, "gains"), allowed)
-    gains: dict[str, Any] = {}
-    for name in allowed:
-        if name not in gains_node:
-            continue
-        line = _line(gains_node, name)
-        if name == "kv":
-            value = gains_node[name]
-            if isinstance(value, list):
-                gains[name] = reader.gain(value, 3, "gains.kv", line)  # gains_valid checks kv I
-            else:
-                gains[name] = reader.number(value, "gains.kv", line, LIMITS["gain"])
-        else:
-            size = chain.dof if name in ("Kv", "Kn") else 3
-            gains[name] = reader.gain(gains_node[name], size, f"gains.{name}", line)
-
-    start_q, trajectory = _trajectory(reader, top, chain, INTERPOLATIONS)
-    requirements = _requirements(reader, top)
-    payload_scale = 1.0
-    if "controller_model" in top:
-        model = reader.mapping(
-            top["controller_model"],
-            "controller_model",
-            _line(top, "controller_model"),
-            {"payload_scale": False},
-        )
-        if "payload_scale" in model:
-            payload_scale = reader.number(
-                model["payload_scale"],
-                "controller_model.payload_scale",
-                _line(model, "payload_scale"),
-                LIMITS["payload_scale"],
-            )
-    runs = 4
-    if "simulation" in top:
-        sim = reader.mapping(
-            top["simulation"], "simulation", _line(top, "simulation"), {"runs": False}
-        )
-        if "runs" in sim:
-            value = sim["runs"]
-            if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= 64:
-                raise reader.error(
-                    f"expected a whole number from 1 to 64, found {_show(value)}",
-                    "simulation.runs",
-                    _line(sim, "runs"),
-                )
-            runs = value
-    return GateConfig(
-        reader.file,
-        arm_value,
-        chain,
-        controller,
-        task,
-        lift,
-        hysteresis,
-        gains,
-        start_q,
-        trajectory,
-        requirements,
-        payload_scale,
-        runs,
-        dict(top),
-    )
+def _gain(reader: _Reader, gains_node: dict, name: str, chain):
+    line = _line(gains_node, name)
+    value = gains_node[name]
+    if name == "kv":
+        if isinstance(value, list):
+            return reader.gain(value, 3, "gains.kv", line)  # gains_valid checks kv I
+        return reader.number(value, "gains.kv", line, LIMITS["gain"])
+    size = chain.dof if name in ("Kv", "Kn") else 3
+    return reader.gain(value, size, f"gains.{name}", line)
 
 
 def _orientation(reader: _Reader, value: Any, key: str, line: int | None) -> np.ndarray:
     from qverify.quaternion import quaternion_from_axis_angle, quaternion_from_rpy
 
-    forms = {"wxyz": False, "axis_angle_deg": False, "rpy_deg": False}
+    forms = KEYS["orientation"]
+    count = len(reader.problems)
     reader.mapping(value, key, line, forms)
+    reader.stop_if_failed_since(count)  # an unknown form: nothing more to read
     if len(value) != 1:
-        raise reader.error(f"give exactly one of {sorted(forms)}, found {sorted(value)}", key, line)
+        raise reader.error(
+            f"give exactly one of {sorted(forms)}, found {sorted(value)}",
+            key,
+            line,
+            f"exactly one of {sorted(forms)}",
+            f"{sorted(value)}",
+        )
     ((form, data),) = value.items()
     data_line = _line(value, form) or line
     if form == "wxyz":
@@ -827,6 +1091,8 @@ def _orientation(reader: _Reader, value: Any, key: str, line: int | None) -> np.
                 f"expected a unit quaternion (norm 1 within 1e-3), found norm {norm:.6g}",
                 f"{key}.wxyz",
                 data_line,
+                "a unit quaternion (norm 1 within 1e-3)",
+                f"norm {norm:.6g}",
             )
         return xi / norm
     if form == "axis_angle_deg":
@@ -837,6 +1103,8 @@ def _orientation(reader: _Reader, value: Any, key: str, line: int | None) -> np.
                 "expected a non-zero axis [ux, uy, uz, angle_deg]",
                 f"{key}.axis_angle_deg",
                 data_line,
+                "a non-zero axis",
+                "a zero axis",
             )
         return quaternion_from_axis_angle(values[:3], math.radians(values[3]))
     angles = reader.vector(data, 3, f"{key}.rpy_deg", data_line, LIMITS["angle_deg"])
@@ -871,42 +1139,39 @@ def _check_inside_limits(reader: _Reader, chain, q: np.ndarray, given: Any, line
 
 
 def _trajectory(reader: _Reader, top: dict, chain, interpolations):
+    """``(start_q, Trajectory)``; every waypoint and field is checked, each on its own. A
+    waypoint after a wrong position is still checked, but the positions reached from it (a
+    ``delta_position`` adds to it) are not."""
     from qverify.quaternion import _product
     from qverify.timelaw import TIME_LAWS
     from qverify.trajectory import Trajectory, Waypoint
 
+    count = len(reader.problems)
     node = reader.mapping(
-        top["trajectory"],
-        "trajectory",
-        _line(top, "trajectory"),
-        {"start_q": True, "interpolation": False, "time_law": False, "waypoints": False},
+        top["trajectory"], "trajectory", _line(top, "trajectory"), KEYS["trajectory"]
     )
-    start_value = node["start_q"]
-    if isinstance(start_value, str):
-        if start_value not in chain.named_poses:
-            raise reader.error(
-                f"unknown named pose {quote(start_value)}; {quote(chain.name)} has "
-                f"{sorted(chain.named_poses)}",
-                "trajectory.start_q",
-                _line(node, "start_q"),
-            )
-        start_q = chain.named_pose(start_value)
-    else:
-        start_q = reader.vector(
-            start_value, chain.dof, "trajectory.start_q", _line(node, "start_q"), LIMITS["start_q"]
+    start_q = None
+    if "start_q" in node:
+        start_q = reader.attempt(lambda: _start_q(reader, node, chain))
+    interpolation = reader.attempt(
+        lambda: reader.choice(
+            node.get("interpolation", "slerp"),
+            tuple(interpolations),
+            "trajectory.interpolation",
+            _line(node, "interpolation"),
         )
-    _check_inside_limits(reader, chain, start_q, start_value, _line(node, "start_q"))
-    interpolation = reader.choice(
-        node.get("interpolation", "slerp"),
-        tuple(interpolations),
-        "trajectory.interpolation",
-        _line(node, "interpolation"),
     )
-    time_law = reader.choice(
-        node.get("time_law", "quintic"), TIME_LAWS, "trajectory.time_law", _line(node, "time_law")
+    time_law = reader.attempt(
+        lambda: reader.choice(
+            node.get("time_law", "quintic"),
+            TIME_LAWS,
+            "trajectory.time_law",
+            _line(node, "time_law"),
+        )
     )
-    position, quaternion = chain.forward_kinematics(start_q)
-    waypoints = []
+    position = quaternion = None
+    if start_q is not None:
+        position, quaternion = chain.forward_kinematics(start_q)
     raw_waypoints = node.get("waypoints", [])
     if raw_waypoints is None:
         raw_waypoints = []
@@ -915,125 +1180,204 @@ def _trajectory(reader: _Reader, top: dict, chain, interpolations):
             f"expected a list of waypoints, found {_show(raw_waypoints)}",
             "trajectory.waypoints",
             _line(node, "waypoints"),
+            "a list of waypoints",
+            _show(raw_waypoints),
         )
     if len(raw_waypoints) > MAX_WAYPOINTS:
         raise reader.error(
             f"expected at most {MAX_WAYPOINTS} waypoints, found {len(raw_waypoints)}",
             "trajectory.waypoints",
             _line(node, "waypoints"),
+            f"at most {MAX_WAYPOINTS} waypoints",
+            f"{len(raw_waypoints)}",
         )
     elapsed = 0.0
-    allowed = {
-        "position": False,
-        "delta_position": False,
-        "orientation": False,
-        "delta_orientation": False,
-        "duration": True,
-    }
+    too_long = False
+    waypoints = []
     for index, item in enumerate(raw_waypoints):
         key = f"trajectory.waypoints[{index}]"
         line = _line(raw_waypoints, index)
-        reader.mapping(item, key, line, allowed)
+        if (
+            reader.attempt(
+                lambda item=item, key=key, line=line: reader.mapping(
+                    item, key, line, KEYS["trajectory.waypoints[]"]
+                )
+            )
+            is None
+        ):
+            position = quaternion = None  # not known from here on
+            continue
         if "position" in item and "delta_position" in item:
-            raise reader.error("give position or delta_position, not both", key, line)
-        if "orientation" in item and "delta_orientation" in item:
-            raise reader.error("give orientation or delta_orientation, not both", key, line)
-        if "position" in item:
-            position = reader.vector(
-                item["position"], 3, f"{key}.position", _line(item, "position"), LIMITS["position"]
+            reader.record(reader.error("give position or delta_position, not both", key, line))
+            position = None
+        elif "position" in item:
+            position = reader.attempt(
+                lambda item=item, key=key: reader.vector(
+                    item["position"],
+                    3,
+                    f"{key}.position",
+                    _line(item, "position"),
+                    LIMITS["position"],
+                )
             )
         elif "delta_position" in item:
             delta_line = _line(item, "delta_position")
-            position = position + reader.vector(
-                item["delta_position"], 3, f"{key}.delta_position", delta_line, LIMITS["position"]
-            )
-            if not all(LIMITS["position"].contains(float(x)) for x in position):
-                raise reader.error(
-                    f"the position reached, {np.round(position, 6).tolist()} m, leaves "
-                    f"{LIMITS['position'].describe()}",
+            delta = reader.attempt(
+                lambda item=item, key=key, delta_line=delta_line: reader.vector(
+                    item["delta_position"],
+                    3,
                     f"{key}.delta_position",
                     delta_line,
+                    LIMITS["position"],
                 )
-        if "orientation" in item:
-            quaternion = _orientation(
-                reader, item["orientation"], f"{key}.orientation", _line(item, "orientation")
+            )
+            position = None if position is None or delta is None else position + delta
+            if position is not None and not all(
+                LIMITS["position"].contains(float(x)) for x in position
+            ):
+                reader.record(
+                    reader.error(
+                        f"the position reached, {np.round(position, 6).tolist()} m, leaves "
+                        f"{LIMITS['position'].describe()}",
+                        f"{key}.delta_position",
+                        delta_line,
+                        LIMITS["position"].describe(),
+                        f"{np.round(position, 6).tolist()} m",
+                    )
+                )
+                position = None
+        if "orientation" in item and "delta_orientation" in item:
+            reader.record(
+                reader.error("give orientation or delta_orientation, not both", key, line)
+            )
+            quaternion = None
+        elif "orientation" in item:
+            quaternion = reader.attempt(
+                lambda item=item, key=key: _orientation(
+                    reader, item["orientation"], f"{key}.orientation", _line(item, "orientation")
+                )
             )
         elif "delta_orientation" in item:
-            delta = _orientation(
-                reader,
-                item["delta_orientation"],
-                f"{key}.delta_orientation",
-                _line(item, "delta_orientation"),
+            delta = reader.attempt(
+                lambda item=item, key=key: _orientation(
+                    reader,
+                    item["delta_orientation"],
+                    f"{key}.delta_orientation",
+                    _line(item, "delta_orientation"),
+                )
             )
-            quaternion = _product(quaternion, delta)
-        duration = reader.number(
-            item["duration"], f"{key}.duration", _line(item, "duration"), LIMITS["duration"]
-        )
-        elapsed += duration
-        if elapsed > MAX_TRAJECTORY_S:
-            raise reader.error(
-                f"the trajectory lasts {elapsed:g} s up to this waypoint; the limit is "
-                f"{MAX_TRAJECTORY_S:g} s",
-                f"{key}.duration",
-                _line(item, "duration"),
+            quaternion = (
+                None if quaternion is None or delta is None else _product(quaternion, delta)
             )
-        waypoints.append(Waypoint(position.copy(), quaternion.copy(), duration))
+        duration = None
+        if "duration" in item:
+            duration = reader.attempt(
+                lambda item=item, key=key: reader.number(
+                    item["duration"], f"{key}.duration", _line(item, "duration"), LIMITS["duration"]
+                )
+            )
+        if duration is not None:
+            elapsed += duration
+            if elapsed > MAX_TRAJECTORY_S and not too_long:
+                too_long = True  # said once, at the waypoint that crosses the limit
+                reader.record(
+                    reader.error(
+                        f"the trajectory lasts {elapsed:g} s up to this waypoint; the limit is "
+                        f"{MAX_TRAJECTORY_S:g} s",
+                        f"{key}.duration",
+                        _line(item, "duration"),
+                        f"a trajectory of at most {MAX_TRAJECTORY_S:g} s",
+                        f"{elapsed:g} s",
+                    )
+                )
+        if position is not None and quaternion is not None and duration is not None:
+            waypoints.append(Waypoint(position.copy(), quaternion.copy(), duration))
+    reader.stop_if_failed_since(count)
     p0, xi0 = chain.forward_kinematics(start_q)
     return start_q, Trajectory(p0, xi0, waypoints, interpolation=interpolation, time_law=time_law)
+
+
+def _start_q(reader: _Reader, node: dict, chain) -> np.ndarray:
+    start_value = node["start_q"]
+    line = _line(node, "start_q")
+    if isinstance(start_value, str):
+        if start_value not in chain.named_poses:
+            raise reader.error(
+                f"unknown named pose {quote(start_value)}; {quote(chain.name)} has "
+                f"{sorted(chain.named_poses)}",
+                "trajectory.start_q",
+                line,
+                f"a list of {chain.dof} numbers or one of {sorted(chain.named_poses)}",
+                quote(start_value),
+            )
+        start_q = chain.named_pose(start_value)
+    else:
+        start_q = reader.vector(
+            start_value, chain.dof, "trajectory.start_q", line, LIMITS["start_q"]
+        )
+    _check_inside_limits(reader, chain, start_q, start_value, line)
+    return start_q
 
 
 def _requirements(reader: _Reader, top: dict) -> Requirements:
     if "requirements" not in top:
         return Requirements()
+    count = len(reader.problems)
     node = reader.mapping(
-        top["requirements"],
-        "requirements",
-        _line(top, "requirements"),
-        {
-            "initial_error": False,
-            "min_singularity_margin": False,
-            "control_rate_hz": False,
-            "settle_time_s": False,
-            "tolerance": False,
-        },
+        top["requirements"], "requirements", _line(top, "requirements"), KEYS["requirements"]
     )
     values: dict[str, Any] = {}
-    if "initial_error" in node:
-        error = reader.mapping(
-            node["initial_error"],
-            "requirements.initial_error",
-            _line(node, "initial_error"),
-            {"position_m": False, "orientation_deg": False, "velocity": False},
+
+    def read(mapping: dict, name: str, key: str, limits: Range, into: str) -> None:
+        number = reader.attempt(
+            lambda: reader.number(mapping[name], key, _line(mapping, name), limits)
         )
-        for name in ("position_m", "orientation_deg", "velocity"):
+        if number is not None:
+            values[into] = number
+
+    if "initial_error" in node:
+        error = reader.attempt(
+            lambda: reader.mapping(
+                node["initial_error"],
+                "requirements.initial_error",
+                _line(node, "initial_error"),
+                KEYS["requirements.initial_error"],
+            ),
+            {},
+        )
+        for name in KEYS["requirements.initial_error"]:
             if name in error:
-                values[name] = reader.number(
-                    error[name],
+                read(
+                    error,
+                    name,
                     f"requirements.initial_error.{name}",
-                    _line(error, name),
                     LIMITS[f"initial_error.{name}"],
+                    name,
                 )
         values["has_initial_error"] = True
     for name in ("min_singularity_margin", "control_rate_hz", "settle_time_s"):
         if name in node:
-            values[name] = reader.number(
-                node[name], f"requirements.{name}", _line(node, name), LIMITS[name]
-            )
+            read(node, name, f"requirements.{name}", LIMITS[name], name)
     if "tolerance" in node:
-        tolerance = reader.mapping(
-            node["tolerance"],
-            "requirements.tolerance",
-            _line(node, "tolerance"),
-            {"position_m": False, "orientation_deg": False},
+        tolerance = reader.attempt(
+            lambda: reader.mapping(
+                node["tolerance"],
+                "requirements.tolerance",
+                _line(node, "tolerance"),
+                KEYS["requirements.tolerance"],
+            ),
+            {},
         )
-        for name in ("position_m", "orientation_deg"):
+        for name in KEYS["requirements.tolerance"]:
             if name in tolerance:
-                values[f"tolerance_{name}"] = reader.number(
-                    tolerance[name],
+                read(
+                    tolerance,
+                    name,
                     f"requirements.tolerance.{name}",
-                    _line(tolerance, name),
                     LIMITS[f"tolerance.{name}"],
+                    f"tolerance_{name}",
                 )
+    reader.stop_if_failed_since(count)
     return Requirements(**values)
 
 

@@ -272,8 +272,26 @@ class OutputPlan:
         self.notify = notify
         self._outputs: dict[str, str] = {}  # real path -> option that named it
 
-    def add(self, path: str | Path, option: str) -> Path:
+    def add(
+        self, path: str | Path, option: str, *, replaces_input: str | Path | None = None
+    ) -> Path:
+        """Validate the output ``path`` named by ``option``; raises :class:`OutputError`.
+
+        ``replaces_input``: the one input this output may replace, when the user asked for it
+        by name (``tune --in-place``); the output must then be that input, and every other
+        input is still refused.
+        """
         name = str(path)
+        if replaces_input is not None and not _same_file(name, str(replaces_input)):
+            raise OutputError(
+                f"{option}: expected the input file {quote(str(replaces_input), 120)}, "
+                f"found {quote(name, 120)}"
+            )
+        others = [
+            source
+            for source in self.inputs
+            if replaces_input is None or not _same_file(source, str(replaces_input))
+        ]
         if not name.strip():
             raise OutputError(f"{option}: expected a file path, found an empty text")
         shown = quote(name, 120)
@@ -301,7 +319,7 @@ class OutputPlan:
                     f"{option} {shown} is not a regular file (a device, pipe or socket); "
                     "write to a file"
                 )
-            for source in self.inputs:
+            for source in others:
                 if _same_file(real, source):
                     raise OutputError(
                         f"{option} {shown} is the input file {quote(source, 120)}; "
@@ -309,7 +327,7 @@ class OutputPlan:
                     )
             if not os.access(real, os.W_OK):
                 raise OutputError(f"{option} {shown} is read-only")
-        for source in self.inputs:
+        for source in others:
             if os.path.realpath(source) == real:
                 raise OutputError(
                     f"{option} {shown} is the input file {quote(source, 120)}; "
@@ -333,9 +351,7 @@ class OutputPlan:
                 raise OutputError(f"{option} {shown}: {str(ancestor)!r} is a broken link")
             ancestor = ancestor.parent
         if not ancestor.is_dir():
-            raise OutputError(
-                f"{option} {shown}: {str(ancestor)!r} is a file, not a folder"
-            )
+            raise OutputError(f"{option} {shown}: {str(ancestor)!r} is a file, not a folder")
         try:
             handle, probe = tempfile.mkstemp(prefix=".qverify-probe-", dir=ancestor)
             os.close(handle)

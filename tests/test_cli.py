@@ -24,7 +24,7 @@ def test_arm_command_json_matches_homogeneous_fk():
     assert result.returncode == 0, result.stderr
     summary = json.loads(result.stdout)
     chain = load_arm("puma560")
-    assert {row["pose"] for row in summary["poses"]} == {"qz", "qr", "qs", "qn"}
+    assert {row["pose"] for row in summary["poses"]} == {"zero", "qz", "qr", "qs", "qn"}
     for row in summary["poses"]:
         transform = chain.forward_kinematics_homogeneous(np.array(row["q"]))
         assert np.allclose(row["position"], transform[:3, 3], atol=1e-12)

@@ -47,6 +47,7 @@ RMRC_IDS = [
     "torque_limits",
     "simulation",
     "model_error",
+    "falsification",
 ]
 RAC_IDS = [
     "gains_valid",
@@ -62,6 +63,7 @@ RAC_IDS = [
     "torque_limits",
     "simulation",
     "model_error",
+    "falsification",
 ]
 
 
