@@ -1,0 +1,932 @@
+"""A proved robustness margin of the certificates under a payload mismatch of the model.
+
+The certificates of Section 5 of Campa & Camarillo (2008) assume exact inverse dynamics in
+(52) and (60). Here the controller's model carries ``s`` times the plant's flange payload
+(mass and rotational inertia, same centre of mass: ``SerialChain.with_payload_scale``), so
+``M̂ - M = δ M_pay``, ``ĥ - h = δ h_pay`` with ``δ = s - 1``. Derivation in
+``docs/model_error.md``; in brief:
+
+* **The perturbation.** With ``τ = M̂ a + ĥ`` the plant accelerates as ``q̈ = a + d``,
+  ``d = δ M⁻¹ J_payᵀ W``, where ``W`` is the wrench the payload needs for the acceleration
+  the controller commands (``q̈ = a``):
+  ``W = [m (a_c - g0); I_w α + ω × I_w ω]``. Through the tool Jacobian
+  ``ẍ_cmd = J a + J̇ q̇`` (RMRC: ``u̇ + J Kv ṽ - J̇ ṽ``; RAC: the task acceleration of (60)),
+  ``|d| <= |δ| [k_c (sqrt(1 + |r|²) |ẍ_cmd| + |r| |ω|² + |g0|)
+  + k_o (λ_M(I) |ẍ_cmd| + ½ (λ_M(I) - λ_m(I)) |ω|²)]``, with ``r`` the centre of mass seen
+  from the tool point and ``k_c >= m ||M⁻¹ J_cᵀ||``, ``k_o >= ||M⁻¹ J_oᵀ||`` proved from
+  ``M ⪰ m J_cᵀ J_c + ρ I`` and ``M ⪰ λ_m(I) J_oᵀ J_o + ρ I`` (``ρ`` = the smallest reflected
+  rotor inertia, ``Joint.reflected_inertia``).
+* **The closed loops.** RMRC: (57) with ``ṽ' = -Kv ṽ - d``; RAC: (61), (62) with ``-J d``
+  added to the task accelerations. The Lyapunov functions of :mod:`qverify.proofs.decay` then
+  give ``V̇ <= -yᵀ (Q - |δ| Γ) y + |δ| D_0 h·y``: on a sublevel set ``{V <= c}`` that excludes
+  E2, ``Q - |δ| Γ ⪰ γ P`` makes it input-to-state stable, ``sqrt(V)`` decays to
+  ``W_∞ = |δ| D_0 η / γ``, and the set is invariant when ``W_∞² < c``.
+* **Margin**: the largest ``|δ|`` for which some such set containing the envelope is
+  invariant. **Ultimate bound**: ``|p̃|`` and the orientation angle on ``{V <= W_∞²}``.
+
+Every constant is proved over the joint box, under the assumptions every certificate already
+makes (the motion stays within the joint position **and velocity** limits: ``|q̇|`` is bounded
+by the velocity limits; ``J`` full rank). Where the arm has no rotor inertia, ``ρ`` is a
+sampled estimate of ``λ_min(M)`` and nothing resting on it is a proved pass.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import control
+import numpy as np
+from qverify.proofs.decay import rac_orientation_rate_matrices, rmrc_rate_matrices
+from qverify.proofs.full_rank import jacobian_lipschitz
+from qverify.proofs.jacobian_bounds import certify_jacobian_bounds
+from qverify.proofs.roa import Envelope
+from qverify.proofs.status import CheckResult, Status
+
+from qverify.errors import ModelError, QverifyError
+from qverify.gains import RacGains, RmrcGains, build_gains, smallest_eigenvalue
+from qverify.kinematics import SerialChain
+from qverify.quaternion import _matrix
+from qverify.timelaw import make_time_law
+from qverify.trajectory import Trajectory
+
+__all__ = [
+    "Ingredient",
+    "PayloadBounds",
+    "ModelErrorMargin",
+    "ModelErrorInputError",
+    "mass_matrix",
+    "payload_bounds",
+    "payload_disturbance_bound",
+    "prove_model_error_margin",
+]
+
+# A strict, scale-free re-check: λ_min(Q - γ P) >= RECHECK λ_max(Q) (numpy eigenvalues).
+RECHECK = 1e-9
+_COM_EVALUATIONS = 4_000_000  # branch-and-bound budget for sup ||J_c|| (proved either way)
+_MASS_SAMPLES = 4000  # configurations for the estimate of λ_min(M - M_pay) (no rotors)
+
+
+class ModelErrorInputError(QverifyError, ValueError):
+    """An argument of the model-error proof is out of range."""
+
+
+@dataclass(frozen=True)
+class Ingredient:
+    """One constant of the proof: its value, whether it is proved, and how it was obtained."""
+
+    name: str
+    value: float
+    proved: bool
+    how: str
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"name": self.name, "value": self.value, "proved": self.proved, "how": self.how}
+
+
+# ------------------------------------------------------------------------ dynamics (numpy)
+def _point_jacobian(chain: SerialChain, poses, link: int, point_w: np.ndarray) -> np.ndarray:
+    """``[J_p; J_o]`` (..., 6, n) of a point fixed to link ``link`` (0-based), base frame."""
+    axes = poses.joint_axes
+    lever = point_w[..., None, :] - poses.joint_positions
+    revolute = chain.revolute_mask[:, None]
+    linear = np.where(revolute, np.cross(axes, lever), axes)
+    angular = np.where(revolute, axes, 0.0)
+    moving = (np.arange(chain.dof) <= link)[:, None]
+    linear = np.where(moving, linear, 0.0)
+    angular = np.where(moving, angular, 0.0)
+    return np.concatenate([np.swapaxes(linear, -1, -2), np.swapaxes(angular, -1, -2)], axis=-2)
+
+
+def mass_matrix(chain: SerialChain, q, *, links: str = "all") -> np.ndarray:
+    """Joint-space inertia ``M(q)`` of (38), shape (..., n, n), by the sum over links
+    ``Σ_i m_i J_ciᵀ J_ci + J_oiᵀ R_i I_i R_iᵀ J_oi`` plus ``diag(reflected rotor inertia)``.
+
+    ``links="payload"`` gives the last link's term ``M_pay`` alone, ``"rest"`` everything else.
+    """
+    if links not in ("all", "payload", "rest"):
+        raise ModelErrorInputError(
+            f"links: expected 'all', 'payload' or 'rest', found {links!r}"
+        )
+    poses = chain.frame_poses(q)
+    q = chain.check_q(q)
+    out = np.zeros(q.shape[:-1] + (chain.dof, chain.dof))
+    last = chain.dof - 1
+    for i, joint in enumerate(chain.joints):
+        body = joint.inertia
+        if body is None or (links == "payload" and i != last) or (links == "rest" and i == last):
+            continue
+        rotation = _matrix(poses.link_quaternions[..., i, :])
+        com_w = poses.link_positions[..., i, :] + np.einsum("...ij,j->...i", rotation, body.com)
+        jac = _point_jacobian(chain, poses, i, com_w)
+        j_c, j_o = jac[..., :3, :], jac[..., 3:, :]
+        inertia_w = rotation @ body.inertia @ np.swapaxes(rotation, -1, -2)
+        out = out + body.mass * np.swapaxes(j_c, -1, -2) @ j_c
+        out = out + np.swapaxes(j_o, -1, -2) @ inertia_w @ j_o
+    if links != "payload":
+        out = out + np.diag([j.reflected_inertia for j in chain.joints])
+    return out
+
+
+def payload_gravity(chain: SerialChain, q) -> np.ndarray:
+    """The payload's part of ``g(q)`` in (38): ``-m J_cᵀ g0``, shape (..., n)."""
+    body = chain.joints[-1].inertia
+    poses = chain.frame_poses(q)
+    rotation = _matrix(poses.link_quaternions[..., -1, :])
+    com_w = poses.link_positions[..., -1, :] + np.einsum("...ij,j->...i", rotation, body.com)
+    j_c = _point_jacobian(chain, poses, chain.dof - 1, com_w)[..., :3, :]
+    return -body.mass * np.einsum("...ji,j->...i", j_c, chain.gravity)
+
+
+# ---------------------------------------------------------------------- payload bounds
+@dataclass(frozen=True)
+class PayloadBounds:
+    """Proved (or estimated) constants of the payload disturbance (module docstring)."""
+
+    mass: float  # m, the plant's payload (kg)
+    lever: float  # |r|: centre of mass from the tool point (m)
+    inertia_max: float  # λ_M(I) (kg m^2)
+    inertia_min: float  # λ_m(I)
+    gravity: float  # |g0|
+    kjc: float  # sup ||J_c|| (centre of mass)
+    kjp: float
+    kjo: float
+    lipschitz: float  # L: ||J̇(q, q̇)|| <= L |q̇|
+    speed: float  # q̄ >= |q̇| (velocity limits)
+    rho: float  # M ⪰ M_pay + ρ I (proved), or the sampled λ_min(M) (estimate)
+    k_c: float  # >= m ||M⁻¹ J_cᵀ||
+    k_o: float  # >= ||M⁻¹ J_oᵀ||
+    ingredients: tuple[Ingredient, ...]
+
+    @property
+    def acceleration_gain(self) -> float:
+        """``K1``: the coefficient of ``|ẍ_cmd|`` in ``|d| / |δ|``."""
+        return self.k_c * math.sqrt(1.0 + self.lever**2) + self.k_o * self.inertia_max
+
+    @property
+    def spin_gain(self) -> float:
+        """``K2``: the coefficient of ``|ω|²``."""
+        return self.k_c * self.lever + 0.5 * self.k_o * (self.inertia_max - self.inertia_min)
+
+    @property
+    def proved(self) -> bool:
+        return all(i.proved for i in self.ingredients)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {i.name: i.value for i in self.ingredients} | {
+            "k_c": self.k_c,
+            "k_o": self.k_o,
+            "acceleration_gain": self.acceleration_gain,
+            "spin_gain": self.spin_gain,
+        }
+
+
+def _up(value: float) -> float:
+    """``value`` rounded outward by a relative 1e-12 (round-off of the closed forms)."""
+    return float(np.nextafter(value * (1.0 + 1e-12), np.inf)) if value > 0 else value
+
+
+def _inertias_psd(chain: SerialChain) -> bool:
+    """Every link has ``m >= 0`` and ``I ⪰ 0``: each link's term of ``M`` is PSD."""
+    for joint in chain.joints:
+        body = joint.inertia
+        if body is not None and float(np.linalg.eigvalsh(body.inertia)[0]) < 0.0:
+            return False
+    return True
+
+
+def payload_bounds(chain: SerialChain, samples: int = _MASS_SAMPLES) -> PayloadBounds:
+    """The constants of :func:`payload_disturbance_bound` for ``chain`` (the plant) over its
+    joint box. Raises :class:`ModelError` when the last link has no inertia."""
+    body = chain.joints[-1].inertia
+    if body is None or body.mass <= 0.0:
+        raise ModelError(
+            f"arm {chain.name!r}: expected a last link with a positive mass (the payload), "
+            f"found {None if body is None else body.mass}"
+        )
+    ingredients: list[Ingredient] = []
+    values = np.linalg.eigvalsh(body.inertia)
+    lever = float(np.linalg.norm(body.com - chain.tool_position))
+    tool = certify_jacobian_bounds(chain)
+    kjp, kjo = tool.kJp.bound, tool.kJo.bound
+    # sup ||J_c||: branch and bound at the centre of mass, or ||J_p|| + |r| ||J_o|| (both proved).
+    com_chain = replace(
+        chain, tool_position=body.com, tool_quaternion=np.array([1.0, 0.0, 0.0, 0.0]),
+        named_poses=dict(chain.named_poses),
+    )
+    triangle = _up(kjp + lever * kjo)
+    try:
+        kjc_bnb = certify_jacobian_bounds(com_chain, max_evaluations=_COM_EVALUATIONS).kJp.bound
+    except QverifyError:
+        kjc_bnb = math.inf
+    kjc = min(kjc_bnb, triangle)
+    ingredients += [
+        Ingredient("payload_mass_kg", body.mass, True, "the plant's last link"),
+        Ingredient("kJp", kjp, True, "jacobian_bounds (branch and bound)"),
+        Ingredient("kJo", kjo, True, "jacobian_bounds"),
+        Ingredient("kJc", kjc, True, "sup ||J|| at the payload's centre of mass: "
+                   + ("branch and bound" if kjc_bnb <= triangle else "kJp + |r| kJo")),
+    ]
+    lipschitz = jacobian_lipschitz(chain)
+    ingredients.append(Ingredient("lipschitz_J", lipschitz, True,
+                                  "full_rank.jacobian_lipschitz: ||J̇|| <= L |q̇|"))
+    limits = chain.velocity_limits
+    speed = _up(float(np.linalg.norm(limits))) if np.all(np.isfinite(limits)) else math.inf
+    ingredients.append(Ingredient(
+        "joint_speed_bound", speed, bool(np.isfinite(speed)),
+        "|q̇| <= |velocity limits| (the joint_limits assumption, as for kJp and kJo)"
+        if np.isfinite(speed) else "no velocity limits: |q̇| is not bounded",
+    ))
+    reflected = min(j.reflected_inertia for j in chain.joints)
+    inertia_min = float(max(values[0], 0.0))
+    if reflected > 0.0 and _inertias_psd(chain):
+        # M ⪰ m J_cᵀ J_c + ρ I and M ⪰ λ_m(I) J_oᵀ J_o + ρ I (docs/model_error.md, Section 2).
+        rho = reflected
+        ingredients.append(Ingredient(
+            "rho", rho, True, "M ⪰ M_pay + ρ I with ρ = the smallest reflected rotor inertia"
+        ))
+        k_c = _up(body.mass * kjc / math.sqrt(rho * (body.mass * kjc**2 + rho)))
+        k_o = _up(kjo / math.sqrt(rho * (inertia_min * kjo**2 + rho)))
+    else:
+        # Only λ_min(M) itself bounds ||M^-1||: M ⪰ m J_cᵀ J_c gives ||M^-1/2 J_cᵀ|| <= m^-1/2.
+        rho = _sampled_smallest_eigenvalue(chain, samples)
+        why = "no rotor inertia" if reflected <= 0.0 else "a link inertia is not PSD"
+        ingredients.append(Ingredient(
+            "lambda_min_M", rho, False, f"{why}: sampled min λ_min(M) over {samples} "
+            "configurations (an estimate: it over-estimates the true minimum)",
+        ))
+        if rho > 0:
+            k_c = min(math.sqrt(body.mass / rho), body.mass * kjc / rho)
+            k_o = kjo / rho if inertia_min <= 0 else min(kjo / rho,
+                                                         1.0 / math.sqrt(rho * inertia_min))
+        else:
+            k_c = k_o = math.inf
+    return PayloadBounds(
+        body.mass, lever, float(values[-1]), float(max(values[0], 0.0)),
+        float(np.linalg.norm(chain.gravity)), kjc, kjp, kjo, lipschitz, speed, rho, k_c, k_o,
+        tuple(ingredients),
+    )
+
+
+def _sampled_smallest_eigenvalue(chain: SerialChain, samples: int, seed: int = 3) -> float:
+    """``min λ_min(M(q))`` over random configurations in the joint box: an estimate."""
+    rng = np.random.default_rng(seed)
+    lower = np.where(np.isfinite(chain.lower_limits), chain.lower_limits, -np.pi)
+    upper = np.where(np.isfinite(chain.upper_limits), chain.upper_limits, np.pi)
+    q = rng.uniform(lower, upper, size=(samples, chain.dof))
+    return max(float(np.min(np.linalg.eigvalsh(mass_matrix(chain, q))[:, 0])), 0.0)
+
+
+def payload_disturbance_bound(
+    bounds: PayloadBounds, delta: float, task_acceleration: float, angular_speed: float
+) -> float:
+    """``|d| = |M⁻¹ (ΔM a + Δh)|`` bound for ``|ẍ_cmd| <= task_acceleration`` and
+    ``|ω| <= angular_speed`` (module docstring; ``docs/model_error.md``, Section 2)."""
+    return abs(delta) * (
+        bounds.acceleration_gain * task_acceleration
+        + bounds.spin_gain * angular_speed**2
+        + bounds.k_c * bounds.gravity
+    )
+
+
+# ------------------------------------------------------------------------------ results
+@dataclass(frozen=True)
+class ModelErrorMargin:
+    """What :func:`prove_model_error_margin` proves (``docs/model_error.md``)."""
+
+    controller: str
+    task: str
+    payload_scale: float
+    margin: float  # largest certified |s - 1| (0: none)
+    payload_range: tuple[float, float]
+    ultimate_position_m: float | None  # proved ultimate bound on |p~| for payload_scale
+    ultimate_orientation_deg: float | None
+    invariant: bool  # the requested mismatch keeps a certified set containing the envelope
+    tolerance_position_m: float
+    tolerance_orientation_deg: float
+    ingredients: tuple[Ingredient, ...] = ()
+    settle_time_s: float | None = None  # proved time after which the tolerance holds
+    steady_error_estimate: dict[str, float] | None = None  # equilibrium at the final pose
+    parameters: dict[str, float] = field(default_factory=dict)
+    unsupported: str | None = None  # why no margin could be computed
+
+    @property
+    def estimated(self) -> tuple[str, ...]:
+        return tuple(i.name for i in self.ingredients if not i.proved)
+
+    @property
+    def proved(self) -> bool:
+        return self.unsupported is None and not self.estimated
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "controller": self.controller,
+            "task": self.task,
+            "payload_scale": self.payload_scale,
+            "margin": self.margin,
+            "payload_range": list(self.payload_range),
+            "ultimate_position_m": self.ultimate_position_m,
+            "ultimate_orientation_deg": self.ultimate_orientation_deg,
+            "invariant": self.invariant,
+            "settle_time_s": self.settle_time_s,
+            "steady_error_estimate": self.steady_error_estimate,
+            "proved": self.proved,
+            "estimated": list(self.estimated),
+            "ingredients": [i.as_dict() for i in self.ingredients],
+            "parameters": dict(self.parameters),
+            "unsupported": self.unsupported,
+        }
+
+    def _range_text(self) -> str:
+        low, high = self.payload_range
+        return f"[{low:.4g}, {high:.4g}]"
+
+    def check(self) -> CheckResult:
+        """``model_error``: pass when the ultimate bound for the requested mismatch is proved
+        within tolerance; never fail (every condition here is only sufficient: its failure
+        is not a counterexample); inconclusive otherwise, with the numbers."""
+        details = self.as_dict()
+        if self.unsupported is not None:
+            if self.payload_scale == 1.0:
+                return CheckResult(
+                    "model_error", Status.PASS,
+                    f"no mismatch requested; no robustness margin proved ({self.unsupported})",
+                    details,
+                )
+            return CheckResult(
+                "model_error", Status.INCONCLUSIVE,
+                f"payload x{self.payload_scale:g}: no margin proved ({self.unsupported}); the "
+                "simulation check covers the mismatch (sampled)",
+                details,
+            )
+        rests = (
+            f" (estimate: rests on {', '.join(self.estimated)} — see ingredients)"
+            if self.estimated else " (proved)"
+        )
+        if self.payload_scale == 1.0:
+            return CheckResult(
+                "model_error", Status.PASS,
+                f"no mismatch requested; tolerates payload factor in {self._range_text()}{rests}",
+                details,
+            )
+        delta = abs(self.payload_scale - 1.0)
+        steady = ""
+        if self.steady_error_estimate:
+            steady = (
+                f"; the perturbed loop's equilibrium at the final pose has "
+                f"{self.steady_error_estimate['position_m']:.3g} m, "
+                f"{self.steady_error_estimate['orientation_deg']:.3g}° (estimate)"
+            )
+        if not self.invariant:
+            return CheckResult(
+                "model_error", Status.INCONCLUSIVE,
+                f"payload x{self.payload_scale:g} (|s - 1| = {delta:.4g}) exceeds the proved "
+                f"margin {self.margin:.4g} (factor {self._range_text()}){rests}: a sufficient "
+                "condition failing is not a counterexample; the simulation check covers it"
+                + steady,
+                details,
+            )
+        bound = []
+        within = True
+        if self.ultimate_position_m is not None:
+            bound.append(f"|p~| <= {self.ultimate_position_m:.3g} m "
+                         f"(tolerance {self.tolerance_position_m:g})")
+            within &= self.ultimate_position_m <= self.tolerance_position_m
+        if self.ultimate_orientation_deg is not None:
+            bound.append(f"angle <= {self.ultimate_orientation_deg:.3g}° "
+                         f"(tolerance {self.tolerance_orientation_deg:g}°)")
+            within &= self.ultimate_orientation_deg <= self.tolerance_orientation_deg
+        text = (
+            f"payload x{self.payload_scale:g} within the margin {self._range_text()}; ultimate "
+            f"bound {' and '.join(bound)}{rests}"
+        )
+        if within and self.settle_time_s is not None and math.isfinite(self.settle_time_s):
+            text += f", reached by t = {self.settle_time_s:.3g} s"
+        if within and not self.estimated:
+            return CheckResult("model_error", Status.PASS, text + steady, details)
+        if within:
+            return CheckResult("model_error", Status.INCONCLUSIVE, text + steady, details)
+        return CheckResult(
+            "model_error", Status.INCONCLUSIVE,
+            text + ": the proved bound exceeds the tolerance, a loose bound is not a disproof"
+            + steady,
+            details,
+        )
+
+
+# ------------------------------------------------------------------------- the analyses
+def _desired_bounds(trajectory: Trajectory) -> tuple[float, float, bool]:
+    """``(sup |[p̈_d; ẇ_d]|, sup |w_d|, exact)``: closed forms for geodesic segments
+    (``p̈_d = Δp s̈``, ``ẇ_d = θ s̈ u``), a dense-grid estimate for squad."""
+    extents = trajectory.segment_extents()
+    peak_w = trajectory.peak_angular_speed()
+    if all(angle is not None for _, _, _, angle, _ in extents):
+        acceleration = 0.0
+        for t0, t1, length, angle, _ in extents:
+            law = make_time_law(trajectory.time_law_name, t1 - t0)
+            acceleration = max(acceleration, math.hypot(length, angle) * law.peak_acceleration)
+        return _up(acceleration), _up(peak_w.value), bool(peak_w.exact)
+    times = np.linspace(trajectory.start_time, trajectory.end_time, 20001)
+    samples = trajectory.evaluate(times)
+    acc = np.concatenate([samples.p_ddot, samples.w_dot], axis=1)
+    return float(np.max(np.linalg.norm(acc, axis=1))), peak_w.value, False
+
+
+def _rate(q: np.ndarray, p: np.ndarray) -> float:
+    """Largest ``γ`` with ``q - γ p ⪰ 0`` re-checked strictly (0 when none is positive)."""
+    values, vectors = np.linalg.eigh(p)
+    if values[0] <= 0:
+        return 0.0
+    root = vectors @ np.diag(values**-0.5) @ vectors.T
+    gamma = float(np.linalg.eigvalsh(root @ q @ root)[0]) * (1.0 - 1e-9)
+    if not gamma > 0:
+        return 0.0
+    scale = max(float(np.max(np.abs(np.linalg.eigvalsh(q)))), 1e-300)
+    if float(np.linalg.eigvalsh(q - gamma * p)[0]) < -RECHECK * scale:
+        return 0.0
+    return gamma
+
+
+@dataclass
+class _Level:
+    """One certified level: valid, the rate and the ultimate ``sqrt(V)``."""
+
+    valid: bool
+    rate: float = 0.0
+    ultimate: float = math.inf  # W_∞
+
+
+class _Analysis:
+    """A family of Lyapunov certificates (one per parameter) of one closed loop under a
+    payload mismatch ``|δ|``; subclasses give :meth:`level` and the read-outs."""
+
+    parameters: list[Any]
+    initial: dict  # parameter -> V_0
+    top: dict  # parameter -> largest level c (E2 excluded)
+
+    def level(self, parameter, c: float, delta: float) -> _Level:
+        raise NotImplementedError
+
+    def _levels(self, parameter, delta: float) -> tuple[float, _Level] | None:
+        """The smallest valid level ``c >= V_0`` (a grid), or None."""
+        v0, top = self.initial[parameter], self.top[parameter]
+        if not v0 < top:
+            return None
+        low = max(v0, top * 1e-12)
+        for c in np.geomspace(low, top, 16):
+            result = self.level(parameter, float(c), delta)
+            if result.valid:
+                return float(c), result
+        return None
+
+    def feasible(self, delta: float) -> bool:
+        return any(self._levels(p, delta) is not None for p in self.parameters)
+
+    def margin(self) -> float:
+        if not self.feasible(1e-12):
+            return 0.0
+        high = 1.0
+        while self.feasible(high) and high < 1e6:
+            high *= 2.0
+        low = high / 2.0 if high > 1.0 else 0.0
+        if high == 1.0:
+            low = 0.0
+        for _ in range(40):
+            middle = 0.5 * (low + high)
+            if self.feasible(middle):
+                low = middle
+            else:
+                high = middle
+            if high - low <= 1e-3 * high:
+                break
+        return low
+
+    def ultimate(self, delta: float):
+        """``(parameter, W_∞, rate, V_0-level)`` minimising the ultimate position bound, the
+        level shrunk while the smaller set stays invariant; None when none is valid."""
+        best = None
+        for parameter in self.parameters:
+            found = self._levels(parameter, delta)
+            if found is None:
+                continue
+            c, result = found
+            start_level, start_result = c, result
+            for _ in range(60):  # shrink: trajectories enter {V <= W_∞²} for every c' > W_∞²
+                smaller = result.ultimate**2 * (1.0 + 1e-6)
+                if not smaller < c * (1.0 - 1e-6):
+                    break
+                candidate = self.level(parameter, smaller, delta) if smaller > 0 else None
+                if candidate is None or not candidate.valid:
+                    break
+                c, result = smaller, candidate
+            bounds = self.final_bounds(parameter, c, result, delta)
+            score = bounds[0 if self.task == "pose" else 1]
+            if best is None or score < best[0]:
+                best = (score, parameter, result, start_level, start_result, bounds)
+        return best
+
+    def final_bounds(self, parameter, c, result, delta) -> tuple[float, float]:
+        """``(|p~| bound, w bound)`` as ``t -> ∞``: the Lyapunov read-out, sharpened by
+        :meth:`cascade` where a subclass has one."""
+        position, w = self.readout(parameter, result.ultimate)
+        cascade = getattr(self, "cascade", None)
+        sharper = cascade(parameter, c, delta) if cascade is not None else None
+        if sharper is not None:
+            position, w = min(position, sharper[0]), min(w, sharper[1])
+        return position, w
+
+
+def _orientation_angle_deg(w: float) -> float:
+    """The angle θ with ``1 - cos(θ/2) = w`` (degrees; 360 when ``w >= 2``)."""
+    if w >= 2.0:
+        return 360.0
+    return math.degrees(2.0 * math.acos(max(-1.0, 1.0 - w)))
+
+
+class _RmrcAnalysis(_Analysis):
+    """RMRC (57) with ``ṽ' = -Kv ṽ - d``; rows ``(|p~|, |eps~|, |v~|)``."""
+
+    def __init__(self, gains: RmrcGains, bounds: PayloadBounds, accel: float, w_d: float,
+                 envelope: Envelope | None, task: str):
+        self.gains, self.b, self.accel, self.w_d = gains, bounds, accel, w_d
+        self.rows = [0, 1, 2] if task == "pose" else [1, 2]
+        self.task = task
+        self.lm = [smallest_eigenvalue(g) for g in (gains.Kp, gains.Ko, gains.Kv)]
+        self.norm_kp = float(np.linalg.eigvalsh(gains.Kp)[-1])
+        self.norm_ko = float(np.linalg.eigvalsh(gains.Ko)[-1])
+        self.norm_kv = float(np.linalg.eigvalsh(gains.Kv)[-1])
+        kjp = bounds.kjp if task == "pose" else 0.0
+        self.kjp, self.kjo = kjp, bounds.kjo
+        self.kj = math.hypot(kjp, bounds.kjo)
+        lp, lo, lv = self.lm
+        denominator = lp * bounds.kjo**2 + lo * kjp**2 if task == "pose" else bounds.kjo**2
+        cap = (4 * lp * lo * lv / denominator if task == "pose" else 4 * lo * lv / denominator)
+        self.parameters = list(cap * np.geomspace(1e-3, 1.0 - 1e-6, 32))
+        p0 = envelope.position_m if envelope and task == "pose" else 0.0
+        theta = min(envelope.orientation_rad, 2 * math.pi) if envelope else 0.0
+        vel = envelope.velocity if envelope else 0.0
+        self.initial = {
+            a: a * (2.0 - 2.0 * math.cos(theta / 2.0) + 0.5 * p0**2) + 0.5 * vel**2
+            for a in self.parameters
+        }
+        self.top = {a: 4.0 * a * (1.0 - 1e-9) for a in self.parameters}
+
+    def _coefficients(self, alpha: float, c: float) -> tuple[float, float, float]:
+        """``(g_p, g_e, g_v)``: ``|d| <= |δ| (D_0 + g_p |p~| + g_e |eps~| + g_v |v~|)`` on
+        ``{V <= c}`` (``docs/model_error.md``, Section 3)."""
+        b = self.b
+        omega = self.norm_ko * math.sqrt(c / alpha) + self.kjo * math.sqrt(2.0 * c)  # sup |w~|
+        k1, k2 = b.acceleration_gain, b.spin_gain
+        spin = k2 * (2.0 * self.w_d + omega)
+        g_p = k1 * self.norm_kp**2 if self.task == "pose" else 0.0
+        g_e = k1 * self.norm_ko * (0.5 * self.norm_ko + self.w_d) + spin * self.norm_ko
+        g_v = k1 * (
+            self.norm_kp * self.kjp + 0.5 * self.norm_ko * self.kjo + self.kj * self.norm_kv
+            + b.lipschitz * b.speed
+        ) + spin * self.kjo
+        return g_p, g_e, g_v
+
+    def level(self, alpha, c, delta) -> _Level:
+        w_bar = c / (2.0 * alpha)
+        if not w_bar < 2.0:
+            return _Level(False)
+        q, p = rmrc_rate_matrices(*self.lm, self.kjp, self.kjo, alpha, w_bar)
+        g_p, g_e, g_v = self._coefficients(alpha, c)
+        gamma_matrix = np.array(
+            [[0.0, 0.0, g_p / 2], [0.0, 0.0, g_e / 2], [g_p / 2, g_e / 2, g_v]]
+        )
+        rows = self.rows
+        q = (q - delta * gamma_matrix)[np.ix_(rows, rows)]
+        p = p[np.ix_(rows, rows)]
+        rate = _rate(q, p)
+        if not rate > 0:
+            return _Level(False)
+        ultimate = math.sqrt(2.0) * delta * self.constant() / rate  # |v~| <= sqrt(2V)
+        return _Level(ultimate**2 < c, rate, ultimate)
+
+    def cascade(self, alpha: float, c: float, delta: float) -> tuple[float, float] | None:
+        """Asymptotic gains of the cascade (``docs/model_error.md``, Section 4): with
+        ``L_v = limsup |v~|``, ``L_v <= limsup |d| / λ(Kv)``, ``limsup |p~| <= kJp L_v / λ(Kp)``
+        and ``limsup |eps~| <= kJo L_v / λ(Ko)``, for a trajectory that stays in ``{V <= c}``.
+        Returns ``(|p~| bound, w bound)``, or None when the loop gain is not below 1."""
+        lp, lo, lv = self.lm
+        g_p, g_e, g_v = self._coefficients(alpha, c)
+        loop = g_v + g_e * self.kjo / lo + (g_p * self.kjp / lp if self.task == "pose" else 0.0)
+        denominator = lv - delta * loop
+        if not denominator > 0:
+            return None
+        velocity = delta * self.constant() / denominator
+        position = self.kjp * velocity / lp if self.task == "pose" else 0.0
+        sine = self.kjo * velocity / lo
+        if not sine < 1.0:
+            return None
+        return position, 1.0 - math.sqrt(1.0 - sine**2)
+
+    def constant(self) -> float:
+        b = self.b
+        return (
+            b.acceleration_gain * self.accel + b.spin_gain * self.w_d**2 + b.k_c * b.gravity
+        )
+
+    def readout(self, alpha, ultimate):
+        """``(|p~| bound, w bound)`` on ``{V <= W²}``."""
+        position = math.sqrt(2.0 / alpha) * ultimate if self.task == "pose" else 0.0
+        return position, ultimate**2 / (2.0 * alpha)
+
+
+def _position_candidates(a: np.ndarray) -> list[np.ndarray]:
+    """Lyapunov matrices ``P`` of the position loop (61), ``x' = A x``: ``AᵀP + PA = -I``
+    (python-control's ``lyap(Aᵀ, I)``: note the transpose) and the most robust one, which
+    maximises ``λ_min(-(AᵀP + PA))`` subject to ``||P B|| <= 1`` (an SDP, Clarabel). Any
+    ``P ≻ 0`` with ``AᵀP + PA ≺ 0`` serves: the caller re-checks every one by eigenvalues."""
+    import cvxpy as cp
+    from qverify.proofs import sdp
+
+    candidates = [control.lyap(a.T, np.eye(6))]
+    p_var = cp.Variable((6, 6), symmetric=True)
+    t = cp.Variable()
+    b = np.vstack([np.zeros((3, 3)), np.eye(3)])
+    coupling = p_var @ b
+    constraints = [
+        p_var >> 1e-9 * np.eye(6),
+        a.T @ p_var + p_var @ a + t * np.eye(6) << 0,
+        cp.bmat([[np.eye(3), coupling.T], [coupling, np.eye(6)]]) >> 0,
+    ]
+    outcome = sdp.solve(cp.Problem(cp.Maximize(t), constraints))
+    if outcome.status is Status.PASS and p_var.value is not None:
+        candidates.append(np.array(p_var.value))
+    return [0.5 * (c + c.T) for c in candidates]
+
+
+class _RacAnalysis(_Analysis):
+    """RAC (61), (62) with ``-J d``; ``V = V_p + μ V_o``, rows ``(|x|, |eps~|, |w~|)``."""
+
+    def __init__(self, gains: RacGains, bounds: PayloadBounds, accel: float, w_d: float,
+                 envelope: Envelope | None, task: str):
+        self.gains, self.b, self.accel, self.w_d, self.task = gains, bounds, accel, w_d, task
+        self.lm = smallest_eigenvalue(gains.Kpo)
+        self.norm_kpo = float(np.linalg.eigvalsh(gains.Kpo)[-1])
+        self.ell = 1.0 / self.norm_kpo  # λ(Kpo^-1)
+        self.ell_max = 1.0 / self.lm
+        self.a_x = float(np.linalg.norm(np.hstack([gains.Kpp, gains.Kvp]), 2))
+        a = np.block([[np.zeros((3, 3)), np.eye(3)], [-gains.Kpp, -gains.Kvp]])
+        self.position = task == "pose"
+        pos = envelope.position_m if envelope else 0.0
+        theta = min(envelope.orientation_rad, 2 * math.pi) if envelope else 0.0
+        vel = envelope.velocity if envelope else 0.0
+        w_err = bounds.kjo * vel
+        self.parameters, self.initial, self.top, self.store = [], {}, {}, {}
+        loops = []  # (p_min, p_max, ||P B||, λ_min(-(AᵀP + PA)), V_p(0))
+        if self.position:
+            for p_mat in _position_candidates(a):
+                p_values = np.linalg.eigvalsh(p_mat)
+                decay = float(np.linalg.eigvalsh(-(a.T @ p_mat + p_mat @ a))[0])
+                if not (p_values[0] > 0 and decay > 0):
+                    continue
+                coupling = float(np.linalg.norm(p_mat[:, 3:], 2))
+                loops.append((float(p_values[0]), float(p_values[-1]), coupling, decay,
+                              float(p_values[-1]) * (pos**2 + (bounds.kjp * vel) ** 2)))
+        else:
+            loops.append((1.0, 1.0, 0.0, 1.0, 0.0))
+        beta_cap = math.sqrt(2.0 * self.ell)
+        for index, loop in enumerate(loops):
+            for beta in beta_cap * np.geomspace(1e-3, 0.9, 8):
+                lower = 1.0 - beta**2 / (2.0 * self.ell)
+                mu_o = float(np.linalg.eigvalsh(
+                    np.array([[1.0, -beta / 2], [-beta / 2, self.ell / 2]]))[0])
+                if not (lower > 0 and mu_o > 0):
+                    continue
+                vo0 = (2.0 - 2.0 * math.cos(theta / 2.0) + 0.5 * w_err**2 / self.lm
+                       + beta * abs(math.sin(theta / 2.0)) * w_err)
+                for mu in np.geomspace(1e-3, 1e3, 9) if self.position else [1.0]:
+                    key = (index, float(beta), float(mu))
+                    self.parameters.append(key)
+                    self.initial[key] = loop[4] + mu * vo0
+                    self.top[key] = 4.0 * mu * lower * (1.0 - 1e-9)  # w <= c/(2μ lower) < 2
+                    self.store[key] = (*loop[:4], lower, mu_o)
+
+    def level(self, key, c, delta) -> _Level:
+        _, beta, mu = key
+        p_min, p_max, coupling, decay, lower, mu_o = self.store[key]
+        b = self.b
+        w_bar = c / (2.0 * mu * lower)
+        if not w_bar < 2.0:
+            return _Level(False)
+        q_o, p_o = rac_orientation_rate_matrices(self.lm, self.ell, self.gains.kv, self.w_d,
+                                                 beta, w_bar)
+        omega = math.sqrt(c / (mu * mu_o))  # sup |w~| on the set
+        k1, k2 = b.acceleration_gain, b.spin_gain
+        kjp = b.kjp if self.position else 0.0
+        h = np.array([2.0 * coupling * kjp, mu * beta * b.kjo, mu * self.ell_max * b.kjo])
+        a = np.array([k1 * self.a_x, k1 * self.norm_kpo,
+                      k1 * self.gains.kv + k2 * (2.0 * self.w_d + omega)])
+        q = np.zeros((3, 3))
+        q[0, 0] = decay
+        q[1:, 1:] = mu * q_o
+        p = np.zeros((3, 3))
+        p[0, 0] = p_max
+        p[1:, 1:] = mu * p_o
+        q = q - delta * 0.5 * (np.outer(h, a) + np.outer(a, h))
+        low = np.array([p_min, mu * mu_o, mu * mu_o])  # V >= Σ low_i y_i²
+        rows = [0, 1, 2] if self.position else [1, 2]
+        q, p, h, low = q[np.ix_(rows, rows)], p[np.ix_(rows, rows)], h[rows], low[rows]
+        rate = _rate(q, p)
+        if not rate > 0:
+            return _Level(False)
+        eta = math.sqrt(float(np.sum(h**2 / low)))  # h·y <= eta sqrt(V)
+        ultimate = delta * self.constant() * eta / rate
+        return _Level(ultimate**2 < c, rate, ultimate)
+
+    def constant(self) -> float:
+        b = self.b
+        return b.acceleration_gain * self.accel + b.spin_gain * self.w_d**2 + b.k_c * b.gravity
+
+    def readout(self, key, ultimate):
+        p_min, _, _, _, lower, _ = self.store[key]
+        _, _, mu = key
+        position = ultimate / math.sqrt(p_min) if self.position else 0.0
+        return position, ultimate**2 / (2.0 * mu * lower)
+
+
+# ---------------------------------------------------------------------------- the proof
+def prove_model_error_margin(
+    chain: SerialChain,
+    controller: str,
+    gains: RmrcGains | RacGains | dict,
+    task: str,
+    trajectory: Trajectory,
+    certificate: dict[str, Any] | None = None,
+    *,
+    payload_scale: float,
+    tolerance_position_m: float,
+    tolerance_orientation_deg: float,
+    envelope: Envelope | None = None,
+    final_q: np.ndarray | None = None,
+) -> ModelErrorMargin:
+    """The robustness margin of the certificates under a payload mismatch, and the proved
+    ultimate bound on the task error for ``payload_scale`` (``docs/model_error.md``).
+
+    ``chain`` is the plant; the controller's model is ``chain.with_payload_scale(s)``.
+    ``certificate`` (``proofs.suite.prove(...).certificate``) supplies ``kJp``, ``kJo`` and
+    ``w_d_max`` when present (they are recomputed otherwise, and must agree). ``envelope`` is
+    the initial-error box (None: start at zero error). ``final_q`` (joints at the trajectory's
+    final pose) enables the steady-error estimate.
+    """
+    if controller not in ("rmrc", "rac"):
+        raise ModelErrorInputError(
+            f"controller: expected 'rmrc' or 'rac', found {controller!r}"
+        )
+    if task not in ("pose", "position", "orientation"):
+        raise ModelErrorInputError(
+            f"task: expected 'pose', 'position' or 'orientation', found {task!r}"
+        )
+    for name, value in (("payload_scale", payload_scale),
+                        ("tolerance_position_m", tolerance_position_m),
+                        ("tolerance_orientation_deg", tolerance_orientation_deg)):
+        if isinstance(value, bool) or not isinstance(value, (int, float, np.floating)) or not (
+            math.isfinite(value) and value >= 0
+        ):
+            raise ModelErrorInputError(
+                f"{name}: expected a finite non-negative number, found {value!r}"
+            )
+    if isinstance(gains, dict):
+        gains = build_gains(controller, task, dict(gains), chain.dof)
+    expected = RmrcGains if controller == "rmrc" else RacGains
+    if not isinstance(gains, expected):
+        raise ModelErrorInputError(
+            f"gains: controller {controller!r} needs {expected.__name__}, found "
+            f"{type(gains).__name__}"
+        )
+    scale = float(payload_scale)
+    delta = abs(scale - 1.0)
+    common = dict(
+        controller=controller, task=task, payload_scale=scale,
+        tolerance_position_m=float(tolerance_position_m),
+        tolerance_orientation_deg=float(tolerance_orientation_deg),
+    )
+
+    def unsupported(reason: str, ingredients=()) -> ModelErrorMargin:
+        return ModelErrorMargin(
+            margin=0.0, payload_range=(1.0, 1.0), ultimate_position_m=None,
+            ultimate_orientation_deg=None, invariant=False, ingredients=tuple(ingredients),
+            unsupported=reason, **common,
+        )
+
+    try:
+        bounds = payload_bounds(chain)
+    except ModelError as exc:
+        return unsupported(str(exc))
+    ingredients = list(bounds.ingredients)
+    if certificate:
+        for key, mine in (("kJp", bounds.kjp), ("kJo", bounds.kjo)):
+            theirs = certificate.get(key)
+            if theirs is not None and not math.isclose(theirs, mine, rel_tol=1e-9):
+                raise ModelErrorInputError(
+                    f"certificate.{key}: expected the proved bound of this chain ({mine:.12g}), "
+                    f"found {theirs!r}"
+                )
+    # A partial task controls only some rows of J a; the payload feels all of them unless the
+    # tool point never moves (J_p ≡ 0: an orientation task at the wrist centre).
+    if task == "position" or (task == "orientation" and bounds.kjp > 0.0):
+        return unsupported(
+            f"a {task} task leaves rows of J a uncontrolled, and bounding them needs a proved "
+            "bound on J⁺ along the motion", ingredients,
+        )
+    if not math.isfinite(bounds.speed):
+        return unsupported("the arm declares no joint velocity limits, so |q̇| is not bounded",
+                           ingredients)
+    if not (math.isfinite(bounds.k_c) and math.isfinite(bounds.k_o)):
+        return unsupported("no positive lower bound of λ_min(M)", ingredients)
+    accel, w_d, exact = _desired_bounds(trajectory)
+    ingredients.append(Ingredient(
+        "desired_acceleration", accel, exact,
+        "sup |[p̈_d; ẇ_d]| in closed form" if exact else "sampled (squad): an estimate",
+    ))
+    ingredients.append(Ingredient(
+        "w_d_max", w_d, exact, "sup |w_d| in closed form" if exact else "numerical (squad)"
+    ))
+    if controller == "rmrc":
+        analysis: _Analysis = _RmrcAnalysis(gains, bounds, accel, w_d, envelope, task)
+    else:
+        analysis = _RacAnalysis(gains, bounds, accel, w_d, envelope, task)
+    margin = analysis.margin()
+    payload_range = (max(0.0, 1.0 - margin), 1.0 + margin)
+    ultimate_p = ultimate_o = settle = None
+    invariant = False
+    parameters: dict[str, float] = {"D0": analysis.constant()}
+    if delta == 0.0:
+        invariant = margin > 0.0
+        ultimate_p = 0.0 if task == "pose" else None
+        ultimate_o = 0.0
+    else:
+        best = analysis.ultimate(delta)
+        if best is not None:
+            _, parameter, result, start_level, start, (position, w) = best
+            invariant = True
+            ultimate_p = position if task == "pose" else None
+            ultimate_o = _orientation_angle_deg(w)
+            parameters.update(rate=result.rate, ultimate_sqrt_V=result.ultimate,
+                              level=start_level, level_rate=start.rate)
+            if isinstance(parameter, tuple):
+                parameters.update(position_lyapunov=float(parameter[0]),
+                                  beta=float(parameter[1]), mu=float(parameter[2]))
+            else:
+                parameters.update(alpha=float(parameter))
+            settle = _settle(analysis, parameter, start_level, start, result,
+                             tolerance_position_m, tolerance_orientation_deg, task)
+    steady = None
+    if final_q is not None and delta > 0:
+        steady = steady_error_estimate(chain, controller, gains, final_q, scale)
+    return ModelErrorMargin(
+        margin=margin, payload_range=payload_range, ultimate_position_m=ultimate_p,
+        ultimate_orientation_deg=ultimate_o, invariant=invariant,
+        ingredients=tuple(ingredients), settle_time_s=settle, steady_error_estimate=steady,
+        parameters=parameters, **common,
+    )
+
+
+def _settle(analysis, parameter, level, start, final, tol_p, tol_deg, task) -> float | None:
+    """A proved time after which the tolerance holds: on ``{V <= level}``, ``sqrt(V)`` obeys
+    ``W' <= -γ/2 (W - W_∞)``, so ``W(t) <= W_∞ + (W_0 - W_∞) e^{-γ t / 2}``; the tolerance
+    holds once ``W`` is below the largest ``W*`` whose read-out is within it."""
+    w0 = math.sqrt(level)
+    position_per_w, w_per_w2 = analysis.readout(parameter, 1.0)
+    targets = []
+    if task == "pose" and position_per_w > 0:
+        targets.append(tol_p / position_per_w)
+    w_tol = 1.0 - math.cos(math.radians(tol_deg) / 2.0)
+    targets.append(math.sqrt(w_tol / w_per_w2))
+    target = min(targets)
+    ultimate, rate = start.ultimate, start.rate
+    if not target > ultimate:
+        return None
+    if w0 <= target:
+        return 0.0
+    return 2.0 / rate * math.log((w0 - ultimate) / (target - ultimate))
+
+
+def steady_error_estimate(
+    chain: SerialChain, controller: str, gains, q: np.ndarray, scale: float
+) -> dict[str, float] | None:
+    """Task error of the perturbed loop at rest at ``q`` (an estimate; square ``J``):
+    ``a = M̂⁻¹ (g - ĝ) = -(s - 1) M̂⁻¹ g_pay``; RMRC ``[Kp p~; Ko eps~] = J Kv⁻¹ a``, RAC
+    ``[Kpp p~; Kpo eps~] = J a`` (at rest ``v_d = v~``, ``v_d_dot = 0``)."""
+    q = chain.check_q(q, "final_q")
+    if chain.dof != 6:
+        return None
+    model = chain.with_payload_scale(scale)
+    m_hat = mass_matrix(model, q)
+    a = -(scale - 1.0) * np.linalg.solve(m_hat, payload_gravity(chain, q))
+    jac = chain.jacobian(q)
+    if controller == "rmrc":
+        task = jac @ np.linalg.solve(gains.Kv, a)
+        p_err = np.linalg.solve(gains.Kp, task[:3])
+        eps = np.linalg.solve(gains.Ko, task[3:])
+    else:
+        task = jac @ a
+        p_err = np.linalg.solve(gains.Kpp, task[:3])
+        eps = np.linalg.solve(gains.Kpo, task[3:])
+    sine = min(float(np.linalg.norm(eps)), 1.0)
+    return {"position_m": float(np.linalg.norm(p_err)),
+            "orientation_deg": math.degrees(2.0 * math.asin(sine))}
