@@ -1,7 +1,8 @@
 """Figures of a gate result, as inline SVG strings (matplotlib, no network, no files).
 
-Every plot has labelled axes with units and a legend, because a reviewer would rather look
-than read.
+Every plot has labelled axes with units, a legend, and the limit or tolerance it is judged
+against. The artists a reader (or a test) looks for carry stable SVG ids (``gid``), listed in
+:data:`GIDS`: ``torque-limit-<joint>-upper``, ``poles-inset`` and so on.
 """
 
 from __future__ import annotations
@@ -26,13 +27,44 @@ plt.rcParams.update(
         "grid.alpha": 0.3,
         "svg.fonttype": "none",
         "svg.hashsalt": "qverify",
+        "axes.formatter.useoffset": False,  # no "+9.96e-1" offsets on zoomed axes
     }
 )
 
+# The ids each figure gives its key artists (``{i}``: 1-based joint number, ``{c}``: x/y/z,
+# ``{k}``: 1-based run number, ``{row}``: position/orientation/velocity, ``{along}``:
+# velocity/position, the slice of the region).
+GIDS = {
+    "tracking": ("tracking-tolerance-{row}", "tracking-band-{row}", "tracking-settle-{row}",
+                 "tracking-legend-{row}", "tracking-legend-runs"),
+    "path": ("path-desired-{c}", "path-actual-{c}-{k}", "path-legend"),
+    "torque": ("torque-limit-{i}-upper", "torque-limit-{i}-lower", "torque-peak-{i}",
+               "torque-legend"),
+    "torque-peaks": ("torque-peaks-bar-{i}", "torque-peaks-limit", "torque-peaks-legend"),
+    "joints": ("joints-limit-{i}-lower", "joints-limit-{i}-upper", "joints-margin-{i}",
+               "joints-legend"),
+    "roa": ("roa-boundary-{along}", "roa-envelope-{along}", "roa-largest-{along}",
+            "roa-sampled-extent-{along}", "roa-samples-stop-{along}", "roa-certified-scale",
+            "roa-samples-stop-scale", "roa-legend-{along}", "roa-legend-scale"),
+    "lyapunov": ("lyapunov-curve", "lyapunov-zero", "lyapunov-bound", "lyapunov-chosen",
+                 "lyapunov-legend"),
+    "unwinding": ("unwinding-e1", "unwinding-e2", "unwinding-turn", "unwinding-legend-eta",
+                  "unwinding-legend-turn"),
+    "singularity": ("singularity-required", "singularity-legend"),
+    "poles": ("poles-zoom", "poles-unit-circle", "poles-inset", "poles-splane",
+              "poles-s-boundary", "poles-legend-z", "poles-legend-s"),
+}
 
-def _svg(figure) -> str:
+RUN_COLORS = [f"C{k}" for k in range(10)]
+LIMIT_STYLE = dict(color="tab:red", ls="--", lw=1.1, zorder=3)  # drawn over the runs
+
+
+def _svg(figure, rect=None) -> str:
     buffer = io.StringIO()
-    figure.tight_layout()
+    if rect is None:
+        figure.tight_layout()
+    else:
+        figure.tight_layout(rect=rect)
     figure.savefig(buffer, format="svg")
     plt.close(figure)
     text = buffer.getvalue()
@@ -47,145 +79,543 @@ def _thin(t: np.ndarray, *series: np.ndarray, limit: int = 1200):
     return (t[index], *(np.asarray(x)[index] for x in series))
 
 
+def _peaks_kept(t: np.ndarray, y: np.ndarray, limit: int = 800):
+    """At most about ``limit`` samples of ``y(t)`` keeping each bucket's minimum and maximum,
+    so that a peak or an oscillation's envelope survives thinning (``_thin`` would alias)."""
+    t, y = np.asarray(t), np.asarray(y)
+    n = len(t)
+    bucket = int(np.ceil(2 * n / limit)) if n else 1
+    if bucket <= 1:
+        return t, y
+    padded = np.pad(y, (0, (-n) % bucket), mode="edge").reshape(-1, bucket)
+    offsets = np.arange(padded.shape[0]) * bucket
+    index = np.concatenate(
+        [offsets + np.argmin(padded, axis=1), offsets + np.argmax(padded, axis=1), [0, n - 1]]
+    )
+    index = np.unique(np.minimum(index, n - 1))
+    return t[index], y[index]
+
+
 def _sample_indices(count: int, limit: int = 2500, seed: int = 0) -> np.ndarray:
     if count <= limit:
         return np.arange(count)
     return np.sort(np.random.default_rng(seed).choice(count, limit, replace=False))
 
 
-def tracking_errors(runs: list, controller: str) -> str:
-    """|p~|, eta~, |eps~| and |v~| (or |w~|) against time for every simulation run."""
-    figure, axes = plt.subplots(2, 2, figsize=(9, 5.5), sharex=True)
-    velocity_label = "|v~| (rad/s)" if controller == "rmrc" else "|w~| (rad/s)"
-    for index, run in enumerate(runs):
-        label = f"run {index + 1}"
-        velocity = run.v_err if controller == "rmrc" else run.w_err
-        t, p, eta, eps, vel = _thin(
-            run.t,
-            np.linalg.norm(run.p_err, axis=1),
-            run.eta_err,
-            np.linalg.norm(run.eps_err, axis=1),
-            np.linalg.norm(velocity, axis=1),
-        )
-        axes[0, 0].semilogy(t, np.maximum(p, 1e-12), label=label)
-        axes[0, 1].plot(t, eta, label=label)
-        axes[1, 0].semilogy(t, np.maximum(eps, 1e-12), label=label)
-        axes[1, 1].semilogy(t, np.maximum(vel, 1e-12), label=label)
-    for axis, ylabel in zip(
-        axes.flat, ("|p~| (m)", "eta~ (-)", "|eps~| (-)", velocity_label), strict=True
+def run_labels(runs: list, labels: list | None) -> list[str]:
+    """The gate's labels of the runs (the envelope corner each starts from), or ``run k``."""
+    if (
+        isinstance(labels, (list, tuple))
+        and len(labels) == len(runs)
+        and all(isinstance(label, str) and label for label in labels)
     ):
+        return list(labels)
+    return [f"run {k + 1}" for k in range(len(runs))]
+
+
+def _legend(axis, gid: str, outside: bool = False, **options):
+    options.setdefault("fontsize", 7)
+    if outside:
+        options.update(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
+    legend = axis.legend(**options)
+    if legend is not None:
+        legend.set_gid(gid)
+    return legend
+
+
+def _runs_legend(figure, axis, only: list[str] | None, gid: str) -> tuple:
+    """One legend under the title for the whole figure (``only``: these labels); returns the
+    ``tight_layout`` rectangle that leaves room for it."""
+    handles, names = axis.get_legend_handles_labels()
+    if only is not None:
+        pairs = [(h, n) for h, n in zip(handles, names, strict=True) if n in only]
+        handles, names = [h for h, _ in pairs], [n for _, n in pairs]
+    if not handles:
+        return (0, 0, 1, 0.96)
+    longest = max(len(n) for n in names)
+    columns = min(len(names), 7 if longest <= 14 else 4 if longest <= 26 else 2)
+    legend = figure.legend(handles, names, loc="upper center", ncol=columns, fontsize=7,
+                           bbox_to_anchor=(0.5, 0.96))
+    legend.set_gid(gid)
+    rows = math.ceil(len(names) / columns)
+    height_px = figure.get_figheight() * figure.dpi
+    top = 0.955 - (rows * 13 + 10) / height_px
+    return (0, 0, 1, top)
+
+
+def _grid(count: int, height: float = 2.2):
+    columns = 3 if count <= 6 else 4
+    rows = int(math.ceil(count / columns))
+    figure, axes = plt.subplots(
+        rows, columns, figsize=(10, height * rows + 1.0), sharex=True, squeeze=False
+    )
+    flat = list(axes.flat)
+    for index, axis in enumerate(flat):
+        if index >= count:
+            axis.set_visible(False)
+        elif index + columns >= count:  # the lowest panel of its column: the time axis
+            axis.set_xlabel("time (s)")
+            axis.xaxis.set_tick_params(labelbottom=True)
+    return figure, flat[:count]
+
+
+# ------------------------------------------------------------------------------ tracking
+
+
+def tracking_errors(
+    runs: list,
+    controller: str,
+    *,
+    labels: list[str] | None = None,
+    task: str = "pose",
+    settle_time_s: float | None = None,
+    tolerance_position_m: float | None = None,
+    tolerance_orientation_deg: float | None = None,
+) -> str:
+    """``|p~|`` (m), the orientation error angle ``θ~ = 2 acos|η~|`` (deg) and ``|v~|`` (or
+    ``|w~|``) against time, on log axes, with the tolerance band after ``settle_time_s``."""
+    labels = run_labels(runs, labels)
+    rows = (["position"] if task != "orientation" else []) + (
+        ["orientation"] if task != "position" else []
+    )
+    rows.append("velocity")
+    figure, axes = plt.subplots(
+        len(rows), 1, figsize=(10, 2.3 * len(rows) + 0.7), sharex=True, squeeze=False
+    )
+    velocity_name = "|v~| (rad/s)" if controller == "rmrc" else "|w~| (rad/s)"
+    meta = {
+        "position": ("|p~| (m)", tolerance_position_m, "m"),
+        "orientation": ("θ~ = 2 acos|η~| (deg)", tolerance_orientation_deg, "°"),
+        "velocity": (velocity_name, None, "rad/s"),
+    }
+    t_end = max((float(run.t[-1]) for run in runs if len(run.t)), default=1.0)
+    for axis, row in zip(axes[:, 0], rows, strict=True):
+        ylabel, tolerance, unit = meta[row]
+        lowest, highest = np.inf, 0.0
+        worst_after = (0.0, None)
+        for index, run in enumerate(runs):
+            if row == "position":
+                values = np.linalg.norm(run.p_err, axis=1)
+            elif row == "orientation":
+                values = np.degrees(run.orientation_error_angle)
+            else:
+                velocity = run.v_err if controller == "rmrc" else run.w_err
+                if velocity is None:
+                    continue
+                values = np.linalg.norm(velocity, axis=1)
+            if settle_time_s is not None and len(values):
+                after = values[run.t >= settle_time_s]
+                if after.size and np.nanmax(after) >= worst_after[0]:
+                    worst_after = (float(np.nanmax(after)), labels[index])
+            t, y = _thin(run.t, values)
+            y = np.maximum(y, 1e-12)
+            finite = y[np.isfinite(y)]
+            if finite.size:
+                lowest, highest = min(lowest, finite.min()), max(highest, finite.max())
+            axis.semilogy(t, y, color=RUN_COLORS[index % 10], lw=0.9, label=labels[index])
+        if tolerance is not None and tolerance > 0:
+            lowest, highest = min(lowest, tolerance / 10), max(highest, tolerance * 10)
+        if not np.isfinite(lowest):
+            lowest, highest = 1e-12, 1.0
+        bottom = max(lowest / 3, 1e-12)
+        axis.set_ylim(bottom, highest * 3)
+        axis.set_xlim(0.0, t_end)
+        if tolerance is not None and tolerance > 0:
+            axis.axhline(
+                tolerance, **LIMIT_STYLE, label=f"tolerance {tolerance:g} {unit}",
+                gid=f"tracking-tolerance-{row}",
+            )
+            if settle_time_s is not None:
+                axis.fill_between(
+                    [settle_time_s, max(t_end, settle_time_s)], [bottom] * 2, [tolerance] * 2,
+                    color="tab:green", alpha=0.12, lw=0,
+                    label="band the error must stay in after settle_time_s",
+                    gid=f"tracking-band-{row}",
+                )
+                if worst_after[1] is not None:
+                    axis.annotate(
+                        f"max after {settle_time_s:g} s: {worst_after[0]:.3g} {unit} "
+                        f"({worst_after[1]})",
+                        xy=(0.99, 0.96), xycoords="axes fraction", ha="right", va="top",
+                        fontsize=7, color="tab:red" if worst_after[0] > tolerance else "k",
+                    )
+        if settle_time_s is not None:
+            axis.axvline(
+                settle_time_s, color="k", ls=":", lw=1.2,
+                label=f"settle_time_s = {settle_time_s:g} s", gid=f"tracking-settle-{row}",
+            )
         axis.set_ylabel(ylabel)
-        axis.legend(fontsize=7, loc="best")
-    for axis in axes[1]:
-        axis.set_xlabel("time (s)")
-    axes[0, 1].set_ylim(-1.05, 1.05)
+        handles = [h for h in axis.get_lines() + axis.collections if h.get_label() not in labels]
+        if handles:
+            _legend(axis, f"tracking-legend-{row}", handles=handles, loc="lower left")
+    axes[-1, 0].set_xlabel("time (s)")
+    rect = _runs_legend(figure, axes[0, 0], labels, "tracking-legend-runs")
     figure.suptitle("Tracking errors of the Drake closed loop from the envelope's corners")
+    return _svg(figure, rect=rect)
+
+
+def path_tracking(runs: list, trajectory, chain, labels: list[str] | None = None) -> str:
+    """End-effector position components against time: the desired path (dashed) and each
+    run's forward kinematics of its joint motion."""
+    labels = run_labels(runs, labels)
+    figure, axes = plt.subplots(3, 1, figsize=(10, 6.2), sharex=True)
+    t_end = max([trajectory.end_time] + [float(run.t[-1]) for run in runs if len(run.t)])
+    grid = np.linspace(trajectory.start_time, t_end, 600)
+    desired = trajectory.evaluate(grid).p
+    for index, run in enumerate(runs):
+        t, q = _thin(run.t, run.q)
+        actual = chain.forward_kinematics(q)[0]
+        for c, axis in enumerate(axes):
+            axis.plot(
+                t, actual[:, c], color=RUN_COLORS[index % 10], lw=0.9, label=labels[index],
+                gid=f"path-actual-{'xyz'[c]}-{index + 1}",
+            )
+    for c, axis in enumerate(axes):
+        axis.plot(
+            grid, desired[:, c], "k--", lw=1.6, label="desired p_d (config.trajectory)",
+            gid=f"path-desired-{'xyz'[c]}",
+        )
+        axis.set_ylabel(f"{'xyz'[c]} (m)")
+    axes[-1].set_xlabel("time (s)")
+    rect = _runs_legend(figure, axes[0], None, "path-legend")
+    figure.suptitle("End-effector position (base frame): desired against actual")
+    return _svg(figure, rect=rect)
+
+
+# ------------------------------------------------------------------------ torque, joints
+
+
+def _joint_unit(revolute, index: int, rotary: str, linear: str) -> str:
+    if revolute is None or bool(np.asarray(revolute)[index]):
+        return rotary
+    return linear
+
+
+def torque(
+    runs: list,
+    effort_limits: np.ndarray,
+    joint_names: list[str],
+    *,
+    labels: list[str] | None = None,
+    revolute=None,
+) -> str:
+    """Commanded torque per joint against its ``±`` effort limit, the peak marked."""
+    labels = run_labels(runs, labels)
+    limits = np.asarray(effort_limits, dtype=float)
+    figure, axes = _grid(len(joint_names))
+    worst = (0.0, "")
+    for i, (axis, name) in enumerate(zip(axes, joint_names, strict=False)):
+        unit = _joint_unit(revolute, i, "N·m", "N")
+        peak = (-1.0, 0.0, 0.0, "")
+        for index, run in enumerate(runs):
+            t, tau = _peaks_kept(run.t, run.torque[:, i])
+            axis.plot(t, tau, color=RUN_COLORS[index % 10], lw=0.8, label=labels[index])
+            if len(run.t):
+                k = int(np.nanargmax(np.abs(run.torque[:, i])))
+                if abs(run.torque[k, i]) > peak[0]:
+                    peak = (abs(float(run.torque[k, i])), float(run.t[k]),
+                            float(run.torque[k, i]), labels[index])
+        limit = limits[i] if i < limits.size else np.inf
+        has_limit = bool(np.isfinite(limit) and limit > 0)
+        if has_limit:
+            axis.axhline(
+                limit, **LIMIT_STYLE, label="effort limit ±", gid=f"torque-limit-{i + 1}-upper"
+            )
+            axis.axhline(-limit, **LIMIT_STYLE, gid=f"torque-limit-{i + 1}-lower")
+        title = f"{name}" + (f" (limit {limit:.4g} {unit})" if has_limit else " (no limit)")
+        if peak[0] >= 0:
+            ratio = peak[0] / limit if has_limit else None
+            axis.plot(
+                [peak[1]], [peak[2]], "v" if peak[2] >= 0 else "^", color="k", ms=6,
+                label="peak |τ|", gid=f"torque-peak-{i + 1}",
+            )
+            text = f"{100 * ratio:.0f}%" if ratio is not None else f"{peak[0]:.3g} {unit}"
+            axis.annotate(
+                text, xy=(peak[1], peak[2]), xytext=(6, -10 if peak[2] >= 0 else 4),
+                textcoords="offset points", fontsize=7,
+                color="tab:red" if ratio is not None and ratio > 1 else "k",
+            )
+            title += f": peak {text}" + (f" at {peak[1]:.3g} s" if ratio is not None else "")
+            if ratio is not None and ratio > worst[0]:
+                worst = (ratio, f"{name}, {peak[3]}")
+        axis.set_title(title, fontsize=8)
+        axis.set_ylabel(f"τ ({unit})")
+    rect = _runs_legend(figure, axes[0], None, "torque-legend")
+    figure.suptitle(
+        "Commanded joint torques against the effort limits"
+        + (f" — peak {100 * worst[0]:.0f}% ({worst[1]})" if worst[0] > 0 else "")
+    )
+    return _svg(figure, rect=rect)
+
+
+def torque_peaks(runs: list, effort_limits: np.ndarray, joint_names: list[str]) -> str | None:
+    """Peak ``|τ_i| / limit_i`` (%) per joint over every run, with the 100% line."""
+    limits = np.asarray(effort_limits, dtype=float)
+    usable = np.isfinite(limits) & (limits > 0)
+    if not runs or not np.any(usable):
+        return None
+    peaks = np.zeros(len(joint_names))
+    for run in runs:
+        if len(run.t):
+            peaks = np.maximum(peaks, np.nanmax(np.abs(run.torque), axis=0)[: len(peaks)])
+    ratio = np.where(usable, 100 * peaks / np.where(usable, limits, 1.0), np.nan)
+    figure, axis = plt.subplots(figsize=(7, 3.0))
+    colors = ["tab:red" if r > 100 else "tab:blue" for r in np.nan_to_num(ratio)]
+    bars = axis.bar(joint_names, np.nan_to_num(ratio), color=colors, label="peak |τ_i| / limit_i")
+    for index, (bar, value) in enumerate(zip(bars, ratio, strict=True)):
+        bar.set_gid(f"torque-peaks-bar-{index + 1}")
+        axis.annotate(
+            "no limit" if np.isnan(value) else f"{value:.0f}%",
+            xy=(bar.get_x() + bar.get_width() / 2, bar.get_height()), xytext=(0, 2),
+            textcoords="offset points", ha="center", fontsize=7,
+        )
+    axis.axhline(100, **LIMIT_STYLE, label="effort limit (100%)", gid="torque-peaks-limit")
+    axis.set_ylabel("peak |τ| / effort limit (%)")
+    axis.set_ylim(0, max(110, np.nanmax(ratio) * 1.15))
+    axis.set_title("Peak commanded torque per joint, over every run")
+    _legend(axis, "torque-peaks-legend", outside=True)
     return _svg(figure)
 
 
-def roa_slices(region, empirical, envelope, controller: str) -> str:
-    """Certified boundary ``V = V(E2)`` against sampled convergence, in two slices."""
-    figure, axes = plt.subplots(1, 2, figsize=(9, 3.8))
-    theta = np.linspace(0.0, 2 * np.pi, 400)
+def joint_positions(
+    runs: list,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    joint_names: list[str],
+    *,
+    labels: list[str] | None = None,
+    revolute=None,
+    path_t=None,
+    path_q=None,
+) -> str:
+    """Each joint's motion between its position limits, the closest approach marked."""
+    labels = run_labels(runs, labels)
+    lower, upper = np.asarray(lower, dtype=float), np.asarray(upper, dtype=float)
+    figure, axes = _grid(len(joint_names))
+    motions = [(labels[k], run.t, run.q, RUN_COLORS[k % 10], "-") for k, run in enumerate(runs)]
+    if path_t is not None and path_q is not None:
+        motions.append(("desired path (IK)", np.asarray(path_t), np.asarray(path_q), "k", "--"))
+    closest = (np.inf, "")
+    for i, (axis, name) in enumerate(zip(axes, joint_names, strict=False)):
+        unit = _joint_unit(revolute, i, "rad", "m")
+        margin = (np.inf, 0.0, 0.0, "")
+        for label, t, q, color, style in motions:
+            t_kept, q_kept = _peaks_kept(t, q[:, i])
+            axis.plot(t_kept, q_kept, color=color, ls=style, lw=0.9, label=label)
+            distance = np.minimum(q[:, i] - lower[i], upper[i] - q[:, i])
+            distance = np.where(np.isfinite(distance), distance, np.inf)
+            if distance.size and np.min(distance) < margin[0]:
+                k = int(np.argmin(distance))
+                margin = (float(distance[k]), float(t[k]), float(q[k, i]), label)
+        for bound, side in ((lower[i], "lower"), (upper[i], "upper")):
+            if np.isfinite(bound):
+                axis.axhline(
+                    bound, **LIMIT_STYLE, label="joint limit" if side == "lower" else None,
+                    gid=f"joints-limit-{i + 1}-{side}",
+                )
+        title = name
+        if np.isfinite(margin[0]):
+            axis.plot(
+                [margin[1]], [margin[2]], "o", mfc="none", color="k", ms=7,
+                label="closest approach", gid=f"joints-margin-{i + 1}",
+            )
+            word = "margin" if margin[0] >= 0 else "beyond by"
+            title += f": {word} {abs(margin[0]):.3g} {unit}"
+            if margin[0] < closest[0]:
+                closest = (margin[0], f"{name}, {margin[3]}, t = {margin[1]:.3g} s")
+        else:
+            title += " (no position limits)"
+        axis.set_title(title, fontsize=8, color="tab:red" if margin[0] < 0 else "k")
+        axis.set_ylabel(f"q ({unit})")
+    rect = _runs_legend(figure, axes[0], None, "joints-legend")
+    figure.suptitle(
+        "Joint positions against their limits"
+        + (f" — closest: {closest[0]:.3g} ({closest[1]})" if np.isfinite(closest[0]) else "")
+    )
+    return _svg(figure, rect=rect)
+
+
+# ---------------------------------------------------------------------------- the region
+
+
+def _rmrc_boundary(region: RmrcRegion, theta: np.ndarray, along: str) -> np.ndarray:
+    """``V = 4α`` with ``p~ = 0`` (``along="velocity"``: ``|v~|``) or ``v~ = 0`` (``|p~|``).
+
+    ``V = α (|p~|²/2 + 2 - 2 cos(θ/2)) + |v~|²/2``."""
+    orientation = 2 - 2 * np.cos(theta / 2)
+    if along == "velocity":
+        return np.sqrt(np.maximum(2 * (region.level - region.alpha * orientation), 0.0))
+    return np.sqrt(np.maximum(2 * (region.level / region.alpha - orientation), 0.0))
+
+
+def _rac_boundary(region: RacRegion, theta: np.ndarray) -> np.ndarray:
+    """``V_o = 4``: ``2 - 2cos(θ/2) + λ |w~|²/2 + β |sin(θ/2)| |w~| = 4``, ``λ = λmax(Kpo⁻¹)``,
+    solved for ``|w~| >= 0``."""
+    lam = 1.0 / float(np.linalg.eigvalsh(region.Kpo)[0])
+    s = np.abs(np.sin(theta / 2))
+    c = 2 - 2 * np.cos(theta / 2)
+    disc = (region.beta * s) ** 2 + 2 * lam * np.maximum(region.level - c, 0)
+    return (-region.beta * s + np.sqrt(disc)) / lam
+
+
+def roa_slices(region, empirical, envelope, controller: str, certified_scale=None) -> str:
+    """Certified boundary ``V = V(E2)`` against the sampled initial states, in slices, and the
+    converged fraction by envelope scale out to (and past) the certified scale.
+
+    Each sample is drawn at its own magnitudes (projected onto the slice); it is coloured by
+    whether it converged and whether it lies in the certified set. Where the samples stop
+    short of the boundary, the extent they reach is drawn and said."""
+    is_rmrc = isinstance(region, RmrcRegion)
+    panels = 3 if is_rmrc else 2
+    figure, axes = plt.subplots(1, panels, figsize=(11 if is_rmrc else 9, 5.2))
+    theta = np.linspace(0.0, 2 * np.pi, 721)
     velocity_name = "|v~(0)| (rad/s)" if controller == "rmrc" else "|w~(0)| (rad/s)"
-    # Slice 1: orientation angle vs velocity error at p~ = 0.
-    if isinstance(region, RmrcRegion):
-        boundary_v = np.sqrt(
-            np.maximum(2 * (region.level - region.alpha * (2 - 2 * np.cos(theta / 2))), 0.0)
+    velocity_factor = region.kJo if isinstance(region, RacRegion) else 1.0
+    shown = _sample_indices(empirical.samples) if empirical is not None else np.arange(0)
+    scale_max = None
+    if empirical is not None:
+        scale_max = (
+            float(empirical.bins[-1]["scale_high"]) if empirical.bins
+            else float(np.max(empirical.scale, initial=0.0))
         )
-        axes[0].plot(np.degrees(theta), boundary_v, "k-", label="certified boundary V = 4α")
-    elif isinstance(region, RacRegion):
-        lam = 1.0 / float(np.linalg.eigvalsh(region.Kpo)[0])
-        s = np.abs(np.sin(theta / 2))
-        c = 2 - 2 * np.cos(theta / 2)
-        # 0.5 lam w^2 + beta s w + c = 4  ->  positive root in w = |w~|
-        disc = (region.beta * s) ** 2 + 2 * lam * np.maximum(4 - c, 0)
-        boundary_w = (-region.beta * s + np.sqrt(disc)) / lam
-        axes[0].plot(np.degrees(theta), boundary_w, "k-", label="certified boundary V_o = 4")
-    shown = _sample_indices(empirical.samples) if empirical is not None else None
-    if empirical is not None and empirical.velocity is not None:
-        converged = shown[empirical.converged[shown]]
-        failed = shown[~empirical.converged[shown]]
-        axes[0].scatter(
-            np.degrees(empirical.theta[converged]),
-            empirical.velocity[converged],
-            s=2,
-            c="tab:green",
-            alpha=0.35,
-            rasterized=True,
-            label=f"sampled: converged ({len(shown)} of {empirical.samples} shown)",
+    counterexample_ids = (
+        np.array([c.get("sample", -1) for c in empirical.counterexamples], dtype=int)
+        if empirical is not None and empirical.counterexamples else np.arange(0)
+    )
+    slices = [("velocity", velocity_name)] + ([("position", "|p~(0)| (m)")] if is_rmrc else [])
+    for axis, (along, ylabel) in zip(axes, slices, strict=False):
+        boundary = (
+            _rmrc_boundary(region, theta, along) if is_rmrc else _rac_boundary(region, theta)
         )
-        if failed.size:
-            axes[0].scatter(
-                np.degrees(empirical.theta[failed]),
-                empirical.velocity[failed],
-                s=6,
-                c="tab:red",
-                rasterized=True,
-                label="sampled: not converged within the horizon",
+        if is_rmrc:
+            other = "p~ = 0" if along == "velocity" else "v~ = 0"
+            name = f"certified boundary V = V(E2) at {other}"
+        else:  # the RAC's position loop is global and decoupled: the orientation part alone
+            other, name = "any p~ (orientation part)", "certified boundary V_o = V_o(E2) = 4"
+        axis.plot(np.degrees(theta), boundary, "k-", lw=1.6, label=name,
+                  gid=f"roa-boundary-{along}")
+        top = float(np.max(boundary))
+        values = None
+        if empirical is not None:
+            values = empirical.velocity if along == "velocity" else empirical.position
+        # Samples far inside the boundary would be a flat smear on a linear axis: use a log one.
+        reach = float(np.max(values, initial=0.0)) if values is not None else 0.0
+        positive = values[values > 0] if values is not None else np.arange(0)
+        log_axis = bool(positive.size) and 0 < reach < 0.15 * top
+        floor = max(float(np.min(positive)), top * 1e-4) / 2 if log_axis else 0.0
+        if values is not None and shown.size:
+            groups = (
+                (empirical.converged & empirical.certified, "tab:green", "converged, certified"),
+                (empirical.converged & ~empirical.certified, "tab:blue",
+                 "converged, not certified"),
+                (~empirical.converged, "tab:red", "not converged in the horizon"),
             )
-    if envelope is not None:
-        axes[0].add_patch(
-            plt.Rectangle(
-                (0, 0),
-                math.degrees(envelope.orientation_rad),
-                envelope.velocity * (region.kJo if isinstance(region, RacRegion) else 1.0),
-                fill=False,
-                ec="tab:blue",
-                lw=1.5,
-                label="requested envelope",
+            for mask, color, name in groups:
+                chosen = shown[mask[shown]]
+                if chosen.size:
+                    axis.scatter(
+                        np.degrees(empirical.theta[chosen]), np.maximum(values[chosen], floor),
+                        s=3 if color != "tab:red" else 8, c=color, alpha=0.5, rasterized=True,
+                        label=f"sampled: {name} ({chosen.size})",
+                    )
+            if counterexample_ids.size:
+                axis.scatter(
+                    np.degrees(empirical.theta[counterexample_ids]), values[counterexample_ids],
+                    s=40, marker="X", c="k", label="confirmed counterexample",
+                )
+            reach_theta = float(np.degrees(np.max(empirical.theta, initial=0.0)))
+            reach_value = float(np.max(values, initial=0.0))
+            axis.add_patch(
+                plt.Rectangle(
+                    (0, floor), reach_theta, reach_value - floor, fill=False, ec="0.45", ls=":",
+                    lw=1.2,
+                    label=f"extent of the samples ({scale_max:.3g}× envelope)",
+                    gid=f"roa-sampled-extent-{along}",
+                )
             )
+            if reach_value < top * 0.98 or reach_theta < 359:
+                where = []
+                if reach_value < top * 0.98:
+                    where.append(f"{ylabel.split(' (')[0]} ≤ {reach_value:.3g}")
+                if reach_theta < 359:
+                    where.append(f"θ ≤ {reach_theta:.0f}°")
+                axis.annotate(
+                    "samples stop at " + ", ".join(where) + f"\n(boundary reaches {top:.3g})",
+                    xy=(reach_theta, reach_value), xytext=(0.97, 0.62),
+                    textcoords="axes fraction", ha="right", fontsize=7, color="0.25",
+                    arrowprops=dict(arrowstyle="->", color="0.45"), gid=f"roa-samples-stop-{along}",
+                )
+        if envelope is not None:
+            extent = (
+                envelope.velocity * velocity_factor if along == "velocity" else envelope.position_m
+            )
+            axis.add_patch(
+                plt.Rectangle(
+                    (0, floor), math.degrees(envelope.orientation_rad), extent - floor,
+                    fill=False,
+                    ec="tab:blue", lw=1.6, label="requested envelope",
+                    gid=f"roa-envelope-{along}",
+                )
+            )
+            if certified_scale is not None and np.isfinite(certified_scale):
+                axis.add_patch(
+                    plt.Rectangle(
+                        (0, floor),
+                        min(360.0, math.degrees(envelope.orientation_rad) * certified_scale),
+                        extent * certified_scale - floor, fill=False, ec="tab:purple", lw=1.2,
+                        ls="--",
+                        label=f"largest certified envelope ({certified_scale:.3g}×)",
+                        gid=f"roa-largest-{along}",
+                    )
+                )
+        axis.set_xlabel("orientation error angle θ (deg)")
+        axis.set_ylabel(ylabel)
+        axis.set_xlim(0, 360)
+        if log_axis:
+            axis.set_yscale("log")
+            axis.set_ylim(floor, top * 2)
+        else:
+            axis.set_ylim(0, top * 1.08 if top > 0 else 1.0)
+        axis.set_title(
+            f"slice at {other} (samples projected)" + (", log axis" if log_axis else ""), fontsize=8
         )
-    axes[0].set_xlabel("orientation error angle θ (deg)")
-    axes[0].set_ylabel(velocity_name)
-    axes[0].set_xlim(0, 360)
-    axes[0].set_title("slice at p~ = 0")
-    axes[0].legend(fontsize=7, loc="upper right")
-    # Slice 2: position error vs orientation angle at zero velocity error (RMRC) or the
-    # converged fraction by envelope scale.
-    if isinstance(region, RmrcRegion):
-        boundary_p = np.sqrt(
-            np.maximum(2 * (region.level / region.alpha - (2 - 2 * np.cos(theta / 2))), 0.0)
-        )
-        axes[1].plot(np.degrees(theta), boundary_p, "k-", label="certified boundary V = 4α")
-        if empirical is not None and empirical.position is not None:
-            converged = shown[empirical.converged[shown]]
-            axes[1].scatter(
-                np.degrees(empirical.theta[converged]),
-                empirical.position[converged],
-                s=2,
-                c="tab:green",
-                alpha=0.35,
-                rasterized=True,
-                label="sampled: converged",
+        _legend(axis, f"roa-legend-{along}", loc="upper center", bbox_to_anchor=(0.5, -0.2),
+                fontsize=6, ncol=2)
+    # Last panel: the fraction by envelope scale, against the certified scale.
+    axis = axes[-1]
+    if empirical is not None and empirical.bins:
+        middle = [0.5 * (b["scale_low"] + b["scale_high"]) for b in empirical.bins]
+        axis.plot(middle, [b["converged_fraction"] for b in empirical.bins], "o-",
+                  color="tab:green", label="converged fraction (sampled)")
+        axis.plot(middle, [b["certified_fraction"] for b in empirical.bins], "s--",
+                  color="k", label="certified fraction")
+    axis.axvline(1.0, color="tab:blue", lw=1.2, label="requested envelope (1×)")
+    if certified_scale is not None and np.isfinite(certified_scale):
+        axis.axvline(certified_scale, color="tab:purple", ls="--",
+                     label=f"largest certified envelope {certified_scale:.3g}×",
+                     gid="roa-certified-scale")
+    if scale_max is not None:
+        axis.axvline(scale_max, color="0.45", ls=":", label=f"samples stop at {scale_max:.3g}×",
+                     gid="roa-samples-stop-scale")
+        if certified_scale is not None and scale_max < certified_scale:
+            axis.annotate(
+                f"samples stop short of the\ncertified scale ({scale_max:.3g}× < "
+                f"{certified_scale:.3g}×)", xy=(0.03, 0.3), xycoords="axes fraction",
+                fontsize=7, color="tab:red",
             )
-        axes[1].set_xlabel("orientation error angle θ (deg)")
-        axes[1].set_ylabel("|p~(0)| (m)")
-        axes[1].set_yscale("log")
-        axes[1].set_title("slice at v~ = 0 (boundary), samples projected")
-        axes[1].legend(fontsize=7, loc="lower left")
-    else:
-        if empirical is not None and empirical.bins:
-            middle = [0.5 * (b["scale_low"] + b["scale_high"]) for b in empirical.bins]
-            axes[1].plot(
-                middle,
-                [b["converged_fraction"] for b in empirical.bins],
-                "o-",
-                label="converged fraction (sampled)",
-            )
-            axes[1].plot(
-                middle,
-                [b["certified_fraction"] for b in empirical.bins],
-                "s--",
-                label="certified fraction",
-            )
-        axes[1].set_xlabel("scale of the requested envelope (-)")
-        axes[1].set_ylabel("fraction of samples (-)")
-        axes[1].set_ylim(-0.05, 1.05)
-        axes[1].set_title("by error magnitude")
-        axes[1].legend(fontsize=7)
+    right = max(v for v in (scale_max or 1.0, certified_scale or 1.0, 1.0) if np.isfinite(v))
+    axis.set_xlim(0, right * 1.08)
+    axis.set_xlabel("scale of the requested envelope (-)")
+    axis.set_ylabel("fraction of samples (-)")
+    axis.set_ylim(-0.05, 1.05)
+    axis.set_title("by error magnitude (max of the three scales)", fontsize=8)
+    _legend(axis, "roa-legend-scale", loc="upper center", bbox_to_anchor=(0.5, -0.2), fontsize=6,
+            ncol=2)
     figure.suptitle("Region of attraction around E1: certified against sampled")
     return _svg(figure)
+
+
+# ------------------------------------------------------------------ Lyapunov, E2, sigma
 
 
 def lyapunov_margin(certificate: dict, gains, controller: str) -> str:
@@ -211,21 +641,19 @@ def lyapunov_margin(certificate: dict, gains, controller: str) -> str:
         ]
         chosen, name = certificate.get("beta"), "β"
         limit_label = "(64) bound"
-    axis.plot(values, curve, label=f"λ_min(Q) as a function of {name}")
-    axis.axhline(0.0, color="k", lw=0.8)
-    axis.axvline(maximum, color="tab:red", ls="--", label=f"{limit_label} = {maximum:.4g}")
+    axis.plot(values, curve, label=f"λ_min(Q) as a function of {name}", gid="lyapunov-curve")
+    axis.axhline(0.0, color="k", lw=0.8, label="λ_min(Q) = 0", gid="lyapunov-zero")
+    axis.axvline(maximum, **LIMIT_STYLE, label=f"{limit_label} = {maximum:.4g}",
+                 gid="lyapunov-bound")
     if chosen is not None:
         axis.plot(
-            [chosen],
-            [np.interp(chosen, values, curve)],
-            "o",
-            color="tab:green",
-            label=f"chosen {name} = {chosen:.4g}",
+            [chosen], [np.interp(chosen, values, curve)], "o", color="tab:green",
+            label=f"chosen {name} = {chosen:.4g}", gid="lyapunov-chosen",
         )
     axis.set_xlabel(f"{name} (-)")
     axis.set_ylabel("λ_min(Q) (-)")
     axis.set_title("Positive definiteness of the Lyapunov matrix")
-    axis.legend(fontsize=7)
+    _legend(axis, "lyapunov-legend")
     return _svg(figure)
 
 
@@ -234,56 +662,163 @@ def unwinding(run, chain) -> str:
     figure, axes = plt.subplots(1, 2, figsize=(9, 3.4))
     t_eta, eta = _thin(run.t, run.eta_err)
     axes[0].plot(t_eta, eta, label="eta~(t)")
-    axes[0].axhline(-1, color="tab:red", ls=":", label="E2 (eta~ = -1)")
-    axes[0].axhline(1, color="tab:green", ls=":", label="E1 (eta~ = +1)")
+    axes[0].axhline(-1, color="tab:red", ls=":", label="E2 (eta~ = -1)", gid="unwinding-e2")
+    axes[0].axhline(1, color="tab:green", ls=":", label="E1 (eta~ = +1)", gid="unwinding-e1")
     axes[0].set_xlabel("time (s)")
     axes[0].set_ylabel("eta~ (-)")
-    axes[0].legend(fontsize=7)
+    _legend(axes[0], "unwinding-legend-eta")
     w = np.einsum("nij,nj->ni", chain.jacobian(run.q)[:, 3:], run.q_dot)
     speed = np.linalg.norm(w, axis=1)
     travelled = np.concatenate([[0.0], np.cumsum(0.5 * (speed[1:] + speed[:-1]) * np.diff(run.t))])
     t_thin, travelled_thin = _thin(run.t, travelled)
     axes[1].plot(t_thin, np.degrees(travelled_thin), label="∫|w| dt")
-    axes[1].axhline(360, color="k", ls=":", label="one full turn")
+    axes[1].axhline(360, color="k", ls=":", label="one full turn", gid="unwinding-turn")
     axes[1].set_xlabel("time (s)")
     axes[1].set_ylabel("rotation travelled (deg)")
-    axes[1].legend(fontsize=7)
+    _legend(axes[1], "unwinding-legend-turn")
     figure.suptitle("Started 10° from E2 with the continuous lift: E2 repels (unwinding)")
     return _svg(figure)
 
 
-def singularity(path_t, path_sigma, runs, required: float) -> str:
-    figure, axis = plt.subplots(figsize=(6.5, 3.6))
+def singularity(path_t, path_sigma, runs, required: float, labels=None) -> str:
+    labels = run_labels(runs, labels)
+    figure, axis = plt.subplots(figsize=(8, 3.6))
     if path_t is not None:
         axis.plot(path_t, path_sigma, "k-", lw=2, label="desired path (IK)")
     for index, run in enumerate(runs):
         t, sigma = _thin(run.t, run.sigma_min)
-        axis.plot(t, sigma, lw=0.8, label=f"run {index + 1}")
+        axis.plot(t, sigma, lw=0.8, color=RUN_COLORS[index % 10], label=labels[index])
     if required > 0:
-        axis.axhline(required, color="tab:red", ls="--", label=f"required {required:g}")
+        axis.axhline(required, **LIMIT_STYLE, label=f"required {required:g}",
+                     gid="singularity-required")
     axis.set_xlabel("time (s)")
     axis.set_ylabel("sigma_min(J) (-)")
     axis.set_title("Singularity margin along the motion")
-    axis.legend(fontsize=7)
+    _legend(axis, "singularity-legend", outside=True)
     return _svg(figure)
 
 
-def poles(z: np.ndarray, rate_hz: float | None) -> str:
-    figure, axis = plt.subplots(figsize=(4.6, 4.3))
-    circle = np.linspace(0, 2 * np.pi, 400)
-    axis.plot(np.cos(circle), np.sin(circle), "k-", lw=0.8, label="unit circle")
-    if z.size:
-        axis.plot(
-            z.real,
-            z.imag,
-            "x",
-            color="tab:blue",
-            ms=7,
-            label=f"closed-loop poles at {rate_hz:g} Hz",
-        )
-    axis.set_aspect("equal")
-    axis.set_xlabel("Re z (-)")
-    axis.set_ylabel("Im z (-)")
-    axis.set_title("Sampled-data poles (ZOH)")
-    axis.legend(fontsize=7, loc="lower left")
+# --------------------------------------------------------------------------------- poles
+
+
+def pole_damping(z: np.ndarray, period: float) -> list[dict]:
+    """Each sampled pole's s-plane equivalent ``s = ln z / T``, natural frequency
+    ``ωn = |s|`` (rad/s) and damping ``ζ = -Re s / ωn`` (python-control's ``damp``), largest
+    ``|z|`` first; identical poles (within 1e-9) are one row with their multiplicity."""
+    rows: list[dict] = []
+    for pole in sorted(_real_where_round_off(z), key=lambda p: (-abs(p), -p.imag)):
+        pole = complex(pole)
+        for row in rows:
+            if abs(row["z"] - pole) < 1e-9:
+                row["count"] += 1
+                break
+        else:
+            with np.errstate(divide="ignore"):
+                s = complex(np.log(pole)) / period if pole != 0 else complex(-np.inf, 0.0)
+            wn = abs(s)
+            zeta = -s.real / wn if np.isfinite(wn) and wn > 0 else (1.0 if wn > 0 else np.nan)
+            rows.append(
+                dict(
+                    z=pole, count=1, magnitude=abs(pole), s=s, wn=wn, fn_hz=wn / (2 * np.pi),
+                    zeta=zeta, time_constant_s=-1.0 / s.real if s.real != 0 else np.inf,
+                )
+            )
+    return rows
+
+
+def _real_where_round_off(z) -> np.ndarray:
+    """``z`` with imaginary parts at round-off level (``< 1e-10 max(1, |z|)``) set to zero:
+    a real pole of a real matrix comes out of ``eig`` with ``±1e-15j``."""
+    z = np.asarray(z, dtype=complex).ravel()
+    tiny = np.abs(z.imag) < 1e-10 * np.maximum(1.0, np.abs(z))
+    return np.where(tiny, z.real + 0j, z)
+
+
+def _zoom_box(z: np.ndarray) -> tuple[float, float, float]:
+    """Centre and half-width of a square holding every pole and the point of the unit circle
+    nearest the outermost pole (so the margin to the circle is visible)."""
+    outer = z[np.argmax(np.abs(z))]
+    nearest = outer / abs(outer) if abs(outer) > 0 else 1.0 + 0j
+    xs = np.r_[z.real, nearest.real]
+    ys = np.r_[z.imag, nearest.imag]
+    half = 0.5 * max(np.ptp(xs), np.ptp(ys)) * 1.3
+    half = max(half, 2e-4)
+    return 0.5 * (xs.min() + xs.max()), 0.5 * (ys.min() + ys.max()), half
+
+
+def _circle_arc(cx: float, cy: float, half: float) -> np.ndarray:
+    """Points of the unit circle covering the square ``[cx ± half] × [cy ± half]``."""
+    corners = np.array([complex(cx + a * half, cy + b * half) for a in (-1, 1) for b in (-1, 1)])
+    if np.all(np.abs(corners) > 0) and not (abs(cx) < half and abs(cy) < half):
+        centre = math.atan2(cy, cx)
+        angles = np.angle(corners * np.exp(-1j * centre))
+        phi = centre + np.linspace(angles.min(), angles.max(), 4000)
+    else:
+        phi = np.linspace(0, 2 * np.pi, 4000)
+    return np.exp(1j * phi)
+
+
+def poles(z: np.ndarray, rate_hz: float) -> str:
+    """Sampled-data poles: a z-plane map zoomed where they are (the full unit circle as an
+    inset) and their s-plane equivalents ``s = ln z / T``."""
+    z = _real_where_round_off(z)
+    period = 1.0 / rate_hz
+    figure, (ax_z, ax_s) = plt.subplots(1, 2, figsize=(10, 4.4))
+    cx, cy, half = _zoom_box(z)
+    zoomed = half < 0.45
+    arc = _circle_arc(cx, cy, half) if zoomed else np.exp(1j * np.linspace(0, 2 * np.pi, 400))
+    ax_z.plot(arc.real, arc.imag, "k-", lw=1.0, label="unit circle |z| = 1",
+              gid="poles-unit-circle")
+    radius = float(np.max(np.abs(z)))
+    ax_z.plot(
+        z.real, z.imag, "x", color="tab:red" if radius >= 1 else "tab:blue", ms=8, mew=1.5,
+        label=f"closed-loop poles at {rate_hz:g} Hz (max |z| = {radius:.6f})", gid="poles-zoom",
+    )
+    if zoomed:
+        ax_z.set_xlim(cx - half, cx + half)
+        ax_z.set_ylim(cy - half, cy + half)
+        inset = ax_z.inset_axes([0.03, 0.03, 0.34, 0.34])
+        inset.set_gid("poles-inset")
+        full = np.exp(1j * np.linspace(0, 2 * np.pi, 400))
+        inset.plot(full.real, full.imag, "k-", lw=0.7)
+        inset.plot(z.real, z.imag, "x", color="tab:blue", ms=4)
+        inset.add_patch(plt.Rectangle((cx - half, cy - half), 2 * half, 2 * half, fill=False,
+                                      ec="tab:red", lw=1.0))
+        inset.set_xlim(-1.15, 1.15)
+        inset.set_ylim(-1.15, 1.15)
+        inset.set_aspect("equal")
+        inset.set_xticks([])
+        inset.set_yticks([])
+        inset.set_title("full unit circle", fontsize=6, pad=2)
+        inset.grid(False)
+        title = f"z-plane, zoomed (box half-width {half:.2g})"
+    else:
+        ax_z.set_xlim(min(-1.1, cx - half), max(1.1, cx + half))
+        ax_z.set_ylim(min(-1.1, cy - half), max(1.1, cy + half))
+        title = "z-plane (poles spread: full view)"
+    ax_z.set_aspect("equal", adjustable="datalim" if not zoomed else "box")
+    ax_z.set_xlabel("Re z (-)")
+    ax_z.set_ylabel("Im z (-)")
+    ax_z.set_title(title + f"; margin 1 - max|z| = {1 - radius:.3g}", fontsize=8)
+    _legend(ax_z, "poles-legend-z", loc="upper left", fontsize=7)
+    with np.errstate(divide="ignore"):
+        s = np.log(z[z != 0]) / period
+    s = s[np.isfinite(s)]
+    if s.size and np.max(np.abs(s.imag)) < 1e-9 * max(1.0, np.max(np.abs(s.real))):
+        spread = max(1.0, float(np.max(np.abs(s.real))))
+        ax_s.set_ylim(-0.3 * spread, 0.3 * spread)  # all real: no round-off scale on Im s
+    ax_s.plot(s.real, s.imag, "x", color="tab:blue", ms=8, mew=1.5,
+              label="s = ln z / T", gid="poles-splane")
+    ax_s.axvline(0.0, **LIMIT_STYLE, label="stability boundary Re s = 0", gid="poles-s-boundary")
+    nyquist = np.pi / period
+    if s.size and np.max(np.abs(s.imag)) > 0.3 * nyquist:
+        for sign in (1, -1):
+            ax_s.axhline(sign * nyquist, color="0.4", ls=":",
+                         label="Nyquist ±π/T" if sign > 0 else None)
+    ax_s.set_xlabel("Re s (1/s)")
+    ax_s.set_ylabel("Im s (rad/s)")
+    ax_s.set_title(f"s-plane equivalent (T = {period:.3g} s; Nyquist π/T = {nyquist:.4g} rad/s)",
+                   fontsize=8)
+    _legend(ax_s, "poles-legend-s", loc="best", fontsize=7)
+    figure.suptitle("Sampled-data closed-loop poles (zero-order hold)")
     return _svg(figure)

@@ -1,0 +1,357 @@
+"""The report's plots: each figure present, with its limit or tolerance lines, legends and the
+verdict of the check it comes from; numbers on the plots against independent computations."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import pathlib
+import re
+import shutil
+import subprocess
+import xml.etree.ElementTree as ET
+
+import control
+import numpy as np
+import pytest
+from qverify.proofs.roa import RmrcRegion
+from qverify.proofs.status import CheckResult, Status
+from qverify.reports import html as report_html
+from qverify.reports import plots
+
+from qverify.config import load_config
+from qverify.gate import run_gate
+
+ROOT = pathlib.Path(__file__).parents[1]
+SVG = "{http://www.w3.org/2000/svg}"
+
+
+@pytest.fixture(scope="module")
+def passing():
+    """The passing PUMA example, simulated (the one Drake run of this module)."""
+    config = load_config(ROOT / "examples" / "puma560_rmrc.yaml")
+    return run_gate(config, simulate=True, empirical_samples=400, falsify_runs=8)
+
+
+@pytest.fixture(scope="module")
+def failing():
+    """The too-stiff PUMA example without simulation: sampled_data fails (poles outside)."""
+    config = load_config(ROOT / "examples" / "puma560_rmrc_too_stiff.yaml")
+    return run_gate(config, simulate=False, empirical_samples=400)
+
+
+@pytest.fixture(scope="module")
+def passing_html(passing):
+    return report_html.render(passing)
+
+
+@pytest.fixture(scope="module")
+def failing_html(failing):
+    return report_html.render(failing)
+
+
+def _sections(text: str) -> dict[str, str]:
+    """Each ``<section id=...>`` (and the footer) of a report, by id."""
+    found = {}
+    for match in re.finditer(r'<(section|footer) id="([^"]+)">', text):
+        end = text.index(f"</{match.group(1)}>", match.end())
+        found[match.group(2)] = text[match.end() : end]
+    return found
+
+
+def _figures(text: str) -> dict[str, ET.Element]:
+    """Each ``<figure id="fig-...">``'s SVG, parsed as XML."""
+    found = {}
+    for match in re.finditer(r'<figure id="fig-([^"]+)">', text):
+        end = text.index("</figure>", match.end())
+        body = text[match.end() : end]
+        assert body.startswith("<svg"), (match.group(1), body[:300])
+        found[match.group(1)] = ET.fromstring(body)
+    return found
+
+
+def _ids(svg: ET.Element) -> set[str]:
+    return {element.get("id") for element in svg.iter() if element.get("id")}
+
+
+def _texts(svg: ET.Element) -> str:
+    return " ".join("".join(element.itertext()) for element in svg.iter(f"{SVG}text"))
+
+
+def _finite_limit_joints(values) -> list[int]:
+    return [i + 1 for i, v in enumerate(values) if np.isfinite(v) and v > 0]
+
+
+def test_every_listed_plot_is_present_with_its_lines_and_legend(passing, passing_html):
+    figures = _figures(passing_html)
+    assert set(report_html.FIGURES) <= set(figures), sorted(figures)
+    chain = passing.config.chain
+    required = {
+        "tracking": [f"tracking-{kind}-{row}" for kind in ("tolerance", "band", "settle")
+                     for row in ("position", "orientation")] + ["tracking-settle-velocity"],
+        "path": [f"path-desired-{c}" for c in "xyz"] + [f"path-actual-{c}-1" for c in "xyz"],
+        "torque": [f"torque-limit-{i}-{side}" for i in _finite_limit_joints(chain.effort_limits)
+                   for side in ("upper", "lower")]
+        + [f"torque-peak-{i}" for i in range(1, chain.dof + 1)],
+        "torque-peaks": ["torque-peaks-limit"]
+        + [f"torque-peaks-bar-{i}" for i in range(1, chain.dof + 1)],
+        "joints": [f"joints-limit-{i}-{side}" for i in range(1, chain.dof + 1)
+                   for side in ("lower", "upper")]
+        + [f"joints-margin-{i}" for i in range(1, chain.dof + 1)],
+        "roa": ["roa-boundary-velocity", "roa-boundary-position", "roa-envelope-velocity",
+                "roa-largest-velocity", "roa-sampled-extent-velocity", "roa-certified-scale",
+                "roa-samples-stop-scale"],
+        "lyapunov": ["lyapunov-bound", "lyapunov-zero", "lyapunov-chosen"],
+        "unwinding": ["unwinding-e1", "unwinding-e2"],
+        "singularity": ["singularity-required"],
+        "poles": ["poles-zoom", "poles-unit-circle", "poles-inset", "poles-splane",
+                  "poles-s-boundary"],
+    }
+    for name, ids in required.items():
+        present = _ids(figures[name])
+        missing = [i for i in ids if i not in present]
+        assert not missing, (name, missing)
+        assert any("legend" in i for i in present), (name, "no legend")
+    # Axes carry units.
+    units = {
+        "tracking": ["(m)", "(deg)", "(rad/s)", "time (s)"],
+        "path": ["x (m)", "y (m)", "z (m)", "time (s)"],
+        "torque": ["(N·m)", "time (s)"],
+        "joints": ["(rad)", "time (s)"],
+        "poles": ["Re z", "Im z", "Re s (1/s)", "Im s (rad/s)"],
+        "roa": ["(deg)", "(rad/s)", "(m)"],
+    }
+    for name, words in units.items():
+        text = _texts(figures[name])
+        assert all(word in text for word in words), (name, [w for w in words if w not in text])
+
+
+def test_tolerance_and_settle_lines_carry_the_required_values(passing, passing_html):
+    requirements = passing.config.requirements
+    text = _texts(_figures(passing_html)["tracking"])
+    assert f"tolerance {requirements.tolerance_position_m:g} m" in text
+    assert f"tolerance {requirements.tolerance_orientation_deg:g} °" in text
+    assert f"settle_time_s = {requirements.settle_time_s:g} s" in text
+    assert "2 acos|η~|" in text  # the orientation error is an angle in degrees, and says which
+
+
+def test_torque_peaks_are_annotated_as_shares_of_the_limits(passing, passing_html):
+    runs = passing.evidence["simulation_runs"]
+    limits = passing.config.chain.effort_limits
+    text = _texts(_figures(passing_html)["torque"])
+    bars = _texts(_figures(passing_html)["torque-peaks"])
+    for i, limit in enumerate(limits):
+        peak = max(float(np.max(np.abs(run.torque[:, i]))) for run in runs)
+        assert f"{100 * peak / limit:.0f}%" in text, i
+        assert f"{100 * peak / limit:.0f}%" in bars, i
+    overall = max(run.peak_torque_ratio for run in runs)
+    assert f"peak {100 * overall:.0f}%" in text
+
+
+def test_joint_margin_in_titles_matches_the_limits(passing, passing_html):
+    chain = passing.config.chain
+    runs = passing.evidence["simulation_runs"]
+    motions = [run.q for run in runs] + [passing.evidence["path_q"]]
+    text = _texts(_figures(passing_html)["joints"])
+    for i in range(chain.dof):
+        lower, upper = chain.lower_limits[i], chain.upper_limits[i]
+        margin = min(float(np.min(np.minimum(q[:, i] - lower, upper - q[:, i]))) for q in motions)
+        assert f"margin {margin:.3g} rad" in text, (i, margin)
+
+
+def test_each_plot_has_the_verdict_of_its_check_next_to_it(passing, passing_html, failing,
+                                                             failing_html):
+    expected = {
+        "tracking": "simulation",
+        "path": "simulation",
+        "torque": "torque_limits",
+        "joints": "joint_limits",
+        "roa": "roa_envelope",
+        "lyapunov": "condition_59",
+        "unwinding": "e2_unstable",
+        "singularity": "singularity_margin",
+        "poles": "sampled_data",
+    }
+    for result, text in ((passing, passing_html), (failing, failing_html)):
+        sections = _sections(text)
+        assert set(report_html.SECTIONS) <= set(sections)
+        status = {c.id: c.status for c in result.checks}
+        for section, check_id in expected.items():
+            match = re.search(
+                rf'<li data-check="{check_id}"><span class="badge ([a-z_]+)">', sections[section]
+            )
+            assert match, (section, check_id)
+            assert match.group(1) == status[check_id].value, (section, check_id)
+    # The failing example: no runs, so the simulation plots say why; the poles say FAIL.
+    sections = _sections(failing_html)
+    assert "Not available: the simulation was disabled" in sections["torque"]
+    assert 'class="badge fail"' in sections["poles"]
+    assert "fig-poles" in sections["poles"] and "fig-roa" in sections["roa"]
+
+
+def test_pole_table_matches_python_control_damp(failing, failing_html):
+    """ζ and ωn per pole against ``control.damp`` of a discrete system with those poles."""
+    z = np.asarray(failing.evidence["sampled_poles"])
+    period = 1.0 / failing.config.requirements.control_rate_hz
+    blocks = []
+    for pole in z:  # a real matrix with the same eigenvalues: 2x2 blocks for complex pairs
+        if abs(pole.imag) < 1e-10:
+            blocks.append(np.array([[pole.real]]))
+        elif pole.imag > 0:
+            blocks.append(np.array([[pole.real, pole.imag], [-pole.imag, pole.real]]))
+    size = sum(b.shape[0] for b in blocks)
+    a = np.zeros((size, size))
+    k = 0
+    for block in blocks:
+        a[k : k + block.shape[0], k : k + block.shape[0]] = block
+        k += block.shape[0]
+    wn, zeta, _ = control.damp(control.ss(a, np.eye(size)[:, :1], np.eye(size)[:1], 0, period),
+                               doprint=False)
+    rows = plots.pole_damping(z, period)
+    assert sum(row["count"] for row in rows) == z.size
+    pairs = sorted(zip(np.round(wn, 6), np.round(zeta, 6), strict=True))
+    ours = sorted(
+        (round(row["wn"], 6), round(row["zeta"], 6))
+        for row in rows
+        for _ in range(row["count"])
+    )
+    # control.damp reports each pole of a conjugate pair; so does the table's multiplicity.
+    assert np.allclose(np.array(ours), np.array(pairs), rtol=1e-6, atol=1e-9)
+    assert any(row["zeta"] < 0 for row in rows)  # unstable: negative damping
+    table = _sections(failing_html)["poles"]
+    assert table.count("<tr>") == len(rows) + 1  # header + one row per distinct pole
+    assert "ωn (rad/s)" in table and "ζ" in table
+
+
+def test_roa_boundary_is_the_certified_level():
+    """Just inside the drawn boundary is certified, just outside is not (RmrcRegion)."""
+    region = RmrcRegion(alpha=3.0, source="condition_59")
+    theta = np.linspace(0.0, 2 * np.pi - 0.05, 50)
+    for along in ("velocity", "position"):
+        radius = plots._rmrc_boundary(region, theta, along)
+        axis = np.array([0.0, 0.0, 1.0])
+        for factor, inside in ((0.999, True), (1.001, False)):
+            p = np.zeros((theta.size, 3))
+            v = np.zeros((theta.size, 6))
+            if along == "velocity":
+                v[:, 0] = factor * radius
+            else:
+                p[:, 0] = factor * radius
+            eta = np.cos(theta / 2)
+            eps = np.sin(theta / 2)[:, None] * axis
+            certified = region.contains_states(p, eta, eps, v)
+            assert np.all(certified == inside), (along, factor)
+
+
+def test_roa_plot_says_where_samples_stop(passing, passing_html, failing_html):
+    """The too-stiff region is certified to ~31x the envelope; its samples stop at 20x."""
+    assert "samples stop short" in _texts(_figures(failing_html)["roa"])
+    scale = passing.certificate["largest_envelope_scale"]
+    stop = passing.evidence["empirical_samples"].bins[-1]["scale_high"]
+    text = _texts(_figures(passing_html)["roa"])
+    assert stop > scale and "samples stop short" not in text
+    assert f"samples stop at {stop:.3g}×" in text
+    assert f"largest certified envelope {scale:.3g}×" in text
+
+
+def test_runs_are_labelled_by_their_corner(passing, passing_html):
+    runs = passing.evidence["simulation_runs"]
+    given = passing.evidence.get("simulation_run_labels")
+    if given:  # the gate's labels reach every per-run figure
+        for name in ("tracking", "path", "torque", "joints", "singularity"):
+            text = _texts(_figures(passing_html)[name])
+            assert all(label in text for label in given), name
+    names = [f"corner {k + 1}: +p +θ" for k in range(len(runs))]
+    svg = ET.fromstring(plots.tracking_errors(runs, "rmrc", labels=names))
+    text = _texts(svg)
+    assert all(name in text for name in names)
+    fallback = _texts(ET.fromstring(plots.tracking_errors(runs, "rmrc", labels=names[:-1])))
+    assert "run 1" in fallback and names[0] not in fallback  # misaligned labels: run k
+
+
+def test_timing_footer_is_a_table(passing, passing_html):
+    footer = _sections(passing_html)["timing"]
+    assert "<table" in footer and "{" not in footer
+    for key, value in passing.timing.items():
+        assert f"<code>{key}</code>" in footer
+        assert f"{value:.3g} s" in footer
+
+
+def test_unknown_checks_render_generically(passing):
+    """A newer gate's checks (and evidence of types the report does not know) do not crash."""
+    extra = [
+        CheckResult("future_check", Status.FAIL, "a run left the region", {"run": object()}),
+        CheckResult("model_error_margin", Status.PASS, "proved 12% payload", {"m": np.eye(2)}),
+    ]
+    checks = [c for c in passing.checks if c.id != "falsification"]
+    checks.append(CheckResult("falsification", Status.INCONCLUSIVE, "budget", {}))
+    result = dataclasses.replace(passing, checks=[*checks, *extra])
+    text = report_html.render(result)
+    sections = _sections(text)
+    assert "<code>future_check</code>" in sections["checks"]
+    assert "<code>model_error_margin</code>" in sections["checks"]
+    assert '<li data-check="falsification"><span class="badge inconclusive">' in sections["roa"]
+    assert set(_figures(text)) >= set(report_html.FIGURES)
+
+
+def test_report_is_self_contained(passing_html):
+    assert not re.search(r"""(src|href)\s*=\s*["']?(https?:)?//""", passing_html)
+    assert "<link" not in passing_html and "<script" not in passing_html
+
+
+def test_peak_preserving_thinning_keeps_the_extremes(rng):
+    t = np.linspace(0, 1, 50_001)
+    y = rng.normal(size=t.size)
+    kept_t, kept_y = plots._peaks_kept(t, y, limit=400)
+    assert kept_t.size <= 420
+    assert kept_y.max() == y.max() and kept_y.min() == y.min()
+    assert np.all(np.diff(kept_t) > 0) and kept_t[0] == t[0] and kept_t[-1] == t[-1]
+
+
+def _chromium() -> str | None:
+    for name in ("chromium", "chromium-browser", "google-chrome"):
+        found = shutil.which(name)
+        if found:
+            return found
+    return None
+
+
+def test_report_plots_in_headless_chromium(passing_html, tmp_path):
+    """The report loads in a real browser without script errors, with every figure and its
+    limit lines in the DOM."""
+    browser = _chromium()
+    if browser is None:
+        if os.environ.get("CI"):
+            pytest.fail("chromium is not installed; .ci/run installs Debian's chromium")
+        pytest.skip("chromium is not installed here (.ci/run installs it on CI)")
+    report = tmp_path / "report.html"
+    report.write_text(passing_html, encoding="utf-8")
+    flags = [
+        "--headless",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--disable-quic",
+        "--no-first-run",
+        "--disable-background-networking",
+        "--disable-component-update",
+        "--disable-sync",
+        f"--user-data-dir={tmp_path / 'profile'}",
+        "--enable-logging=stderr",
+        "--v=0",
+    ]
+    dom = subprocess.run(
+        [browser, *flags, "--dump-dom", report.as_uri()],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert dom.returncode == 0, dom.stderr[-2000:]
+    console = [line for line in dom.stderr.splitlines() if "CONSOLE" in line]
+    assert not [line for line in console if "rror" in line], console
+    for name in report_html.FIGURES:
+        start = dom.stdout.index(f'id="fig-{name}"')
+        assert "<svg" in dom.stdout[start : dom.stdout.index("</figure>", start)], name
+    for gid in ("torque-limit-1-upper", "joints-limit-1-lower", "tracking-tolerance-position",
+                "tracking-settle-position", "path-desired-x", "poles-inset", "poles-splane",
+                "roa-boundary-velocity", "roa-samples-stop-scale", "pole-table", "timing"):
+        assert f'id="{gid}"' in dom.stdout, gid
