@@ -1,21 +1,27 @@
-"""A 10 s quaternion-RMRC run on the PUMA 560 against Drake's C++ InverseDynamicsController.
+"""10 s quaternion-RMRC and RAC runs on the PUMA 560 against Drake's C++
+InverseDynamicsController.
 
 Run:  .venv/bin/python benchmarks/bench_closed_loop.py [--duration 10] [--repeat 3]
 
 All runs use the same plant, integrator (RK3, error-controlled), accuracy and maximum step,
+and the same diagram shape (plant + desired-trajectory source + controller, nothing logged),
 side by side in one process:
 
-1. ``rmrc``: qverify's RmrcController (full task-space computation: continuous-lift FK,
-   J, exact J_dot, J^-1, (50)-(54), inverse dynamics of the model) tracking a 3-waypoint
-   slerp trajectory from an initial error.
-2. ``idc_cpp``: Drake's C++ ``InverseDynamicsController`` (joint space) tracking the joint
-   trajectory that run 1 produced (a cubic spline through its logged states), so that both
-   loops move the arm through the same motion.
-3. ``idc_python``: the same joint-space law as run 2 in a minimal Python LeafSystem: the floor
+1. ``rmrc``: qverify's RmrcController built from the user's MultibodyPlant (continuous-lift
+   FK, J, exact J_dot, J^-1 and (50)-(54) in one compiled call, inverse dynamics of the model
+   by Drake's RNEA) tracking a 3-waypoint slerp trajectory from an initial error.
+2. ``rac``: qverify's RacController (60) on the same trajectory and initial error.
+3. ``idc_cpp``: Drake's C++ ``InverseDynamicsController`` (joint space) tracking the joint
+   trajectory that run 1 produced (a cubic spline through the states of a logged run), so
+   that the loops move the arm through the same motion.
+4. ``idc_python``: the same joint-space law as run 3 in a minimal Python LeafSystem: the floor
    of what any Python controller costs here.
+5. ``rmrc_simulate``: run 1 as :func:`qverify.systems.simulation.simulate` builds it (torque
+   saturation and three loggers that evaluate the controller once more per step), for
+   reference.
 
 Reported: wall time of ``AdvanceTo`` (best of ``--repeat``), integrator steps, derivative
-evaluations, time per evaluation, and ratios to run 2.
+evaluations, time per evaluation, and ratios to run 3.
 """
 
 from __future__ import annotations
@@ -31,6 +37,7 @@ from pydrake.systems.controllers import InverseDynamicsController
 from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial
+from qverify.systems.controllers import RacController, RmrcController
 from qverify.systems.plant import add_arm_to_plant
 from qverify.systems.simulation import (
     ClosedLoopSpec,
@@ -38,9 +45,10 @@ from qverify.systems.simulation import (
     initial_state_from_error,
     prepare_simulation,
 )
+from qverify.systems.trajectory_source import DesiredTrajectorySource
 
 from qverify.arms import load_arm
-from qverify.gains import RmrcGains
+from qverify.gains import RacGains, RmrcGains
 from qverify.quaternion import quaternion_from_axis_angle, quaternion_product
 from qverify.trajectory import Trajectory, Waypoint
 
@@ -110,6 +118,32 @@ def joint_space_run(chain, spline, x0, duration, accuracy, python: bool):
     return time.perf_counter() - started, simulator
 
 
+def task_space_run(chain, controller_class, gains, trajectory, x0, duration, accuracy):
+    """Plant + trajectory source + a qverify controller built from a MultibodyPlant model."""
+    builder = DiagramBuilder()
+    plant = builder.AddSystem(MultibodyPlant(0.0))
+    add_arm_to_plant(plant, chain)
+    model = MultibodyPlant(0.0)
+    add_arm_to_plant(model, chain)
+    controller = builder.AddSystem(controller_class(model, gains, chain.tool_name))
+    source = builder.AddSystem(DesiredTrajectorySource(trajectory))
+    builder.Connect(plant.get_state_output_port(), controller.get_input_port_estimated_state())
+    builder.Connect(
+        source.get_output_port_desired_state(), controller.get_input_port_desired_state()
+    )
+    builder.Connect(controller.get_output_port_control(), plant.get_actuation_input_port())
+    simulator = Simulator(builder.Build())
+    ResetIntegratorFromFlags(simulator, "runge_kutta3", 0.01)
+    simulator.get_mutable_integrator().set_target_accuracy(accuracy)
+    plant.SetPositionsAndVelocities(
+        plant.GetMyMutableContextFromRoot(simulator.get_mutable_context()), x0
+    )
+    simulator.Initialize()
+    started = time.perf_counter()
+    simulator.AdvanceTo(duration)
+    return time.perf_counter() - started, simulator
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--duration", type=float, default=10.0)
@@ -148,18 +182,38 @@ def main() -> None:
     times, states = log.sample_times(), log.data()
     keep = np.concatenate([[True], np.diff(times) > 1e-9])
     spline = PiecewisePolynomial.CubicShapePreserving(times[keep], states[:, keep], True)
-    runs["rmrc"] = (wall, simulator)
     x0 = np.concatenate([q_start, v_start])
-    for name, python in (("idc_cpp", False), ("idc_python", True)):
-        results = [
-            joint_space_run(chain, spline, x0, args.duration, args.accuracy, python)
-            for _ in range(args.repeat)
-        ]
+    rac_gains = RacGains.from_values(100, 20, 100, 20)
+    rac_spec = ClosedLoopSpec(chain, "rac", rac_gains, trajectory, q0, accuracy=args.accuracy)
+    q_rac, v_rac = initial_state_from_error(rac_spec, error)
+    x0_rac = np.concatenate([q_rac, v_rac])
+    # Interleave the repeats so that a load change on the machine hits every run alike.
+    candidates = {name: [] for name in ("rmrc", "rac", "idc_cpp", "idc_python")}
+    for _ in range(args.repeat):
+        candidates["rmrc"].append(
+            task_space_run(
+                chain, RmrcController, gains, trajectory, x0, args.duration, args.accuracy
+            )
+        )
+        candidates["rac"].append(
+            task_space_run(
+                chain, RacController, rac_gains, trajectory, x0_rac, args.duration, args.accuracy
+            )
+        )
+        for name, python in (("idc_cpp", False), ("idc_python", True)):
+            candidates[name].append(
+                joint_space_run(chain, spline, x0, args.duration, args.accuracy, python)
+            )
+    for name, results in candidates.items():
         runs[name] = min(results, key=lambda r: r[0])
+    runs["rmrc_simulate"] = (wall, simulator)
 
     reference = runs["idc_cpp"][0]
+    import os
+
     print(f"# Closed loop, PUMA 560, {args.duration:g} s, RK3, accuracy {args.accuracy:g}")
-    print(f"best of {args.repeat}\n")
+    load = ", ".join(f"{x:.2f}" for x in os.getloadavg())
+    print(f"best of {args.repeat}; load average at the end: {load}\n")
     print(
         "| run | wall (s) | steps | derivative evaluations | us per evaluation | ratio to C++ IDC |"
     )

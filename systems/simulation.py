@@ -175,22 +175,22 @@ def build_closed_loop(spec: ClosedLoopSpec) -> ClosedLoop:
     else:
         controller = builder.AddSystem(RacController(model, spec.gains, **options))
     source = builder.AddSystem(DesiredTrajectorySource(spec.trajectory))
-    builder.Connect(plant.get_state_output_port(), controller.get_estimated_state_input_port())
+    builder.Connect(plant.get_state_output_port(), controller.get_input_port_estimated_state())
     builder.Connect(
-        source.GetOutputPort("desired_state"), controller.get_desired_state_input_port()
+        source.GetOutputPort("desired_state"), controller.get_input_port_desired_state()
     )
     if spec.saturate_torque and np.any(np.isfinite(spec.chain.effort_limits)):
         # Real drives saturate: clip at the effort limits (the log keeps the commanded torque).
         limits = np.where(np.isfinite(spec.chain.effort_limits), spec.chain.effort_limits, 1e12)
         saturation = builder.AddSystem(Saturation(-limits, limits))
-        builder.Connect(controller.get_torque_output_port(), saturation.get_input_port())
+        builder.Connect(controller.get_output_port_control(), saturation.get_input_port())
         builder.Connect(saturation.get_output_port(), plant.get_actuation_input_port())
     else:
-        builder.Connect(controller.get_torque_output_port(), plant.get_actuation_input_port())
+        builder.Connect(controller.get_output_port_control(), plant.get_actuation_input_port())
     loggers = {
         "state": LogVectorOutput(plant.get_state_output_port(), builder),
-        "errors": LogVectorOutput(controller.get_errors_output_port(), builder),
-        "torque": LogVectorOutput(controller.get_torque_output_port(), builder),
+        "errors": LogVectorOutput(controller.get_output_port_errors(), builder),
+        "torque": LogVectorOutput(controller.get_output_port_control(), builder),
     }
     return ClosedLoop(builder.Build(), plant_arm, controller, source, loggers)
 

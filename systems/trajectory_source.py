@@ -1,16 +1,39 @@
-"""A LeafSystem that plays a :class:`qverify.trajectory.Trajectory`.
+"""A LeafSystem that plays a desired pose trajectory: a :class:`qverify.trajectory.Trajectory`
+or a Drake trajectory.
 
 Output ``desired_state`` is the 19-vector ``[p_d, p_d_dot, p_d_ddot, xi_d, w_d, w_d_dot]``
-(xi wxyz, w in the base frame); the same quantities are also on ports named after them.
-The trajectory is evaluated once per context time and shared by every port.
+(xi wxyz, w in the base frame); the same quantities are also on ports named after them. A
+qverify trajectory of geodesic segments under the quintic time law is sampled by the compiled
+:func:`qverify.kernels.control.desired_state_into` (held to ``Trajectory.sample``); any other
+by ``Trajectory.sample`` itself.
+
+Drake trajectories (pydrake.trajectories) are accepted as
+
+* a ``PiecewisePose`` (its position and orientation trajectories are used), or
+* a ``PiecewisePolynomial`` position (3 x 1) with a ``PiecewiseQuaternionSlerp`` orientation,
+  passed as ``DesiredTrajectorySource(position=..., orientation=...)``.
+
+Drake's orientation trajectories give the angular velocity and acceleration of the frame
+relative to, and expressed in, the parent (world) frame, as the paper's ``w_d``. Outside
+``[start_time(), end_time()]`` the pose is held at the nearest end and its derivatives are zero
+(as :class:`~qverify.trajectory.Trajectory` does; Drake's polynomials would extrapolate).
+
+Quaternion sign: the continuous-lift controllers compare ``xi_d`` with the arm's own lift
+``xi(q)``, and a desired quaternion of the wrong sign puts the loop at E2 (``eta~ = -1``, the
+same orientation). A quaternion made from a rotation matrix has an arbitrary sign, so pass
+``align_with`` (for example the chain's ``xi(q0)``): the whole trajectory's quaternion is then
+negated if needed so that ``xi_d(start) . align_with >= 0``. Negating ``xi_d`` changes neither
+``w_d`` nor ``w_d_dot``.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
+from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.trajectories import PiecewisePolynomial, PiecewisePose, PiecewiseQuaternionSlerp
 
+from qverify.errors import ModelError
+from qverify.kernels.control import desired_pack, desired_state_into
 from qverify.trajectory import Trajectory
 
 DESIRED_LAYOUT = {
@@ -23,22 +46,125 @@ DESIRED_LAYOUT = {
 }
 DESIRED_SIZE = 19
 
+__all__ = ["DESIRED_LAYOUT", "DESIRED_SIZE", "DesiredTrajectorySource", "desired_from_drake"]
+
+
+class _DrakePoseSampler:
+    """The 19-vector of a Drake position + orientation trajectory at one time."""
+
+    def __init__(self, position, orientation, align_with) -> None:
+        if not isinstance(position, PiecewisePolynomial):
+            raise ModelError(
+                f"position: expected a pydrake PiecewisePolynomial, found {type(position).__name__}"
+            )
+        if position.rows() != 3 or position.cols() != 1:
+            raise ModelError(
+                f"position: expected a 3x1 PiecewisePolynomial, found "
+                f"{position.rows()}x{position.cols()}"
+            )
+        if not isinstance(orientation, PiecewiseQuaternionSlerp):
+            raise ModelError(
+                "orientation: expected a pydrake PiecewiseQuaternionSlerp, found "
+                f"{type(orientation).__name__}"
+            )
+        self.position = position
+        self.orientation = orientation
+        self.start_time = max(position.start_time(), orientation.start_time())
+        self.end_time = min(position.end_time(), orientation.end_time())
+        if not self.end_time >= self.start_time:
+            raise ModelError(
+                f"position, orientation: expected overlapping time ranges, found "
+                f"[{position.start_time()}, {position.end_time()}] and "
+                f"[{orientation.start_time()}, {orientation.end_time()}]"
+            )
+        self.sign = 1.0
+        if align_with is not None:
+            reference = np.asarray(align_with, dtype=float).reshape(-1)
+            if reference.shape != (4,) or not np.all(np.isfinite(reference)):
+                raise ModelError(
+                    f"align_with: expected a wxyz quaternion (4,), found {np.shape(align_with)}"
+                )
+            if float(self._quaternion(self.start_time) @ reference) < 0.0:
+                self.sign = -1.0
+
+    def _quaternion(self, t: float) -> np.ndarray:
+        quaternion = self.orientation.orientation(t)
+        return np.array([quaternion.w(), quaternion.x(), quaternion.y(), quaternion.z()])
+
+    def sample(self, t: float) -> np.ndarray:
+        out = np.zeros(DESIRED_SIZE)
+        inside = self.start_time <= t <= self.end_time
+        t = min(max(t, self.start_time), self.end_time)
+        out[0:3] = self.position.value(t)[:, 0]
+        out[9:13] = self.sign * self._quaternion(t)
+        if inside:
+            out[3:6] = self.position.EvalDerivative(t, 1)[:, 0]
+            out[6:9] = self.position.EvalDerivative(t, 2)[:, 0]
+            out[13:16] = self.orientation.angular_velocity(t)
+            out[16:19] = self.orientation.angular_acceleration(t)
+        return out
+
+
+def desired_from_drake(trajectory=None, *, position=None, orientation=None, align_with=None):
+    """A sampler ``t -> 19-vector`` for a ``PiecewisePose`` or a position/orientation pair."""
+    if trajectory is not None:
+        if position is not None or orientation is not None:
+            raise ModelError(
+                "trajectory, position, orientation: expected a PiecewisePose or a "
+                "position/orientation pair, found both"
+            )
+        if not isinstance(trajectory, PiecewisePose):
+            raise ModelError(
+                f"trajectory: expected a PiecewisePose, found {type(trajectory).__name__}"
+            )
+        position = trajectory.get_position_trajectory()
+        orientation = trajectory.get_orientation_trajectory()
+    if position is None or orientation is None:
+        raise ModelError(
+            "position, orientation: expected both (a PiecewisePolynomial and a "
+            f"PiecewiseQuaternionSlerp), found {type(position).__name__} and "
+            f"{type(orientation).__name__}"
+        )
+    return _DrakePoseSampler(position, orientation, align_with)
+
 
 class DesiredTrajectorySource(LeafSystem):
-    """Outputs the desired pose trajectory at the context's time (see the module docstring)."""
+    """Outputs the desired pose trajectory at the context's time (see the module docstring).
 
-    def __init__(self, trajectory: Trajectory) -> None:
+    ``DesiredTrajectorySource(trajectory)`` with a qverify ``Trajectory`` or a Drake
+    ``PiecewisePose``; or ``DesiredTrajectorySource(position=..., orientation=...)`` with
+    Drake's ``PiecewisePolynomial`` and ``PiecewiseQuaternionSlerp``. ``align_with`` (wxyz)
+    fixes the sign of a Drake trajectory's quaternion.
+    """
+
+    def __init__(
+        self,
+        trajectory: Trajectory | PiecewisePose | None = None,
+        *,
+        position: PiecewisePolynomial | None = None,
+        orientation: PiecewiseQuaternionSlerp | None = None,
+        align_with: np.ndarray | None = None,
+    ) -> None:
         super().__init__()
-        self.trajectory = trajectory
-        self._sample_cache = self.DeclareCacheEntry(
-            "desired_sample",
-            ValueProducer(
-                allocate=lambda: AbstractValue.Make(np.zeros(DESIRED_SIZE)),
-                calc=self._CalcSample,
-            ),
-            {self.time_ticket()},
-        )
-        self.DeclareVectorOutputPort(
+        if isinstance(trajectory, Trajectory):
+            if position is not None or orientation is not None or align_with is not None:
+                raise ModelError(
+                    "position, orientation, align_with: expected none with a qverify "
+                    "Trajectory (it carries its own continuous quaternion), found some"
+                )
+            self.trajectory = trajectory
+            self._sample = trajectory.sample
+            # Geodesic segments under the quintic law: one compiled call per time.
+            self._compiled = desired_pack(trajectory)
+        else:
+            self._compiled = None
+            self.trajectory = desired_from_drake(
+                trajectory, position=position, orientation=orientation, align_with=align_with
+            )
+            self._sample = self.trajectory.sample
+        # The 19-vector is computed once per time (the port's own cache); the named ports
+        # slice it.
+        self._desired_port = self.DeclareVectorOutputPort(
             "desired_state",
             BasicVector(DESIRED_SIZE),
             self._CalcDesiredState,
@@ -49,13 +175,17 @@ class DesiredTrajectorySource(LeafSystem):
                 name,
                 BasicVector(rows.stop - rows.start),
                 lambda context, output, rows=rows: output.SetFromVector(
-                    self._sample_cache.Eval(context)[rows]
+                    self._desired_port.Eval(context)[rows]
                 ),
                 {self.time_ticket()},
             )
 
-    def _CalcSample(self, context, value) -> None:  # noqa: N802 (Drake callback naming)
-        value.set_value(self.trajectory.sample(context.get_time()))
+    def _CalcDesiredState(self, context, output) -> None:  # noqa: N802 (Drake callback naming)
+        if self._compiled is not None:
+            desired_state_into(context.get_time(), *self._compiled, output.get_mutable_value())
+        else:
+            output.SetFromVector(self._sample(context.get_time()))
 
-    def _CalcDesiredState(self, context, output) -> None:  # noqa: N802
-        output.SetFromVector(self._sample_cache.Eval(context))
+    def get_output_port_desired_state(self):
+        """The 19-vector ``[p_d, p_d_dot, p_d_ddot, xi_d, w_d, w_d_dot]``."""
+        return self._desired_port

@@ -30,12 +30,16 @@ from numba import njit
 
 from qverify.gains import RacGains, RmrcGains
 from qverify.kernels.kinematics import _kinematics_into
-from qverify.kinematics import task_rows
+from qverify.kinematics import SerialChain, task_rows
 
 __all__ = [
     "RAC",
     "RMRC",
     "closed_loop_acceleration",
+    "controller_output_into",
+    "controller_pack",
+    "desired_pack",
+    "desired_state_into",
     "gain_pack",
     "rac",
     "rmrc",
@@ -383,3 +387,140 @@ def gain_pack(gains: RmrcGains | RacGains, dof: int, task: str = "pose") -> tupl
         float(gains.kv),
         bool(redundant),
     )
+
+
+# ------------------------------------------------------------------ one call per evaluation
+@njit(cache=True, error_model="numpy")
+def controller_output_into(
+    state, desired, lift_sign, setup, chain_data, revolute, gains3, gn, kv, out
+):  # fmt: skip
+    """The Drake controllers' one kernel call per evaluation: ``state = [q; q_dot]`` in,
+    commanded acceleration and errors out, written in place.
+
+    Arguments are packed to keep the dispatcher's per-argument cost low (see
+    :func:`controller_pack`): ``setup = [controller, row_start, row_stop, null_damping]``
+    (int64); ``chain_data`` (n + 1, 10) holds rows ``[origin_position, origin_quaternion,
+    axis]`` per joint and ``[tool_position, tool_quaternion, 0, 0, 0]`` last; ``gains3``
+    (3, 3, 3) is ``(g1, g2, g3)`` of :func:`gain_pack`, ``gn`` its ``gn`` and ``kv`` its ``kv``.
+    Writes ``out[:n] = a`` and ``out[n:n + e] = errors`` (``e = 7 + n`` for the RMRC, 13 for
+    the RAC); see :func:`rmrc` and :func:`rac`. The rest of ``out`` is left alone.
+    """
+    n = revolute.shape[0]
+    q = state[:n]
+    q_dot = state[n : 2 * n]
+    frames = np.empty((2, n, 3))
+    pose = np.empty(7)
+    jac = np.empty((6, n))
+    jac_dot = np.empty((6, n))
+    mats, vecs = _scratch(n)
+    acc = np.empty(n)
+    errors = np.empty(7 + n if setup[0] == RMRC else 13)
+    _acceleration_into(
+        setup[0], q, q_dot, desired, gains3[0], gains3[1], gains3[2], gn, kv, setup[3] != 0,
+        setup[1], setup[2], lift_sign, chain_data[:n, 0:3], chain_data[:n, 3:7],
+        chain_data[:n, 7:10], revolute, chain_data[n, 0:3], chain_data[n, 3:7], frames, pose,
+        jac, jac_dot, mats, vecs, acc, errors,
+    )  # fmt: skip
+    for i in range(n):
+        out[i] = acc[i]
+    for i in range(errors.shape[0]):
+        out[n + i] = errors[i]
+
+
+def controller_pack(chain: SerialChain, gains: RmrcGains | RacGains, task: str = "pose"):
+    """The constant arguments of :func:`controller_output_into`, built once per controller:
+    ``(setup, chain_data, revolute, gains3, gn, kv)``."""
+    n = chain.dof
+    controller, g1, g2, g3, gn, kv, null_damping = gain_pack(gains, n, task)
+    start, stop = task_range(task)
+    setup = np.array([controller, start, stop, int(null_damping)], dtype=np.int64)
+    chain_data = np.zeros((n + 1, 10))
+    chain_data[:n, 0:3] = chain._origin_positions
+    chain_data[:n, 3:7] = chain._origin_quaternions
+    chain_data[:n, 7:10] = chain._axes
+    chain_data[n, 0:3] = chain.tool_position
+    chain_data[n, 3:7] = chain.tool_quaternion
+    revolute = np.ascontiguousarray(chain._revolute, dtype=np.bool_)
+    gains3 = np.ascontiguousarray(np.stack([g1, g2, g3]), dtype=np.float64)
+    return setup, chain_data, revolute, gains3, np.ascontiguousarray(gn, dtype=np.float64), kv
+
+
+# ------------------------------------------------------------ the desired state, compiled
+@njit(cache=True, error_model="numpy")
+def desired_state_into(t, boundaries, segments, rest, out):
+    """The 19-vector ``[p, p_dot, p_ddot, xi, w, w_dot]`` of a rest-to-rest trajectory at
+    time ``t``, written into ``out``; mirrors :meth:`qverify.trajectory.Trajectory.sample`.
+
+    Each segment moves on a straight line and on the geodesic of Eq. (42),
+    ``xi(h) = [cos(h θ/2), sin(h θ/2) u] ⊗ xi_start`` (the arc slerp (43) traces), with
+    ``w = θ u h_dot`` and ``w_dot = θ u h_ddot`` (base frame), driven by the quintic time law
+    ``h = 10 τ^3 - 15 τ^4 + 6 τ^5``, ``τ = (t - t_k) / T_k`` (Section 4 of Campa & Camarillo
+    (2008)). ``boundaries`` (S + 1,) are the segment times; ``segments`` (S, 16) hold per
+    segment ``[T, p_start (3), delta (3), θ, u (3), xi_start (4), 0]``; ``rest`` (2, 7) the
+    start and final ``[p, xi]``, held before the first and after the last boundary.
+    """
+    for i in range(19):
+        out[i] = 0.0
+    count = segments.shape[0]
+    if count == 0 or t < boundaries[0] or t >= boundaries[count]:
+        row = 0 if count == 0 or t < boundaries[0] else 1
+        for i in range(3):
+            out[i] = rest[row, i]
+        for i in range(4):
+            out[9 + i] = rest[row, 3 + i]
+        return
+    index = 0
+    while index + 1 < count and boundaries[index + 1] <= t:
+        index += 1
+    seg = segments[index]
+    big_t = seg[0]
+    tau = min(max((t - boundaries[index]) / big_t, 0.0), 1.0)
+    h = tau**3 * (10.0 - 15.0 * tau + 6.0 * tau**2)
+    h_dot = 30.0 * tau**2 * (1.0 - tau) ** 2 / big_t
+    h_ddot = 60.0 * tau * (1.0 - tau) * (1.0 - 2.0 * tau) / big_t**2
+    for i in range(3):
+        delta = seg[4 + i]
+        out[i] = seg[1 + i] + h * delta
+        out[3 + i] = h_dot * delta
+        out[6 + i] = h_ddot * delta
+    angle = seg[7]
+    half = 0.5 * angle * h
+    c, s = np.cos(half), np.sin(half)
+    aw, ax, ay, az = c, s * seg[8], s * seg[9], s * seg[10]
+    bw, bx, by, bz = seg[11], seg[12], seg[13], seg[14]
+    out[9] = aw * bw - ax * bx - ay * by - az * bz
+    out[10] = aw * bx + bw * ax + ay * bz - az * by
+    out[11] = aw * by + bw * ay + az * bx - ax * bz
+    out[12] = aw * bz + bw * az + ax * by - ay * bx
+    for i in range(3):
+        out[13 + i] = (angle * h_dot) * seg[8 + i]
+        out[16 + i] = (angle * h_ddot) * seg[8 + i]
+
+
+def desired_pack(trajectory) -> tuple | None:
+    """``(boundaries, segments, rest)`` of :func:`desired_state_into` for a
+    :class:`~qverify.trajectory.Trajectory` whose segments are geodesic (``slerp`` or
+    ``angle_axis``) under the quintic time law; ``None`` for any other (squad, trapezoidal),
+    which then stays on the numpy/float path."""
+    from qverify.paths import GeodesicPath
+    from qverify.timelaw import QuinticTimeLaw
+
+    paths, laws = trajectory._paths, trajectory._laws
+    if not all(isinstance(path, GeodesicPath) for path in paths) or not all(
+        type(law) is QuinticTimeLaw for law in laws
+    ):
+        return None
+    count = len(paths)
+    segments = np.zeros((count, 16))
+    for k, (path, law) in enumerate(zip(paths, laws, strict=True)):
+        segments[k, 0] = law.duration
+        segments[k, 1:4] = trajectory._positions[k]
+        segments[k, 4:7] = trajectory._deltas[k]
+        segments[k, 7] = path.angle
+        segments[k, 8:11] = path.axis
+        segments[k, 11:15] = path.start
+    rest = np.zeros((2, 7))
+    rest[0, :3], rest[0, 3:] = trajectory.start_position, trajectory.start_quaternion
+    rest[1, :3], rest[1, 3:] = trajectory._positions[-1], trajectory.final_quaternion
+    boundaries = np.ascontiguousarray(trajectory.boundaries, dtype=np.float64)
+    return boundaries, segments, rest
