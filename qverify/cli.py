@@ -237,9 +237,8 @@ def build_parser() -> argparse.ArgumentParser:
     formats.add_argument(
         "--format",
         choices=("text", "json"),
-        default="text",
-        help="text: a table per file; json: one JSON object per file, also for invalid files "
-        "(their validation errors)",
+        help="text (the default): a table per file; json: one JSON object per file, also "
+        "for an invalid file (its validation errors)",
     )
     formats.add_argument("--json", action="store_true", help="the same as --format json")
     check.add_argument("--junit", metavar="PATH", help="write JUnit XML (one case per check)")

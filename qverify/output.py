@@ -224,11 +224,14 @@ class CheckProgress:
                 self.bar.total = self.total
         if not self.enabled:
             return
-        where = f"[{index + 1}/{len(self.labels)}] {clip(self.labels[index], 50)}"
-        if self.bar is not None:
+        where = f"[{index + 1}/{len(self.labels)}]"
+        if self.bar is not None:  # one short line: the file and the phase
             phase = " ".join(str(message).partition(":")[0].split())
-            self.bar.set_description_str(f"{where} {clip(phase, 30)}")
+            self.bar.set_description_str(
+                f"{where} {clip(self.labels[index], 50)} {clip(phase, 30)}"
+            )
             return
+        where += f" {self.labels[index]}"
         done, total = sum(self.completed), self.total
         elapsed = time.perf_counter() - self.started
         timing = f"step {done + 1} of {total}, {_interval(elapsed)} elapsed"

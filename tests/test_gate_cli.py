@@ -151,70 +151,72 @@ trajectory:
 """
 
 
-@pytest.mark.parametrize(
-    ("edit", "key", "line", "message"),
-    [
-        (lambda t: t.replace("Kv: 40", "Kv: [40, 40"), None, None, "invalid YAML"),
-        (lambda t: t.replace("gains:", "gain:"), "gain", 3, "did you mean 'gains'"),
-        (lambda t: t.replace("Kp: 8", "Kp: eight"), "gains.Kp", 4, "found the text 'eight'"),
-        (
-            lambda t: t.replace("Ko: [8, 8, 8]", "Ko: [8, 8]"),
-            "gains.Ko",
-            5,
-            "expected a list of 3 numbers, found a list of 2",
-        ),
-        (
-            lambda t: t.replace("Kv: 40", "Kv: [[40, 0], [0, 40]]"),
-            "gains.Kv",
-            6,
-            "expected a 6x6 matrix",
-        ),
-        (lambda t: t.replace("arm: puma560", "arm: puma561"), "arm", 1, "did you mean 'puma560'"),
-        (
-            lambda t: t.replace("arm: puma560", "arm: puma560\nend_effector: link7"),
-            "end_effector",
-            2,
-            "'link7' is not a frame",
-        ),
-        (
-            lambda t: t.replace("duration: 2.0", "duration: -2.0"),
-            "trajectory.waypoints[0].duration",
-            11,
-            "expected a number in [0.001, 600] s, found -2.0",
-        ),
-        (
-            lambda t: t.replace("controller: rmrc", "controller: pid"),
-            "controller",
-            2,
-            "expected one of ['rmrc', 'rac']",
-        ),
-        (
-            lambda t: t.replace("  start_q: qn", "  start_q: [0, 1, 2]"),
-            "trajectory.start_q",
-            8,
-            "expected a list of 6 numbers, found a list of 3",
-        ),
-        (
-            lambda t: t.replace("  start_q: qn", "  start_q: home"),
-            "trajectory.start_q",
-            8,
-            "unknown named pose 'home'",
-        ),
-        (
-            lambda t: t.replace("delta_position", "delta_positon"),
-            "trajectory.waypoints[0].delta_positon",
-            10,
-            "did you mean 'delta_position'",
-        ),
-        (
-            lambda t: t + "requirements:\n  control_rate_hz: fast\n",
-            "requirements.control_rate_hz",
-            13,
-            "expected a number",
-        ),
-        (lambda t: t.replace("  Kv: 40\n", ""), "gains", 3, "missing required key 'Kv'"),
-    ],
-)
+# Single edits of BASE that are invalid input: (edit, key, line, message). tests/test_schema.py
+# checks that the JSON Schema refuses them too.
+INVALID_EDITS = [
+    (lambda t: t.replace("Kv: 40", "Kv: [40, 40"), None, None, "invalid YAML"),
+    (lambda t: t.replace("gains:", "gain:"), "gain", 3, "did you mean 'gains'"),
+    (lambda t: t.replace("Kp: 8", "Kp: eight"), "gains.Kp", 4, "found the text 'eight'"),
+    (
+        lambda t: t.replace("Ko: [8, 8, 8]", "Ko: [8, 8]"),
+        "gains.Ko",
+        5,
+        "expected a list of 3 numbers, found a list of 2",
+    ),
+    (
+        lambda t: t.replace("Kv: 40", "Kv: [[40, 0], [0, 40]]"),
+        "gains.Kv",
+        6,
+        "expected a 6x6 matrix",
+    ),
+    (lambda t: t.replace("arm: puma560", "arm: puma561"), "arm", 1, "did you mean 'puma560'"),
+    (
+        lambda t: t.replace("arm: puma560", "arm: puma560\nend_effector: link7"),
+        "end_effector",
+        2,
+        "'link7' is not a frame",
+    ),
+    (
+        lambda t: t.replace("duration: 2.0", "duration: -2.0"),
+        "trajectory.waypoints[0].duration",
+        11,
+        "expected a number in [0.001, 600] s, found -2.0",
+    ),
+    (
+        lambda t: t.replace("controller: rmrc", "controller: pid"),
+        "controller",
+        2,
+        "expected one of ['rmrc', 'rac']",
+    ),
+    (
+        lambda t: t.replace("  start_q: qn", "  start_q: [0, 1, 2]"),
+        "trajectory.start_q",
+        8,
+        "expected a list of 6 numbers, found a list of 3",
+    ),
+    (
+        lambda t: t.replace("  start_q: qn", "  start_q: home"),
+        "trajectory.start_q",
+        8,
+        "unknown named pose 'home'",
+    ),
+    (
+        lambda t: t.replace("delta_position", "delta_positon"),
+        "trajectory.waypoints[0].delta_positon",
+        10,
+        "did you mean 'delta_position'",
+    ),
+    (
+        lambda t: t + "requirements:\n  control_rate_hz: fast\n",
+        "requirements.control_rate_hz",
+        13,
+        "expected a number",
+    ),
+    (lambda t: t.replace("  Kv: 40\n", ""), "gains", 3, "missing required key 'Kv'"),
+]
+
+
+@pytest.mark.parametrize(("edit", "key", "line", "message"), INVALID_EDITS)
 def test_invalid_input_names_key_and_line(edit, key, line, message, tmp_path, capsys):
     path = tmp_path / "gains.yaml"
     path.write_text(edit(BASE))

@@ -92,23 +92,25 @@ def test_gains_file_that_is_not_utf8_is_invalid_input(
     _assert_refused(*_run(capsys, "check", path, *QUICK), str(path), *fragments)
 
 
-@pytest.mark.parametrize(
-    ("old", "new", "key", "fragment"),
-    [
-        ("Kp: 8", "Kp: " + "9" * 400, "gains.Kp", "400"),
-        ("Kp: 8", "Kp: " + "9" * 5000, "gains.Kp", "5000 characters"),
-        ("Kv: 40", "Kv: 1.0e+308", "gains.Kv", "[-1e4, 1e4]"),
-        ("Kv: 40", "Kv: 1.0e-300", "gains.Kv", "at least 1e-6"),
-        ("duration: 2.0", "duration: 1.0e+308", "waypoints[0].duration", "[0.001, 600] s"),
-        ("duration: 2.0", "duration: 1.0e-300", "waypoints[0].duration", "[0.001, 600] s"),
-        ("position_m: 0.05", "position_m: 1.0e+308", "initial_error.position_m", "[0, 10] m"),
-        ("control_rate_hz: 1000", "control_rate_hz: 1.0e-300", "control_rate_hz", "Hz"),
-        ("control_rate_hz: 1000", "control_rate_hz: 1.0e+308", "control_rate_hz", "Hz"),
-        ("control_rate_hz: 1000", "control_rate_hz: .inf", "control_rate_hz", "finite"),
-        ("control_rate_hz: 1000", "control_rate_hz: .nan", "control_rate_hz", "finite"),
-        ("settle_time_s: 4.5", "settle_time_s: 1.0e+308", "settle_time_s", "(0, 600] s"),
-    ],
-)
+# Numbers outside their physical range: (old, new, key, fragment); tests/test_schema.py
+# checks that the JSON Schema refuses them too.
+OUT_OF_RANGE_EDITS = [
+    ("Kp: 8", "Kp: " + "9" * 400, "gains.Kp", "400"),
+    ("Kp: 8", "Kp: " + "9" * 5000, "gains.Kp", "5000 characters"),
+    ("Kv: 40", "Kv: 1.0e+308", "gains.Kv", "[-1e4, 1e4]"),
+    ("Kv: 40", "Kv: 1.0e-300", "gains.Kv", "at least 1e-6"),
+    ("duration: 2.0", "duration: 1.0e+308", "waypoints[0].duration", "[0.001, 600] s"),
+    ("duration: 2.0", "duration: 1.0e-300", "waypoints[0].duration", "[0.001, 600] s"),
+    ("position_m: 0.05", "position_m: 1.0e+308", "initial_error.position_m", "[0, 10] m"),
+    ("control_rate_hz: 1000", "control_rate_hz: 1.0e-300", "control_rate_hz", "Hz"),
+    ("control_rate_hz: 1000", "control_rate_hz: 1.0e+308", "control_rate_hz", "Hz"),
+    ("control_rate_hz: 1000", "control_rate_hz: .inf", "control_rate_hz", "finite"),
+    ("control_rate_hz: 1000", "control_rate_hz: .nan", "control_rate_hz", "finite"),
+    ("settle_time_s: 4.5", "settle_time_s: 1.0e+308", "settle_time_s", "(0, 600] s"),
+]
+
+
+@pytest.mark.parametrize(("old", "new", "key", "fragment"), OUT_OF_RANGE_EDITS)
 def test_numbers_that_would_overflow_later_are_refused_before_any_check(
     old, new, key, fragment, tmp_path, capsys, no_checks_may_run
 ):
