@@ -327,3 +327,27 @@ def test_drake_trajectory_quaternion_sign_is_aligned_on_request():
             position=PiecewisePolynomial.FirstOrderHold([0.0, 1.0], np.zeros((2, 2))),
             orientation=flipped,
         )
+
+
+def test_docs_examples_run(tmp_path):
+    """Every python block of docs/drake_api.md runs as written, and the pydrake example
+    reaches its goal."""
+    import re
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    text = (Path(__file__).parent.parent / "docs" / "drake_api.md").read_text()
+    blocks = re.findall(r"```python\n(.*?)```", text, flags=re.S)
+    assert len(blocks) == 2
+    outputs = []
+    for index, block in enumerate(blocks):
+        script = tmp_path / f"block{index}.py"
+        script.write_text(block)
+        result = subprocess.run(
+            [sys.executable, str(script)], capture_output=True, text=True, timeout=300
+        )
+        assert result.returncode == 0, result.stderr
+        outputs.append(result.stdout)
+    match = re.search(r"final position error: (\S+) m, eta~ = (\S+)", outputs[0])
+    assert float(match.group(1)) < 1e-3 and float(match.group(2)) > 0.9999
