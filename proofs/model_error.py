@@ -365,10 +365,13 @@ class ModelErrorMargin:
             if self.estimated else " (proved)"
         )
         if self.payload_scale == 1.0:
+            margin = (
+                f"tolerates payload factor in {self._range_text()}{rests}" if self.margin > 0
+                else "no robustness margin proved (no certified sublevel set contains the "
+                "envelope)"
+            )
             return CheckResult(
-                "model_error", Status.PASS,
-                f"no mismatch requested; tolerates payload factor in {self._range_text()}{rests}",
-                details,
+                "model_error", Status.PASS, f"no mismatch requested; {margin}", details
             )
         delta = abs(self.payload_scale - 1.0)
         steady = ""
@@ -478,20 +481,34 @@ class _Analysis:
             result = self.level(parameter, float(c), delta)
             if result.valid:
                 return float(c), result
+            if not result.rate > 0:
+                return None  # the rate only falls as c grows (Γ and P grow with it)
         return None
 
     def feasible(self, delta: float) -> bool:
-        return any(self._levels(p, delta) is not None for p in self.parameters)
+        """Whether some parameter certifies an invariant set containing the envelope under
+        ``|δ| = delta``. Validity is monotone in ``delta`` for each parameter, so what is known
+        (feasible at a larger δ, infeasible at a smaller one) is not evaluated again."""
+        known_ok, known_fail = self._known
+        if any(known_ok.get(p, -1.0) >= delta for p in self.parameters):
+            return True
+        for p in sorted(self.parameters, key=lambda p: -known_ok.get(p, -1.0)):
+            if known_fail.get(p, math.inf) <= delta:
+                continue
+            if self._levels(p, delta) is not None:
+                known_ok[p] = max(known_ok.get(p, -1.0), delta)
+                return True
+            known_fail[p] = min(known_fail.get(p, math.inf), delta)
+        return False
 
     def margin(self) -> float:
+        self._known = ({}, {})
         if not self.feasible(1e-12):
             return 0.0
         high = 1.0
         while self.feasible(high) and high < 1e6:
             high *= 2.0
         low = high / 2.0 if high > 1.0 else 0.0
-        if high == 1.0:
-            low = 0.0
         for _ in range(40):
             middle = 0.5 * (low + high)
             if self.feasible(middle):
@@ -550,7 +567,6 @@ class _RmrcAnalysis(_Analysis):
     def __init__(self, gains: RmrcGains, bounds: PayloadBounds, accel: float, w_d: float,
                  envelope: Envelope | None, task: str):
         self.gains, self.b, self.accel, self.w_d = gains, bounds, accel, w_d
-        self.rows = [0, 1, 2] if task == "pose" else [1, 2]
         self.task = task
         self.lm = [smallest_eigenvalue(g) for g in (gains.Kp, gains.Ko, gains.Kv)]
         self.norm_kp = float(np.linalg.eigvalsh(gains.Kp)[-1])
@@ -596,9 +612,9 @@ class _RmrcAnalysis(_Analysis):
         gamma_matrix = np.array(
             [[0.0, 0.0, g_p / 2], [0.0, 0.0, g_e / 2], [g_p / 2, g_e / 2, g_v]]
         )
-        rows = self.rows
-        q = (q - delta * gamma_matrix)[np.ix_(rows, rows)]
-        p = p[np.ix_(rows, rows)]
+        q = q - delta * gamma_matrix
+        if self.task != "pose":
+            q, p = q[1:, 1:], p[1:, 1:]
         rate = _rate(q, p)
         if not rate > 0:
             return _Level(False)
@@ -621,7 +637,11 @@ class _RmrcAnalysis(_Analysis):
         sine = self.kjo * velocity / lo
         if not sine < 1.0:
             return None
-        return position, 1.0 - math.sqrt(1.0 - sine**2)
+        w_star = 1.0 - math.sqrt(1.0 - sine**2)
+        # w decreases wherever |eps~| > sine, i.e. on (w*, 2 - w*): the set must lie below it.
+        if not c / (2.0 * alpha) < 2.0 - w_star:
+            return None
+        return position, w_star
 
     def constant(self) -> float:
         b = self.b
@@ -729,8 +749,8 @@ class _RacAnalysis(_Analysis):
         p[1:, 1:] = mu * p_o
         q = q - delta * 0.5 * (np.outer(h, a) + np.outer(a, h))
         low = np.array([p_min, mu * mu_o, mu * mu_o])  # V >= Σ low_i y_i²
-        rows = [0, 1, 2] if self.position else [1, 2]
-        q, p, h, low = q[np.ix_(rows, rows)], p[np.ix_(rows, rows)], h[rows], low[rows]
+        if not self.position:
+            q, p, h, low = q[1:, 1:], p[1:, 1:], h[1:], low[1:]
         rate = _rate(q, p)
         if not rate > 0:
             return _Level(False)
