@@ -3,9 +3,13 @@
 Every problem in the file becomes one :class:`ConfigError` naming the file, the line, the key
 path (``trajectory.waypoints[1].duration``), what was expected and what was found (a value is
 echoed cut to :data:`~qverify.safe_io.MESSAGE_VALUE_CHARS` characters); an unknown key gets a
-"did you mean" when a known key is close. Nothing half-runs: the whole file is validated before
-any check starts. The keys are documented in ``docs/gains_yaml.md``; the limits below in
-``docs/cli.md``.
+"did you mean" when a known key is close. Every independent problem of a file is found in one
+reading and raised together as :class:`ConfigErrors` (whose key, line and message are the
+first problem's); a problem that makes later checks meaningless (not a mapping, a wrong arm)
+skips those checks only. Nothing half-runs: the whole file is validated before any check
+starts. The keys of every mapping are in :data:`KEYS`; the JSON Schema published with the
+package (:func:`schema_path`) is tested against them. The keys are documented in
+``docs/gains_yaml.md``; the limits below in ``docs/cli.md``.
 
 Bounded work on hostile input: the file is at most
 :data:`~qverify.safe_io.MAX_GAINS_FILE_BYTES` of UTF-8; YAML nests at most
