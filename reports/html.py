@@ -437,6 +437,7 @@ def _figure_sections(result: GateResult) -> list[str]:
                         envelope,
                         controller,
                         certificate.get("largest_envelope_scale"),
+                        evidence.get("falsification_samples"),
                     )
                     if isinstance(region, (RmrcRegion, RacRegion))
                     else None,
@@ -445,7 +446,8 @@ def _figure_sections(result: GateResult) -> list[str]:
             "Black: boundary of the certified sublevel set V = V(E2) in a slice (a proof). "
             "Dots: sampled initial states of the error dynamics (an estimate), each at its own "
             "magnitudes, projected onto the slice; dotted grey: how far the samples reach. Blue "
-            "box: the requested envelope; purple: the largest certified envelope. Right: the "
+            "box: the requested envelope; purple: the largest certified envelope; diamonds "
+            "(when the gate gives them): the starts of the full-arm falsification runs. Right: the "
             "converged and certified fractions by envelope scale, with the certified scale."
             + (f" Sampling was skipped: {skipped}" if skipped else "")
             + ("" if empirical is not None or skipped else " No samples were drawn."),

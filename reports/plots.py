@@ -143,7 +143,12 @@ def _runs_legend(figure, axis, only: list[str] | None, gid: str) -> tuple:
     return (0, 0, 1, top)
 
 
-def _grid(count: int, height: float = 2.2):
+def _short(label: str) -> str:
+    """``run 3`` of ``run 3: p~ 50 mm along ~y, ...`` (a corner label is long for a title)."""
+    return label.split(":")[0]
+
+
+def _grid(count: int, height: float = 2.5):
     columns = 3 if count <= 6 else 4
     rows = int(math.ceil(count / columns))
     figure, axes = plt.subplots(
@@ -235,7 +240,7 @@ def tracking_errors(
                 if worst_after[1] is not None:
                     axis.annotate(
                         f"max after {settle_time_s:g} s: {worst_after[0]:.3g} {unit} "
-                        f"({worst_after[1]})",
+                        f"({_short(worst_after[1])})",
                         xy=(0.99, 0.96), xycoords="axes fraction", ha="right", va="top",
                         fontsize=7, color="tab:red" if worst_after[0] > tolerance else "k",
                     )
@@ -322,7 +327,7 @@ def torque(
                 limit, **LIMIT_STYLE, label="effort limit ±", gid=f"torque-limit-{i + 1}-upper"
             )
             axis.axhline(-limit, **LIMIT_STYLE, gid=f"torque-limit-{i + 1}-lower")
-        title = f"{name}" + (f" (limit {limit:.4g} {unit})" if has_limit else " (no limit)")
+        title = f"{name}\n" + (f"limit {limit:.4g} {unit}" if has_limit else "no effort limit")
         if peak[0] >= 0:
             ratio = peak[0] / limit if has_limit else None
             axis.plot(
@@ -335,9 +340,9 @@ def torque(
                 textcoords="offset points", fontsize=7,
                 color="tab:red" if ratio is not None and ratio > 1 else "k",
             )
-            title += f": peak {text}" + (f" at {peak[1]:.3g} s" if ratio is not None else "")
+            title += f", peak {text}" + (f" at {peak[1]:.3g} s" if ratio is not None else "")
             if ratio is not None and ratio > worst[0]:
-                worst = (ratio, f"{name}, {peak[3]}")
+                worst = (ratio, f"{name}, {_short(peak[3])}")
         axis.set_title(title, fontsize=8)
         axis.set_ylabel(f"τ ({unit})")
     rect = _runs_legend(figure, axes[0], None, "torque-legend")
@@ -371,6 +376,10 @@ def torque_peaks(runs: list, effort_limits: np.ndarray, joint_names: list[str]) 
         )
     axis.axhline(100, **LIMIT_STYLE, label="effort limit (100%)", gid="torque-peaks-limit")
     axis.set_ylabel("peak |τ| / effort limit (%)")
+    if len(joint_names) > 6 or max(len(n) for n in joint_names) > 8:
+        axis.tick_params(axis="x", labelrotation=30)
+        for tick in axis.get_xticklabels():
+            tick.set_horizontalalignment("right")
     axis.set_ylim(0, max(110, np.nanmax(ratio) * 1.15))
     axis.set_title("Peak commanded torque per joint, over every run")
     _legend(axis, "torque-peaks-legend", outside=True)
@@ -413,18 +422,18 @@ def joint_positions(
                     bound, **LIMIT_STYLE, label="joint limit" if side == "lower" else None,
                     gid=f"joints-limit-{i + 1}-{side}",
                 )
-        title = name
+        title = name + "\n"
         if np.isfinite(margin[0]):
             axis.plot(
                 [margin[1]], [margin[2]], "o", mfc="none", color="k", ms=7,
                 label="closest approach", gid=f"joints-margin-{i + 1}",
             )
             word = "margin" if margin[0] >= 0 else "beyond by"
-            title += f": {word} {abs(margin[0]):.3g} {unit}"
+            title += f"{word} {abs(margin[0]):.3g} {unit}"
             if margin[0] < closest[0]:
-                closest = (margin[0], f"{name}, {margin[3]}, t = {margin[1]:.3g} s")
+                closest = (margin[0], f"{name}, {_short(margin[3])}, t = {margin[1]:.3g} s")
         else:
-            title += " (no position limits)"
+            title += "no position limits"
         axis.set_title(title, fontsize=8, color="tab:red" if margin[0] < 0 else "k")
         axis.set_ylabel(f"q ({unit})")
     rect = _runs_legend(figure, axes[0], None, "joints-legend")
@@ -458,13 +467,20 @@ def _rac_boundary(region: RacRegion, theta: np.ndarray) -> np.ndarray:
     return (-region.beta * s + np.sqrt(disc)) / lam
 
 
-def roa_slices(region, empirical, envelope, controller: str, certified_scale=None) -> str:
+def roa_slices(
+    region, empirical, envelope, controller: str, certified_scale=None, full_arm=None
+) -> str:
     """Certified boundary ``V = V(E2)`` against the sampled initial states, in slices, and the
     converged fraction by envelope scale out to (and past) the certified scale.
 
     Each sample is drawn at its own magnitudes (projected onto the slice); it is coloured by
     whether it converged and whether it lies in the certified set. Where the samples stop
-    short of the boundary, the extent they reach is drawn and said."""
+    short of the boundary, the extent they reach is drawn and said.
+
+    ``full_arm``: the starts of the full-arm falsification runs, if the gate gives them: a dict
+    of equal-length sequences ``theta_rad``, ``position_m`` (``|p~(0)|``), ``velocity``
+    (``|v~(0)|`` or ``|w~(0)|``), ``family`` and ``outcome`` (``"ok"``, ``"counterexample"``
+    or ``"not judged"``); drawn as diamonds."""
     is_rmrc = isinstance(region, RmrcRegion)
     panels = 3 if is_rmrc else 2
     figure, axes = plt.subplots(1, panels, figsize=(11 if is_rmrc else 9, 5.2))
@@ -545,6 +561,7 @@ def roa_slices(region, empirical, envelope, controller: str, certified_scale=Non
                     textcoords="axes fraction", ha="right", fontsize=7, color="0.25",
                     arrowprops=dict(arrowstyle="->", color="0.45"), gid=f"roa-samples-stop-{along}",
                 )
+        _full_arm_starts(axis, full_arm, along, floor)
         if envelope is not None:
             extent = (
                 envelope.velocity * velocity_factor if along == "velocity" else envelope.position_m
@@ -613,6 +630,34 @@ def roa_slices(region, empirical, envelope, controller: str, certified_scale=Non
             ncol=2)
     figure.suptitle("Region of attraction around E1: certified against sampled")
     return _svg(figure)
+
+
+def _full_arm_starts(axis, full_arm, along: str, floor: float) -> None:
+    """The falsification runs' starts on a slice, by outcome (skipped if malformed)."""
+    if not isinstance(full_arm, dict):
+        return
+    try:
+        theta = np.asarray(full_arm["theta_rad"], dtype=float)
+        values = np.asarray(full_arm["velocity" if along == "velocity" else "position_m"],
+                            dtype=float)
+        outcome = np.asarray(full_arm.get("outcome", ["ok"] * theta.size), dtype=str)
+    except (KeyError, TypeError, ValueError):
+        return
+    if theta.shape != values.shape or outcome.shape != theta.shape or not theta.size:
+        return
+    styles = (
+        ("ok", dict(marker="D", s=14, facecolors="none", edgecolors="tab:orange", lw=0.8),
+         "full-arm run start: no counterexample"),
+        ("not judged", dict(marker="D", s=10, facecolors="none", edgecolors="0.6", lw=0.6),
+         "full-arm run start: not judged"),
+        ("counterexample", dict(marker="X", s=50, c="k"), "full-arm run: counterexample"),
+    )
+    for name, style, label in styles:
+        mask = outcome == name
+        if np.any(mask):
+            axis.scatter(np.degrees(theta[mask]), np.maximum(values[mask], floor), **style,
+                         label=f"{label} ({int(mask.sum())})", zorder=4,
+                         gid=f"roa-full-arm-{name.replace(' ', '-')}-{along}")
 
 
 # ------------------------------------------------------------------ Lyapunov, E2, sigma
@@ -793,10 +838,11 @@ def poles(z: np.ndarray, rate_hz: float) -> str:
         inset.grid(False)
         title = f"z-plane, zoomed (box half-width {half:.2g})"
     else:
-        ax_z.set_xlim(min(-1.1, cx - half), max(1.1, cx + half))
-        ax_z.set_ylim(min(-1.1, cy - half), max(1.1, cy + half))
+        reach = max(1.1, float(np.max(np.abs(z))) * 1.1)
+        ax_z.set_xlim(-reach, reach)
+        ax_z.set_ylim(-reach, reach)
         title = "z-plane (poles spread: full view)"
-    ax_z.set_aspect("equal", adjustable="datalim" if not zoomed else "box")
+    ax_z.set_aspect("equal", adjustable="box")
     ax_z.set_xlabel("Re z (-)")
     ax_z.set_ylabel("Im z (-)")
     ax_z.set_title(title + f"; margin 1 - max|z| = {1 - radius:.3g}", fontsize=8)

@@ -355,3 +355,25 @@ def test_report_plots_in_headless_chromium(passing_html, tmp_path):
                 "tracking-settle-position", "path-desired-x", "poles-inset", "poles-splane",
                 "roa-boundary-velocity", "roa-samples-stop-scale", "pole-table", "timing"):
         assert f'id="{gid}"' in dom.stdout, gid
+
+
+def test_full_arm_starts_drawn_out_to_the_boundary(passing):
+    """Falsification starts near the certified level (as the gate may give them) are drawn;
+    a malformed record is ignored rather than crashing the report."""
+    region = passing.evidence["region"]
+    theta = np.linspace(0.1, 2 * np.pi - 0.1, 30)
+    starts = {
+        "theta_rad": theta,
+        "position_m": np.zeros(theta.size),
+        "velocity": 0.97 * plots._rmrc_boundary(region, theta, "velocity"),
+        "family": ["certified_set"] * theta.size,
+        "outcome": ["ok"] * (theta.size - 1) + ["counterexample"],
+    }
+    svg = ET.fromstring(plots.roa_slices(region, passing.evidence["empirical_samples"],
+                                         None, "rmrc", 7.0, starts))
+    ids = _ids(svg)
+    assert {"roa-full-arm-ok-velocity", "roa-full-arm-counterexample-velocity",
+            "roa-full-arm-ok-position"} <= ids
+    assert f"no counterexample ({theta.size - 1})" in _texts(svg)
+    broken = ET.fromstring(plots.roa_slices(region, None, None, "rmrc", 7.0, {"theta_rad": [1]}))
+    assert not any(i.startswith("roa-full-arm") for i in _ids(broken))
