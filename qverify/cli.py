@@ -60,7 +60,9 @@ def _say(line: str) -> None:
     text = re.sub(r"\s*\n\s*", " ", str(line))
     if len(text) > MAX_MESSAGE_CHARS:
         text = text[: MAX_MESSAGE_CHARS - 1] + "…"
-    print(text, file=sys.stderr, flush=True)
+    tqdm = sys.modules.get("tqdm")  # a live progress bar is cleared first, then redrawn
+    with tqdm.tqdm.external_write_mode(file=sys.stderr) if tqdm else contextlib.nullcontext():
+        print(text, file=sys.stderr, flush=True)
 
 
 def _say_errors(exc: QverifyError) -> None:
@@ -551,19 +553,14 @@ def _invalid_json_lines(exc, files: list[str]) -> list[str]:
     """One JSON object per invalid file: ``{"file", "verdict": "invalid", "errors": [...]}``."""
     by_file: dict[str, list] = {}
     for error in exc.errors:
-        by_file.setdefault(getattr(error, "file", ""), []).append(error)
-    lines = []
-    for file in dict.fromkeys([*files, *by_file]):
-        if file in by_file:
-            entries = [
-                e.as_json() if hasattr(e, "as_json") else {"message": str(e)} for e in by_file[file]
-            ]
-            lines.append(
-                json.dumps(
-                    {"file": file, "verdict": "invalid", "errors": entries}, ensure_ascii=False
-                )
-            )
-    return lines
+        by_file.setdefault(error.file, []).append(error.as_json())
+    return [
+        json.dumps(
+            {"file": file, "verdict": "invalid", "errors": by_file[file]}, ensure_ascii=False
+        )
+        for file in dict.fromkeys([*files, *by_file])
+        if file in by_file
+    ]
 
 
 def _run_check(
@@ -598,7 +595,6 @@ def _run_check(
         plan.add(path, report_option)
 
     results = []
-    options = {} if falsify_runs is None else {"falsify_runs": falsify_runs}
     with CheckProgress(configs, simulate=not no_sim, enabled=not as_json) as progress:
         for index, config in enumerate(configs):
             result = run_gate(
@@ -606,7 +602,7 @@ def _run_check(
                 simulate=not no_sim,
                 progress=lambda message, index=index: progress.step(index, message),
                 empirical_samples=samples,
-                **options,
+                falsify_runs=falsify_runs,
             )
             progress.done(index)
             results.append(result)
@@ -656,9 +652,8 @@ def _dispatch(args, debug: bool) -> int:
     if args.command == "schema":
         from qverify.config import schema_path
 
-        print(schema_path() if args.path else schema_path().read_text(encoding="utf-8"), end="")
-        if args.path:
-            print()
+        path = schema_path()
+        sys.stdout.write(f"{path}\n" if args.path else path.read_text(encoding="utf-8"))
         return EXIT_OK
     if args.command in ("sweep", "tune"):
         return _run_sweep(args, tuning=args.command == "tune", debug=debug)
