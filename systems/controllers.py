@@ -209,7 +209,8 @@ class _TaskSpaceController(LeafSystem):
         return evaluate
 
     def _CalcControlCache(self, context, value) -> None:  # noqa: N802 (Drake callback naming)
-        lift_sign = context.get_discrete_state(self._state_index).GetAtIndex(0)
+        # One discrete group (h), so the whole discrete state vector is [h]: the cheapest read.
+        lift_sign = context.get_discrete_state_vector().GetAtIndex(0)
         self._evaluate(context, lift_sign, value.get_mutable_value())
 
     def _CalcTorque(self, context, output) -> None:  # noqa: N802
