@@ -19,6 +19,7 @@ import io
 import itertools
 import json
 import math
+import os
 import sys
 import time
 import traceback
@@ -46,7 +47,13 @@ __all__ = [
     "evaluate_point",
     "run_sweep",
     "SweepTable",
+    "SweepProgress",
     "tune",
+    "best_row",
+    "objective_terms",
+    "balanced_score",
+    "OBJECTIVES",
+    "BALANCED_WEIGHTS",
     "write_tuned_yaml",
     "tuned_yaml_text",
     "validate_grid",
@@ -74,8 +81,12 @@ COLUMNS = (
     "decay_margin",
     "certified_decay_rate",
     "peak_torque_ratio",
+    "torque_margin",
     "sampled_data",
     "spectral_radius",
+    "lowest_stable_rate_hz",
+    "rate_margin",
+    "balanced",
     "error",
 )
 
@@ -269,9 +280,16 @@ def connect(address: str, timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S):
 
 
 def evaluate_point(
-    text: str, file: str, base: str, overrides: dict[str, float], simulate: bool, samples: int
+    text: str,
+    file: str,
+    base: str,
+    overrides: dict[str, float],
+    simulate: bool,
+    samples: int,
+    falsify_runs: int | None = None,
 ) -> dict[str, Any]:
-    """One table row for the configuration ``text`` with ``overrides`` (pure; picklable)."""
+    """One table row for the configuration ``text`` with ``overrides`` (pure; picklable);
+    ``falsify_runs`` goes to :func:`qverify.gate.run_gate` (``None``: its default)."""
     row: dict[str, Any] = {**overrides}
     try:
         from qverify.gate import run_gate
@@ -279,13 +297,21 @@ def evaluate_point(
         with warnings.catch_warnings():  # a Dask worker's stderr is the user's terminal too
             warnings.simplefilter("ignore", RuntimeWarning)
             config = _apply(parse_config(text, file, Path(base)), overrides)
-            result = run_gate(config, simulate=simulate, empirical_samples=samples)
+            options = {} if falsify_runs is None else {"falsify_runs": falsify_runs}
+            result = run_gate(config, simulate=simulate, empirical_samples=samples, **options)
         cert = result.certificate
         sampled = next((c for c in result.checks if c.id == "sampled_data"), None)
         e1 = None
         e2 = next((c for c in result.checks if c.id == "e2_unstable"), None)
         if e2 is not None:
             e1 = e2.details.get("e1_max_real_eigenvalue")
+        torque = next((c for c in result.checks if c.id == "torque_limits"), None)
+        peak = cert.get("peak_torque_ratio")
+        # A torque margin only where the peak was measured against declared effort limits.
+        measured = torque is not None and torque.status.value in ("pass", "fail")
+        sampled_details = {} if sampled is None else sampled.details
+        lowest = sampled_details.get("lowest_stable_rate_hz")
+        rate = sampled_details.get("control_rate_hz")
         row.update(
             verdict=result.verdict.value,
             alpha_max=cert.get("alpha_max") if config.controller == "rmrc" else None,
@@ -294,12 +320,16 @@ def evaluate_point(
             largest_envelope_scale=cert.get("largest_envelope_scale"),
             certified_decay_rate=cert.get("certified_decay_rate"),
             decay_margin=None if e1 is None else -float(e1),
-            peak_torque_ratio=cert.get("peak_torque_ratio"),
+            peak_torque_ratio=peak,
+            torque_margin=1.0 - float(peak) if measured and peak is not None else None,
             sampled_data=None if sampled is None else sampled.status.value,
-            spectral_radius=None if sampled is None else sampled.details.get("spectral_radius"),
+            spectral_radius=sampled_details.get("spectral_radius"),
+            lowest_stable_rate_hz=None if lowest is None else float(lowest),
+            rate_margin=None if lowest is None or not rate else 1.0 - float(lowest) / rate,
             error=None,
             checks={c.id: c.status.value for c in result.checks},
         )
+        row["balanced"] = balanced_score(row)
     except Exception as exc:  # noqa: BLE001 — a failing point is data, not a crash
         row.update({column: None for column in COLUMNS})
         row["verdict"] = "error"
@@ -360,14 +390,52 @@ def _points(axes: list[GridAxis]) -> list[dict[str, float]]:
     ]
 
 
-def _progress(done: int, total: int, stream=None) -> None:
-    stream = stream or sys.stderr
-    width = 30
-    filled = int(width * done / max(total, 1))
-    stream.write(f"\rqverify sweep [{'#' * filled}{'.' * (width - filled)}] {done}/{total}")
-    if done == total:
-        stream.write("\n")
-    stream.flush()
+class SweepProgress:
+    """Progress of a sweep on ``stream`` (stderr): on a terminal a ``tqdm`` bar with the rate
+    and ETA; elsewhere (a CI log, a file) one plain line per finished point, or per
+    :attr:`step_percent` of the points on a large grid, never a carriage return."""
+
+    step_percent = 5
+
+    def __init__(self, stream=None, label: str = "qverify sweep"):
+        self.stream = stream or sys.stderr
+        self.label = label
+        self.started = time.perf_counter()
+        self.bar = None
+        self.shown = 0  # points done at the last plain line
+        isatty = getattr(self.stream, "isatty", None)
+        self.terminal = bool(isatty and isatty())
+
+    def __call__(self, done: int, total: int) -> None:
+        from tqdm import tqdm
+
+        if self.terminal:
+            if self.bar is None:
+                self.bar = tqdm(
+                    total=total, desc=self.label, unit="point", file=self.stream, leave=True
+                )
+            self.bar.update(done - self.bar.n)
+            if done >= total:
+                self.close()
+            return
+        step = max(1, math.ceil(total * self.step_percent / 100))
+        if done >= total or done - self.shown >= step:
+            self.shown = done
+            line = tqdm.format_meter(
+                done,
+                total,
+                time.perf_counter() - self.started,
+                prefix=self.label,
+                bar_format="{desc}: {n_fmt}/{total_fmt} points ({percentage:.0f}%), "
+                "{elapsed} elapsed, ETA {remaining}",
+            )
+            self.stream.write(line + "\n")
+            self.stream.flush()
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None
 
 
 def run_sweep(
@@ -379,14 +447,17 @@ def run_sweep(
     workers: int = 2,
     simulate: bool = False,
     samples: int = 0,
-    progress: Callable[[int, int], None] | None = _progress,
+    progress: Callable[[int, int], None] | bool | None = True,
     points: Iterable[dict[str, float]] | None = None,
     connect_timeout: float = DEFAULT_CONNECT_TIMEOUT_S,
+    falsify_runs: int | None = None,
 ) -> SweepTable:
     """Evaluate every grid point. ``executor``: ``local`` (in this process) or ``dask`` (a
     ``LocalCluster`` with ``workers`` processes, or the cluster at ``scheduler``, reached
-    within ``connect_timeout`` seconds). Invalid input raises :class:`ConfigError` before
-    any point runs."""
+    within ``connect_timeout`` seconds). ``falsify_runs``: the gate's full-arm falsification
+    runs per point (``None``: its default). ``progress``: ``True`` for a
+    :class:`SweepProgress` on stderr, a ``callable(done, total)``, or ``None``. Invalid input
+    raises :class:`ConfigError` before any point runs."""
     path = Path(file)
     text = read_config_text(path)
     config = parse_config(text, str(path), path.parent)  # invalid input fails before any work
@@ -411,11 +482,27 @@ def run_sweep(
         scheduler = check_scheduler_address(scheduler)
     keys = [a.key for a in axes] if axes else sorted({k for p in grid for k in p})
     args = (text, str(path), str(path.parent.resolve()))
+    if progress is True:
+        progress = SweepProgress()
+    try:
+        rows, used, wall = _evaluate_all(
+            args, grid, executor, scheduler, workers, (simulate, samples, falsify_runs),
+            progress, connect_timeout,
+        )
+    finally:
+        if isinstance(progress, SweepProgress):
+            progress.close()
+    return SweepTable(keys, rows, wall, executor, used)
+
+
+def _evaluate_all(
+    args, grid, executor, scheduler, workers, gate_options, progress, connect_timeout
+):
     started = time.perf_counter()
     rows: list[dict[str, Any]] = [None] * len(grid)  # type: ignore[list-item]
     if executor == "local":
         for index, point in enumerate(grid):
-            rows[index] = evaluate_point(*args, point, simulate, samples)
+            rows[index] = evaluate_point(*args, point, *gate_options)
             if progress:
                 progress(index + 1, len(grid))
         used = 1
@@ -437,7 +524,7 @@ def run_sweep(
         try:
             used = len(client.scheduler_info()["workers"])
             futures = {
-                client.submit(evaluate_point, *args, point, simulate, samples, pure=False): index
+                client.submit(evaluate_point, *args, point, *gate_options, pure=False): index
                 for index, point in enumerate(grid)
             }
             done = 0
@@ -461,64 +548,518 @@ def run_sweep(
                 cluster.close()
     else:  # checked above
         raise AssertionError(executor)
-    return SweepTable(keys, rows, time.perf_counter() - started, executor, used)
+    return rows, used, time.perf_counter() - started
 
 
 OBJECTIVES = {
+    "balanced": (
+        "balanced",
+        "balanced objective (ln envelope scale + ln decay rate + ln torque margin "
+        "+ ln rate margin)",
+    ),
     "envelope": ("largest_envelope_scale", "largest certified envelope (× requested)"),
     "decay": ("decay_margin", "slowest decay rate at E1 (1/s)"),
 }
+"""``--objective`` name -> (the row column it ranks by, its label)."""
+
+BALANCED_WEIGHTS = {"envelope": 1.0, "decay": 1.0, "torque": 1.0, "sampled": 1.0}
+"""Weights of the balanced objective's terms (see :func:`objective_terms`)."""
+ENVELOPE_SCALE_CAP = 1e6
+"""Envelope scales above this (and the infinite scale of a global region) count as this."""
 
 
-def tune(file: str | Path, axes: list[GridAxis], objective: str = "envelope", **sweep_options):
-    """Best grid point by ``objective`` among the points whose every check passes."""
-    if objective not in OBJECTIVES:
-        raise ConfigError(
-            f"expected one of {sorted(OBJECTIVES)}, found {objective!r}", key="--objective"
-        )
-    table = run_sweep(file, axes, **sweep_options)
-    column = OBJECTIVES[objective][0]
-    passing = [
-        r
-        for r in table.rows
-        if r["verdict"] == "pass"
-        and r.get(column) is not None
-        and not math.isnan(float(r[column]))
+def objective_terms(row: dict[str, Any]) -> dict[str, float | None]:
+    r"""The terms of the balanced objective for one sweep row, each a natural logarithm:
+
+    .. math::
+
+        J = w_e \ln \min(s, 10^6) + w_d \ln \sigma + w_\tau \ln (1 - \tau_{peak})
+            + w_T \ln (1 - f_{min} / f)
+
+    with ``s`` the largest certified envelope scale, ``σ`` the certified decay rate (1/s),
+    ``τ_peak`` the simulated peak of ``|τ_i| / limit_i``, ``f`` the control rate and
+    ``f_min`` the lowest rate at which the sampled loop is stable. A logarithm makes each term
+    scale-free: the same relative change counts the same in every term, so a 0.4 % larger
+    envelope cannot buy a torque margin halved (ln 0.5 = -0.69 against ln 1.004 = 0.004).
+
+    A term is ``None`` where its figure does not exist: no simulation (or no effort limits)
+    for the torque term, no control rate for the sampled term, no envelope or decay
+    certificate. A margin at or below zero gives ``-inf``."""
+
+    def log(value: Any, cap: float = math.inf) -> float | None:
+        if value is None:
+            return None
+        value = float(value)
+        if math.isnan(value):
+            return None
+        return math.log(min(value, cap)) if value > 0 else -math.inf
+
+    return {
+        "envelope": log(row.get("largest_envelope_scale"), ENVELOPE_SCALE_CAP),
+        "decay": log(row.get("certified_decay_rate")),
+        "torque": log(row.get("torque_margin")),
+        "sampled": log(row.get("rate_margin")),
+    }
+
+
+def balanced_score(row: dict[str, Any], weights: dict[str, float] | None = None) -> float | None:
+    """The balanced objective ``J`` of :func:`objective_terms` (terms that are ``None`` are
+    left out); ``None`` when no term exists."""
+    weights = check_weights(weights)
+    terms = [
+        weights[name] * value
+        for name, value in objective_terms(row).items()
+        if value is not None and weights[name] != 0
     ]
+    score = math.fsum(terms) if terms else None
+    return None if score is None or math.isnan(score) else score
+
+
+def check_weights(weights: dict[str, float] | None) -> dict[str, float]:
+    """``weights`` over :data:`BALANCED_WEIGHTS`' terms (missing ones keep their default)."""
+    if weights is None:
+        return BALANCED_WEIGHTS
+    if not isinstance(weights, dict):
+        raise ConfigError(
+            f"expected a mapping of {sorted(BALANCED_WEIGHTS)}, found {clip(repr(weights))}",
+            key="weights",
+        )
+    merged = dict(BALANCED_WEIGHTS)
+    for name, value in weights.items():
+        if name not in BALANCED_WEIGHTS:
+            raise ConfigError(
+                f"unknown term {quote(str(name))}; expected one of {sorted(BALANCED_WEIGHTS)}",
+                key="weights",
+            )
+        if (
+            isinstance(value, bool)
+            or not isinstance(value, (int, float))
+            or not math.isfinite(value)
+            or value < 0
+        ):
+            raise ConfigError(
+                f"expected a finite number >= 0, found {clip(repr(value))}",
+                key=f"weights.{name}",
+            )
+        merged[name] = float(value)
+    return merged
+
+
+def _ranking(objective: str) -> Callable[[dict[str, Any]], tuple]:
+    column = OBJECTIVES[objective][0]
 
     def rank(row):
         # A global region (a position task) makes every envelope scale infinite: the
         # certified decay rate then breaks the tie.
         rate = row.get("certified_decay_rate")
-        return (float(row[column]), float(rate) if rate is not None else -math.inf)
+        tie = float(rate) if rate is not None else -math.inf
+        if objective == "balanced":
+            # A measured torque margin ranks above none: leaving the term out would count
+            # an unmeasured point as having the full margin.
+            return (row.get("torque_margin") is not None, float(row[column]), tie)
+        return (float(row[column]), tie)
 
-    best = max(passing, key=rank) if passing else None
-    return table, best
+    return rank
 
 
-def tuned_yaml_text(text: str, file: str | Path, best: dict[str, Any], keys: list[str]) -> str:
-    """The gains.yaml ``text`` (read from ``file``) with the tuned values of ``best``."""
-    import yaml
+def tune(
+    file: str | Path,
+    axes: list[GridAxis],
+    objective: str = "balanced",
+    weights: dict[str, float] | None = None,
+    **sweep_options,
+):
+    """Best grid point by ``objective`` among the points whose every check passes: the
+    sweep table and the best row (``None`` when no point passes).
 
-    document = yaml.safe_load(text)  # already validated: bounded, a mapping
+    ``balanced`` (the default) ranks by :func:`balanced_score` with ``weights``; ``envelope``
+    by the largest certified envelope, ``decay`` by the decay margin at E1; ties go to the
+    larger certified decay rate. The best row gains ``objective`` (its name) and
+    ``objective_terms`` (:func:`objective_terms`, weighted)."""
+    if objective not in OBJECTIVES:
+        raise ConfigError(
+            f"expected one of {sorted(OBJECTIVES)}, found {quote(str(objective))}",
+            key="--objective",
+        )
+    weights = check_weights(weights)
+    table = run_sweep(file, axes, **sweep_options)
+    if weights is not BALANCED_WEIGHTS:
+        for row in table.rows:
+            if row["verdict"] != "error":
+                row["balanced"] = balanced_score(row, weights)
+    return table, best_row(table.rows, objective, weights)
+
+
+def best_row(
+    rows: list[dict[str, Any]], objective: str = "balanced", weights: dict[str, float] | None = None
+) -> dict[str, Any] | None:
+    """A copy of the best of ``rows`` whose verdict is ``pass`` by ``objective`` (see
+    :func:`tune`), with ``objective`` and ``objective_terms``; ``None`` if none passes."""
+    if objective not in OBJECTIVES:
+        raise ConfigError(
+            f"expected one of {sorted(OBJECTIVES)}, found {quote(str(objective))}",
+            key="--objective",
+        )
+    weights = check_weights(weights)
+    column = OBJECTIVES[objective][0]
+    passing = [
+        r
+        for r in rows
+        if r["verdict"] == "pass"
+        and r.get(column) is not None
+        and not math.isnan(float(r[column]))
+    ]
+    if not passing:
+        return None
+    best = dict(max(passing, key=_ranking(objective)))
+    best["objective"] = objective
+    best["objective_terms"] = {
+        name: None if value is None else (weights[name] * value if weights[name] else 0.0)
+        for name, value in objective_terms(best).items()
+    }
+    return best
+
+
+@dataclass
+class _Node:
+    """One YAML value as the text writes it: its kind, its character span ``[start, end)``
+    (an anchor and a tag included), and its children."""
+
+    kind: str  # "scalar", "alias", "seq" or "map"
+    start: int
+    end: int
+    column: int
+    anchor: str | None = None
+    flow: bool = False
+    value: str | None = None  # a scalar's value, an alias's anchor name
+    items: list = None  # type: ignore[assignment]  # seq: [_Node]; map: [(key, value)]
+    target: _Node | None = None  # an alias's anchored node
+
+    @property
+    def content_end(self) -> int:
+        """Where the text of a block collection's last item ends (its end mark lies at the
+        next token)."""
+        if self.kind in ("scalar", "alias") or self.flow or not self.items:
+            return self.end
+        last = self.items[-1]
+        return (last[1] if self.kind == "map" else last).content_end
+
+
+def _node_tree(text: str) -> _Node | None:
+    """The document's values with their spans, from ruamel.yaml's round-trip parser (its
+    event marks), aliases linked to the node they name."""
+    from ruamel.yaml import YAML
+    from ruamel.yaml.events import (
+        AliasEvent,
+        MappingEndEvent,
+        MappingStartEvent,
+        ScalarEvent,
+        SequenceEndEvent,
+        SequenceStartEvent,
+    )
+
+    events = iter(YAML(typ="rt").parse(text))
+    anchors: dict[str, _Node] = {}
+
+    def build(event) -> _Node:
+        mark = event.start_mark
+        if isinstance(event, AliasEvent):
+            return _Node(
+                "alias", mark.index, event.end_mark.index, mark.column, value=event.anchor,
+                target=anchors.get(event.anchor),
+            )
+        if isinstance(event, ScalarEvent):
+            node = _Node(
+                "scalar", mark.index, event.end_mark.index, mark.column, event.anchor,
+                value=event.value,
+            )
+        elif isinstance(event, (SequenceStartEvent, MappingStartEvent)):
+            mapping = isinstance(event, MappingStartEvent)
+            closing = MappingEndEvent if mapping else SequenceEndEvent
+            items: list = []
+            while not isinstance(following := next(events), closing):
+                child = build(following)
+                items.append((child, build(next(events))) if mapping else child)
+            node = _Node(
+                "map" if mapping else "seq", mark.index, following.end_mark.index,
+                mark.column, event.anchor, bool(event.flow_style), items=items,
+            )
+        else:
+            raise AssertionError(type(event).__name__)
+        if node.anchor is not None:
+            anchors[node.anchor] = node
+        return node
+
+    for event in events:
+        if isinstance(event, (ScalarEvent, SequenceStartEvent, MappingStartEvent, AliasEvent)):
+            return build(event)
+    return None
+
+
+def _walk(node: _Node):
+    yield node
+    if node.kind == "seq":
+        for item in node.items:
+            yield from _walk(item)
+    elif node.kind == "map":
+        for key, value in node.items:
+            yield from _walk(key)
+            yield from _walk(value)
+
+
+def _number_text(value: float) -> str:
+    """``value`` as a YAML 1.1 float (PyYAML reads ``1e-05`` as text; ``1.0e-05`` is a
+    float)."""
+    text = repr(float(value))
+    if "e" in text and "." not in text.partition("e")[0]:
+        mantissa, _, exponent = text.partition("e")
+        text = f"{mantissa}.0e{exponent}"
+    return text
+
+
+def _flow_text(matrix: np.ndarray | float) -> str:
+    if np.ndim(matrix) == 0:
+        return _number_text(float(matrix))
+    return "[" + ", ".join(_flow_text(row) for row in matrix) + "]"
+
+
+class _TunedText:
+    """Replacements in a gains.yaml text at the spans of the tuned values; every other
+    character stays as it was."""
+
+    def __init__(self, text: str):
+        self.text = text
+        self.root = _node_tree(text)
+        if self.root is None or self.root.kind != "map":
+            raise ConfigError("expected a mapping at the top of the file", key="tune")
+        self.edits: list[tuple[int, int, str]] = []
+        self.replaced: list[_Node] = []  # nodes whose own text is replaced
+
+    @staticmethod
+    def lookup(mapping: _Node, name: str) -> _Node | None:
+        """The value written under ``name`` in ``mapping`` itself (not through a merge)."""
+        for key, value in mapping.items:
+            if key.kind == "scalar" and key.value == name:
+                return value
+        return None
+
+    def section(self, name: str, key: str) -> _Node | None:
+        node = self.lookup(self.root, name)
+        if node is not None and node.kind != "map":
+            raise ConfigError(
+                f"expected the {name} mapping written in place, found "
+                f"{'an alias' if node.kind == 'alias' else 'a ' + node.kind}; tune changes "
+                f"values in place, so write {name}: as a mapping",
+                key=key,
+            )
+        return node
+
+    def replace(self, node: _Node, text: str) -> None:
+        """``node``'s text becomes ``text`` (its anchor kept, unless other values use it)."""
+        if node.anchor is not None:
+            text = f"&{node.anchor} {text}"
+        self.edits.append((node.start, node.end, text))
+        self.replaced.append(node)
+
+    def set_value(self, node: _Node, matrix: np.ndarray | float, key: str) -> None:
+        """Write ``matrix`` over ``node`` keeping its form: a number stays a number, a list a
+        list (the diagonal), nested lists nested lists."""
+        if node.kind == "alias":  # the anchor stays where it is, for the values that use it
+            self.edits.append((node.start, node.end, _flow_text(matrix)))
+            return
+        if node.kind == "scalar":
+            value = float(matrix) if np.ndim(matrix) == 0 else float(matrix[0][0])
+            self.replace(node, _number_text(value))
+            return
+        if node.kind != "seq" or np.ndim(matrix) == 0:
+            raise ConfigError(
+                f"expected a number or a list to tune, found a {node.kind}", key=key
+            )
+        rows = np.diag(matrix) if np.ndim(matrix) == 2 and not any(
+            item.kind == "seq" or (item.kind == "alias" and item.target is not None
+                                   and item.target.kind == "seq")
+            for item in node.items
+        ) else matrix
+        if len(node.items) != len(rows):
+            raise ConfigError(
+                f"expected {len(rows)} items, found {len(node.items)}", key=key
+            )
+        for item, row in zip(node.items, rows, strict=True):
+            self.set_value(item, row, key)
+        if node.anchor is not None:
+            self.replaced.append(node)
+
+    def insert(self, mapping: _Node, name: str, text: str) -> None:
+        """A new ``name: text`` pair at the end of ``mapping``."""
+        if mapping.flow:
+            before = self.text[mapping.start : mapping.end - 1].rstrip()
+            separator = ", " if mapping.items and not before.endswith(",") else " "
+            self.edits.append((mapping.end - 1, mapping.end - 1, f"{separator}{name}: {text}"))
+            return
+        column = mapping.items[0][0].column if mapping.items else mapping.column
+        line_end = self.text.find("\n", mapping.content_end)
+        if line_end < 0:
+            line_end = len(self.text)
+        self.edits.append((line_end, line_end, f"\n{' ' * column}{name}: {text}"))
+
+    def carry_anchors(self) -> None:
+        """An anchor on a replaced value moves, with the value as first written, to the
+        first alias that still uses it, so values outside the tuned keys keep theirs."""
+        edited = [(start, end) for start, end, _ in self.edits]
+        for node in self.replaced:
+            users = [
+                alias
+                for alias in _walk(self.root)
+                if alias.kind == "alias"
+                and alias.target is node
+                and not any(start <= alias.start < end for start, end in edited)
+            ]
+            if not users:
+                continue
+            if node.kind == "seq" and not node.flow:
+                raise ConfigError(
+                    f"the tuned value carries the anchor &{node.anchor}, which other values "
+                    "use; write it as a flow list ([a, b, c]) or give those values directly",
+                    key="tune",
+                )
+            first = min(users, key=lambda alias: alias.start)
+            self.edits.append((first.start, first.end, self.text[node.start : node.end]))
+            self.edits = [
+                (start, end, replacement.removeprefix(f"&{node.anchor} "))
+                if start == node.start and end == node.end
+                else (start, end, replacement)
+                for start, end, replacement in self.edits
+            ]
+            if node.kind == "seq":  # a flow list: drop its anchor in place
+                anchor_end = node.start + len(f"&{node.anchor}")
+                while self.text[anchor_end] in " \t":
+                    anchor_end += 1
+                self.edits.append((node.start, anchor_end, ""))
+
+    def result(self) -> str:
+        spans = sorted(self.edits, key=lambda edit: (edit[0], edit[1]))
+        for (_, end, _), (start, _, _) in itertools.pairwise(spans):
+            if start < end:
+                raise AssertionError("tuned edits overlap")
+        parts, position = [], 0
+        for start, end, replacement in spans:
+            parts += [self.text[position:start], replacement]
+            position = end
+        return "".join(parts) + self.text[position:]
+
+
+def tuned_yaml_text(
+    text: str,
+    file: str | Path,
+    best: dict[str, Any],
+    keys: list[str],
+    *,
+    output: str | Path | None = None,
+) -> str:
+    """The gains.yaml ``text`` (read from ``file``) with the tuned values of ``best``, every
+    other character as it was: comments, key order, layout, anchors and untouched values.
+
+    The spans come from ruamel.yaml's round-trip parser; only the tuned values' text is
+    replaced. A tuned gain is written as the sweep evaluated it, ``value × I``, in the form
+    the file gave: a number stays a number, a list (a diagonal) becomes a list of ``value``,
+    nested lists ``value`` on the diagonal and ``0.0`` off it. A tuned value that was an
+    alias becomes the number (the anchor stays for its other users); an anchored value that
+    other values use keeps its anchor and old value at its first other use. A key the file
+    leaves out (or takes from a merge, ``<<``) is added to its mapping as a number.
+
+    A relative URDF path in ``arm`` is rewritten to stay right from ``output``'s folder
+    (absolute when ``output`` is not given); it is left alone when ``output`` sits beside
+    ``file``. A header comment names the source and the tuned values."""
+    tuned = _TunedText(text)
     for key in keys:
         section, _, name = key.partition(".")
-        document.setdefault(section, {})[name] = float(best[key])
-    arm = document.get("arm")
-    if isinstance(arm, str) and arm.lower().endswith(".urdf") and not Path(arm).is_absolute():
-        document["arm"] = str((Path(file).parent / arm).resolve())
+        value = float(best[key])
+        mapping = tuned.section(section, key)
+        if mapping is None:
+            tuned.insert(tuned.root, section, "{" + f"{name}: {_number_text(value)}" + "}")
+            continue
+        node = tuned.lookup(mapping, name)
+        if node is None:
+            tuned.insert(mapping, name, _number_text(value))
+            continue
+        target = node.target if node.kind == "alias" else node
+        if target is None:
+            raise ConfigError(f"the alias *{node.value} names no anchor", key=key)
+        size = _written_size(target)
+        tuned.set_value(node, value if size == 0 else value * np.eye(size), key)
+    arm, path = tuned.lookup(tuned.root, "arm"), None
+    if arm is not None and arm.kind == "scalar":
+        path = _arm_path(arm.value or "", Path(file), output)
+        if path is not None:
+            tuned.replace(arm, json.dumps(path))
+    tuned.carry_anchors()
+    result = tuned.result()
+    _check_tuned(text, result, {key: float(best[key]) for key in keys}, arm_changed=path)
     name = "".join(c if c.isprintable() else "?" for c in clip(Path(file).name, 120))
-    header = f"# Tuned by `qverify tune` from {name}; tuned keys: {', '.join(keys)}\n"
-    return header + yaml.safe_dump(document, sort_keys=False)
+    values = ", ".join(f"{key} = {_number_text(float(best[key]))}" for key in keys)
+    objective = best.get("objective")
+    by = f" (objective {objective})" if isinstance(objective, str) else ""
+    header = (
+        f"# Tuned by `qverify tune` from {name}{by}.\n"
+        f"# Tuned values: {clip(values, 300)}; "
+        + ("arm: the URDF path, rewritten for the new folder; " if path is not None else "")
+        + "nothing else changed.\n"
+    )
+    return header + result
+
+
+def _check_tuned(before_text: str, after_text: str, expected: dict[str, float], arm_changed):
+    """The edited text, read as ``parse_config`` reads YAML, holds the tuned values and
+    every other value as before (an internal error otherwise)."""
+    import yaml
+
+    before, after = yaml.safe_load(before_text), yaml.safe_load(after_text)
+    for key, value in expected.items():
+        section, _, name = key.partition(".")
+        found = np.array(after[section].pop(name), dtype=float)
+        (before.get(section) or {}).pop(name, None)
+        want = value * np.eye(len(found)) if found.ndim == 2 else np.full(found.shape, value)
+        if not np.array_equal(found, want):
+            raise AssertionError(f"tuned {key}: wrote {found.tolist()}, meant {value}")
+        if section not in before and not after[section]:
+            del after[section]  # the section the tuning added
+    if arm_changed is not None:
+        before.pop("arm"), after.pop("arm")
+    if before != after:
+        raise AssertionError("tuning changed a value outside the tuned keys")
+
+
+def _written_size(node: _Node) -> int:
+    """0 for a number, else the number of rows the file writes."""
+    if node.kind == "seq":
+        return len(node.items)
+    return 0
+
+
+def _arm_path(arm: str, file: Path, output: str | Path | None) -> str | None:
+    """The URDF path to write so that the tuned file finds the arm, or ``None`` to keep it."""
+    if not arm.lower().endswith(".urdf") or Path(arm).is_absolute():
+        return None
+    absolute = (file.parent / arm).resolve()
+    if output is None:
+        return str(absolute)
+    folder = Path(output).resolve().parent
+    if folder == file.parent.resolve():
+        return None
+    try:
+        return os.path.relpath(absolute, folder)
+    except ValueError:  # another drive
+        return str(absolute)
 
 
 def write_tuned_yaml(
     file: str | Path, best: dict[str, Any], keys: list[str], output: str | Path
 ) -> Path:
-    """A copy of ``file`` with the tuned values (gains as multiples of the identity), written
+    """A copy of ``file`` with the tuned values (:func:`tuned_yaml_text`), written
     atomically; ``output`` may not be ``file`` itself (:class:`~qverify.safe_io.OutputError`)."""
     from qverify.safe_io import OutputPlan
 
     output = OutputPlan([file]).add(output, "output")
-    atomic_write_text(output, tuned_yaml_text(read_config_text(file), file, best, keys))
+    text = tuned_yaml_text(read_config_text(file), file, best, keys, output=output)
+    atomic_write_text(output, text)
     return output

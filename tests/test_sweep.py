@@ -2,18 +2,21 @@
 
 from __future__ import annotations
 
+import io
 import json
 import pathlib
 import re
+import shutil
 import subprocess
 import sys
+from html.parser import HTMLParser
 
 import pytest
 
 import qverify.sweep as sweep_module
 from qverify.cli import main
 from qverify.config import ConfigError
-from qverify.sweep import parse_grid, run_sweep
+from qverify.sweep import SweepProgress, SweepTable, parse_grid, run_sweep
 
 ROOT = pathlib.Path(__file__).parents[1]
 EXAMPLE = ROOT / "examples" / "puma560_rmrc.yaml"
@@ -162,3 +165,220 @@ def test_empirical_roa_sampling_on_the_dask_executor():
         )
     assert np.array_equal(local.converged, remote.converged)
     assert remote.falsifications == 0
+
+
+# Progress: a tqdm bar on a terminal, plain lines in a log.
+
+
+class _Log(io.StringIO):
+    def isatty(self):
+        return False
+
+
+class _Terminal(io.StringIO):
+    def isatty(self):
+        return True
+
+
+LOG_LINE = re.compile(
+    r"qverify sweep: (\d+)/(\d+) points \((\d+)%\), \d\d:\d\d elapsed, ETA (\d\d:\d\d|\?)"
+)
+
+
+@pytest.mark.parametrize(("total", "lines"), [(7, 7), (40, 20), (1000, 20)])
+def test_progress_in_a_log_is_one_plain_line_per_step(total, lines):
+    stream = _Log()
+    progress = SweepProgress(stream)
+    for done in range(1, total + 1):
+        progress(done, total)
+    text = stream.getvalue()
+    assert "\r" not in text
+    found = [LOG_LINE.fullmatch(line) for line in text.splitlines()]
+    assert len(found) == lines and all(found)
+    done = [int(m.group(1)) for m in found]
+    assert done == sorted(done) and done[-1] == total and found[-1].group(3) == "100"
+    assert all(int(m.group(2)) == total for m in found)
+    # Each line's percentage is its own count over the total.
+    assert all(int(m.group(3)) == round(100 * int(m.group(1)) / total) for m in found)
+
+
+def test_progress_on_a_terminal_is_a_tqdm_bar_with_an_eta():
+    stream = _Terminal()
+    progress = SweepProgress(stream)
+    for done in range(1, 6):
+        progress(done, 5)
+    text = stream.getvalue()
+    assert "\r" in text and text.endswith("\n")
+    assert re.search(r"qverify sweep: 100%\|.*\| 5/5 \[\d\d:\d\d<\d\d:\d\d", text)
+
+
+def test_run_sweep_reports_progress_on_stderr(capsys):
+    calls = []
+    run_sweep(EXAMPLE, [parse_grid("gains.Kv=20:60:2")], executor="local",
+              progress=lambda done, total: calls.append((done, total)))
+    assert calls == [(1, 2), (2, 2)]
+    run_sweep(EXAMPLE, [parse_grid("gains.Kv=20:60:2")], executor="local")
+    err = capsys.readouterr().err  # not a terminal: plain lines
+    assert "\r" not in err
+    assert [m.group(1) for m in LOG_LINE.finditer(err)] == ["1", "2"]
+
+
+# The report.
+
+
+@pytest.fixture(scope="module")
+def two_key_table():
+    axes = [parse_grid("gains.Kv=20:60:2"), parse_grid("gains.Ko=2:12:2")]
+    return run_sweep(EXAMPLE, axes, executor="local", progress=None)
+
+
+class _Table(HTMLParser):
+    """The rows of the report's table of points, as text, and its headings."""
+
+    def __init__(self):
+        super().__init__()
+        self.head, self.rows, self.inside, self.cell = [], [], False, None
+
+    def handle_starttag(self, tag, attrs):
+        if tag == "table" and dict(attrs).get("id") == "points-table":
+            self.inside = True
+        elif self.inside and tag == "tr":
+            self.rows.append([])
+        elif self.inside and tag in ("td", "th"):
+            self.cell = []
+
+    def handle_endtag(self, tag):
+        if tag == "table":
+            self.inside = False
+        elif self.inside and tag in ("td", "th") and self.cell is not None:
+            self.rows[-1].append("".join(self.cell))
+            self.cell = None
+
+    def handle_data(self, data):
+        if self.cell is not None:
+            self.cell.append(data)
+
+
+def _section(text: str, section: str) -> str:
+    start = text.index(f'<section id="{section}">')
+    return text[start : text.index("</section>", start)]
+
+
+def test_sweep_report_prints_each_cell_and_tables_every_point(tmp_path, two_key_table):
+    from qverify.reports.sweep_html import write_sweep_report
+
+    table = two_key_table
+    report = write_sweep_report(table, {"gains.Kv": 40.0, "gains.Ko": 8.0}, tmp_path / "s.html",
+                                "sweep")
+    text = report.read_text()
+    # Every heat-map cell prints its value (SVG text, three significant digits).
+    for column in ("largest_envelope_scale", "certified_decay_rate", "rate_margin"):
+        printed = re.findall(r"<text[^>]*>([^<]*)</text>", _section(text, column))
+        digits = ".3f" if column == "rate_margin" else ".3g"
+        for row in table.rows:
+            assert format(row[column], digits) in printed, (column, row[column])
+    verdicts = re.findall(r"<text[^>]*>([^<]*)</text>", _section(text, "verdict"))
+    colorbar = ["pass", "inconclusive", "fail"]  # its tick labels, besides the cells
+    assert sorted(v for v in verdicts if v in colorbar) == sorted(
+        [r["verdict"] for r in table.rows] + colorbar
+    )
+    # The table: one row per point, every column and every check's status.
+    parser = _Table()
+    parser.feed(text)
+    head, *rows = parser.rows
+    checks = list(table.rows[0]["checks"])
+    assert head == [*table.keys, *sweep_module.COLUMNS, *checks]
+    assert len(rows) == len(table.rows)
+    for cells, row in zip(rows, table.rows, strict=True):
+        assert float(cells[0]) == row["gains.Kv"] and float(cells[1]) == row["gains.Ko"]
+        assert cells[head.index("verdict")] == row["verdict"]
+        assert [cells[head.index(c)] for c in checks] == [row["checks"][c] for c in checks]
+    # Self-contained: no external resource.
+    assert not re.search(r"""(src|href)\s*=\s*["']?(https?:)?//""", text)
+    assert "<link" not in text and "<script src" not in text
+
+
+def _chromium() -> str | None:
+    return next(
+        (shutil.which(n) for n in ("chromium", "chromium-browser", "google-chrome")
+         if shutil.which(n)),
+        None,
+    )
+
+
+def test_the_table_sorts_in_headless_chromium(tmp_path, two_key_table):
+    """A click on a heading sorts by it, a second click reverses; blanks go last."""
+    from qverify.reports.sweep_html import write_sweep_report
+
+    browser = _chromium()
+    if browser is None:
+        pytest.skip("chromium is not installed here")
+    report = write_sweep_report(two_key_table, {}, tmp_path / "s.html", "sweep")
+    column = 2 + sweep_module.COLUMNS.index("certified_decay_rate")
+    clicks = (
+        f"<script>var th = document.querySelectorAll('#points-table th')[{column}];"
+        "th.click(); th.click();</script>"
+    )
+    report.write_text(report.read_text().replace("</body>", clicks + "</body>"))
+    dom = subprocess.run(
+        [browser, "--headless", "--no-sandbox", "--disable-gpu", "--no-first-run",
+         f"--user-data-dir={tmp_path / 'profile'}", "--dump-dom", report.as_uri()],
+        capture_output=True, text=True, timeout=120,
+    )
+    assert dom.returncode == 0, dom.stderr[-2000:]
+    parser = _Table()
+    parser.feed(dom.stdout)
+    shown = [float(cells[column]) for cells in parser.rows[1:]]
+    expected = sorted((r["certified_decay_rate"] for r in two_key_table.rows), reverse=True)
+    assert shown == pytest.approx(expected, rel=1e-2)
+    assert 'aria-sort="descending"' in dom.stdout
+
+
+def test_tune_report_figures_verdict_markers_torque_limit_and_no_offset():
+    """One key: the verdict as markers and bands on a categorical axis (no line through
+    codes), the torque plot's 100 % line, plain tick labels (no offset)."""
+    import matplotlib.pyplot as plt
+    from matplotlib.ticker import PercentFormatter
+    from qverify.reports.sweep_html import RC, VERDICT_COLORS, _plot
+
+    rows = [
+        {"gains.Kv": kv, "verdict": verdict, "peak_torque_ratio": peak, "spectral_radius": rho}
+        for kv, verdict, peak, rho in (
+            (30.0, "pass", 0.59, 0.998012), (40.0, "pass", 0.74, 0.998013),
+            (50.0, "inconclusive", 0.88, 0.998014), (60.0, "fail", 1.03, 0.998015),
+        )
+    ]
+    table = SweepTable(["gains.Kv"], rows, 0.0, "local", 1)
+    with plt.rc_context(RC):
+        verdict = _plot(table, "verdict", "verdict", {"gains.Kv": 40.0}).axes[0]
+        verdict.figure.canvas.draw()
+        points = [line for line in verdict.get_lines() if line.get_marker() == "o"]
+        assert len(points) == 4 and all(len(line.get_xdata()) == 1 for line in points)
+        assert [line.get_ydata()[0] for line in points] == [0, 0, 1, 2]
+        labels = [t.get_text() for t in verdict.get_yticklabels()]
+        assert labels == ["pass", "inconclusive", "fail", "error"]
+        bands = [p for p in verdict.patches if p.get_alpha() == pytest.approx(0.18)]
+        assert len(bands) == 4
+        assert matplotlib_color(bands[3].get_facecolor()) == VERDICT_COLORS["fail"]
+
+        torque = _plot(table, "peak_torque_ratio", "peak", {}).axes[0]
+        torque.figure.canvas.draw()
+        limits = [
+            line for line in torque.get_lines()
+            if list(line.get_ydata()) == [1.0, 1.0] and line.get_label().startswith("effort")
+        ]
+        assert len(limits) == 1
+        assert isinstance(torque.yaxis.get_major_formatter(), PercentFormatter)
+
+        radius = _plot(table, "spectral_radius", "rho", {}).axes[0]
+        radius.figure.canvas.draw()
+        assert radius.yaxis.get_offset_text().get_text() == ""
+        assert all(t.get_text().startswith("0.998") for t in radius.get_yticklabels()
+                   if t.get_text())
+        plt.close("all")
+
+
+def matplotlib_color(rgba) -> str:
+    from matplotlib.colors import to_hex
+
+    return to_hex(rgba[:3])
