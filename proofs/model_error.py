@@ -381,6 +381,14 @@ class ModelErrorMargin:
                 f"{self.steady_error_estimate['position_m']:.3g} m, "
                 f"{self.steady_error_estimate['orientation_deg']:.3g}° (estimate)"
             )
+        if not self.invariant and self.margin == 0.0:
+            return CheckResult(
+                "model_error", Status.INCONCLUSIVE,
+                f"payload x{self.payload_scale:g}: no certified sublevel set contains the "
+                "envelope even for the exact model, so no robustness margin is proved; the "
+                "simulation check covers the mismatch (sampled)" + steady,
+                details,
+            )
         if not self.invariant:
             return CheckResult(
                 "model_error", Status.INCONCLUSIVE,

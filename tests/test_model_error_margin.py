@@ -172,6 +172,19 @@ def test_small_mismatch_is_a_proved_pass_and_beyond_the_margin_is_not(puma):
         assert "not a counterexample" in check.reason
 
 
+def test_an_envelope_beyond_the_certified_set_has_no_margin(puma):
+    trajectory = _motion(puma, puma.named_pose("qn"))
+    envelope = Envelope(0.0, 2 * math.pi, 0.0)  # contains E2: no set below V(E2) does
+    for scale, status in ((1.0, Status.PASS), (1.2, Status.INCONCLUSIVE)):
+        result = prove_model_error_margin(
+            puma, "rmrc", RMRC, "pose", trajectory, None, payload_scale=scale,
+            envelope=envelope, **TOLERANCE,
+        )
+        assert result.margin == 0.0 and result.payload_range == (1.0, 1.0)
+        assert result.check().status is status
+        assert "no robustness margin" in result.check().reason
+
+
 def test_margin_shrinks_as_gains_soften(puma):
     trajectory = _motion(puma, puma.named_pose("qn"))
     margins = []
