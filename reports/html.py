@@ -57,7 +57,8 @@ body{font-family:system-ui,-apple-system,Segoe UI,Roboto,sans-serif;margin:2rem 
 max-width:1000px;color:#1d2330;line-height:1.45;padding:0 1rem}
 h1{font-size:1.5rem;margin-bottom:.2rem} h2{border-bottom:1px solid #d8dde6;padding-bottom:.2rem;
 margin-top:2.2rem;font-size:1.15rem}
-.badge{display:inline-block;padding:.15rem .6rem;border-radius:.4rem;font-weight:700;color:#fff}
+.badge{display:inline-block;padding:.15rem .6rem;border-radius:.4rem;font-weight:700;color:#fff;
+background:#57606a}
 .pass{background:#1a7f37}.fail{background:#cf222e}.inconclusive{background:#bf8700}
 .skipped{background:#6e7781}.not_applicable{background:#8c959f}
 table{border-collapse:collapse;width:100%;font-size:.9rem}
@@ -123,7 +124,7 @@ def render(result: GateResult) -> str:
         evidence_text = json.dumps(_jsonable(details), indent=1, default=str) if details else ""
         rows.append(
             f"<tr><td><code>{html.escape(check.id)}</code></td><td>{_badge(check.status)}</td>"
-            f"<td>{html.escape(check.reason)}"
+            f"<td>{html.escape(str(check.reason or ''))}"
             + (
                 f"<details><summary>evidence</summary><pre>{html.escape(evidence_text)}</pre>"
                 "</details>"
@@ -203,7 +204,7 @@ def _checks_for(result: GateResult, ids: tuple[str, ...]) -> str:
             continue
         items.append(
             f'<li data-check="{html.escape(check_id)}">{_badge(check.status)} '
-            f"<code>{html.escape(check_id)}</code>: {html.escape(check.reason)}</li>"
+            f"<code>{html.escape(check_id)}</code>: {html.escape(str(check.reason or ''))}</li>"
         )
     if not items:
         return '<p class="note">No check of this run judges this figure.</p>'

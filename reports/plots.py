@@ -483,7 +483,7 @@ def roa_slices(
     or ``"not judged"``); drawn as diamonds."""
     is_rmrc = isinstance(region, RmrcRegion)
     panels = 3 if is_rmrc else 2
-    figure, axes = plt.subplots(1, panels, figsize=(11 if is_rmrc else 9, 5.2))
+    figure, axes = plt.subplots(1, panels, figsize=(11 if is_rmrc else 9, 5.6))
     theta = np.linspace(0.0, 2 * np.pi, 721)
     velocity_name = "|v~(0)| (rad/s)" if controller == "rmrc" else "|w~(0)| (rad/s)"
     velocity_factor = region.kJo if isinstance(region, RacRegion) else 1.0
@@ -507,7 +507,7 @@ def roa_slices(
             other = "p~ = 0" if along == "velocity" else "v~ = 0"
             name = f"certified boundary V = V(E2) at {other}"
         else:  # the RAC's position loop is global and decoupled: the orientation part alone
-            other, name = "any p~ (orientation part)", "certified boundary V_o = V_o(E2) = 4"
+            name = "certified boundary V_o = V_o(E2) = 4"
         axis.plot(np.degrees(theta), boundary, "k-", lw=1.6, label=name,
                   gid=f"roa-boundary-{along}")
         top = float(np.max(boundary))
@@ -594,10 +594,10 @@ def roa_slices(
         else:
             axis.set_ylim(0, top * 1.08 if top > 0 else 1.0)
         axis.set_title(
-            f"slice at {other} (samples projected)" + (", log axis" if log_axis else ""), fontsize=8
+            (f"slice at {other}, samples projected" if is_rmrc
+             else "orientation part V_o (the position loop is global)")
+            + (", log axis" if log_axis else ""), fontsize=8
         )
-        _legend(axis, f"roa-legend-{along}", loc="upper center", bbox_to_anchor=(0.5, -0.2),
-                fontsize=6, ncol=2)
     # Last panel: the fraction by envelope scale, against the certified scale.
     axis = axes[-1]
     if empirical is not None and empirical.bins:
@@ -626,10 +626,20 @@ def roa_slices(
     axis.set_ylabel("fraction of samples (-)")
     axis.set_ylim(-0.05, 1.05)
     axis.set_title("by error magnitude (max of the three scales)", fontsize=8)
-    _legend(axis, "roa-legend-scale", loc="upper center", bbox_to_anchor=(0.5, -0.2), fontsize=6,
-            ncol=2)
+    # One legend under the panels: the slices share their entries (a boundary per slice).
+    handles, names = [], []
+    for panel in axes:
+        for handle, name in zip(*panel.get_legend_handles_labels(), strict=True):
+            if name not in names:
+                handles.append(handle)
+                names.append(name)
+    columns = 3 if is_rmrc else 2
+    rows = math.ceil(len(names) / columns)
+    legend = figure.legend(handles, names, loc="lower center", ncol=columns, fontsize=7)
+    legend.set_gid("roa-legend")
+    height_px = figure.get_figheight() * figure.dpi
     figure.suptitle("Region of attraction around E1: certified against sampled")
-    return _svg(figure)
+    return _svg(figure, rect=(0, (rows * 13 + 14) / height_px, 1, 0.97))
 
 
 def _full_arm_starts(axis, full_arm, along: str, floor: float) -> None:
