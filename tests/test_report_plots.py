@@ -243,15 +243,16 @@ def test_roa_boundary_is_the_certified_level():
             assert np.all(certified == inside), (along, factor)
 
 
-def test_roa_plot_says_where_samples_stop(passing, passing_html, failing_html):
-    """The too-stiff region is certified to ~31x the envelope; its samples stop at 20x."""
-    assert "samples stop short" in _texts(_figures(failing_html)["roa"])
-    scale = passing.certificate["largest_envelope_scale"]
-    stop = passing.evidence["empirical_samples"].bins[-1]["scale_high"]
-    text = _texts(_figures(passing_html)["roa"])
-    assert stop > scale and "samples stop short" not in text
-    assert f"samples stop at {stop:.3g}×" in text
-    assert f"largest certified envelope {scale:.3g}×" in text
+def test_roa_plot_says_where_samples_stop(passing, passing_html, failing, failing_html):
+    """The too-stiff region is certified to ~31x the envelope, beyond the sampler's reach: the
+    plot says so exactly when the samples stop short of the certified scale."""
+    for result, text in ((passing, passing_html), (failing, failing_html)):
+        scale = result.certificate["largest_envelope_scale"]
+        stop = result.evidence["empirical_samples"].bins[-1]["scale_high"]
+        words = _texts(_figures(text)["roa"])
+        assert ("samples stop short" in words) == (stop < scale), (stop, scale)
+        assert f"samples stop at {stop:.3g}×" in words
+        assert f"largest certified envelope {scale:.3g}×" in words
 
 
 def test_runs_are_labelled_by_their_corner(passing, passing_html):
