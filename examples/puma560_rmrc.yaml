@@ -20,7 +20,9 @@ trajectory:
       delta_orientation: {axis_angle_deg: [1, 0, 0, -20]}
       duration: 1.5
 requirements:
-  initial_error: {position_m: 0.05, orientation_deg: 45, velocity: 0.5}
+  # 30°: at 45° some starts of the envelope drive the wrist through its singularity
+  # (see puma560_rmrc_wrist_singularity.yaml).
+  initial_error: {position_m: 0.05, orientation_deg: 30, velocity: 0.5}
   min_singularity_margin: 0.02
   control_rate_hz: 1000
   settle_time_s: 4.5

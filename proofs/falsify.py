@@ -39,6 +39,8 @@ from qverify.gains import RacGains
 __all__ = ["FalsificationResult", "falsify", "DEFAULT_RUNS", "choose_step"]
 
 DEFAULT_RUNS = 1000
+STEP_BUDGET = 6e5  # runs × RK4 steps of one falsification (1000 runs of 6 s at 10 ms)
+MAX_CONFIRMATIONS = 40  # candidates re-run at a quarter step
 PLACEMENT_TOLERANCE = 1e-9  # task error residual below which a start counts as placed
 RISE_TOLERANCE = 1e-7  # relative rise of V (RK4 round-off is orders of magnitude below)
 LIMIT_TOLERANCE = 1e-9  # rad (m) beyond a joint limit before it counts
@@ -61,6 +63,7 @@ class FalsificationResult:
     max_decay_excess: float
     unwound: int  # near_2pi runs with the continuous lift that crossed to E1's side
     notes: list[str] = field(default_factory=list)
+    untested: int = 0  # candidates beyond MAX_CONFIRMATIONS, not re-run
 
     @property
     def runs_per_s(self) -> float:
@@ -77,6 +80,7 @@ class FalsificationResult:
             "counterexamples": self.counterexamples[:20],
             "counterexample_count": len(self.counterexamples),
             "unconfirmed_candidates": self.unconfirmed,
+            "untested_candidates": self.untested,
             "step_s": self.step_s,
             "horizon_s": self.horizon_s,
             "wall_s": self.wall_s,
@@ -102,6 +106,15 @@ class FalsificationResult:
                 + f"; confirmed at a {self.step_s / 4:g} s step",
                 details,
             )
+        if self.untested:
+            return CheckResult(
+                "falsification",
+                Status.INCONCLUSIVE,
+                f"{self.untested + self.unconfirmed} candidate counterexamples; the first "
+                f"{MAX_CONFIRMATIONS} were not confirmed at a finer step and {self.untested} "
+                "were not re-run within the budget",
+                details,
+            )
         if self.judged == 0:
             return CheckResult(
                 "falsification",
@@ -110,7 +123,7 @@ class FalsificationResult:
                 + (f" ({self.unplaced} starts could not be placed)" if self.unplaced else ""),
                 details,
             )
-        extra = []
+        extra = list(self.notes)
         if self.unjudged:
             extra.append(
                 "not judged: " + ", ".join(f"{n} {why}" for why, n in self.unjudged.items())
@@ -142,14 +155,15 @@ def _fastest_rate(gains) -> float:
 
 
 def choose_step(gains, trajectory, horizon: float) -> float:
-    """The largest RK4 step in {10, 5, 2, 1, 0.5, 0.2, 0.1} ms with ``λ_max h <= 0.5`` (RK4's
-    error per step ~ (λh)^5/120 <= 3e-4 of the fastest mode, which has decayed by then; every
-    candidate is re-run at a quarter of the step) that puts every segment boundary of the
-    trajectory (where the time law's jerk jumps) and the horizon on the grid."""
+    """The largest RK4 step in {10, 5, 2, 1, 0.5, 0.2, 0.1} ms with ``λ_max h <= 1`` (inside
+    RK4's stability interval, 2.78; its error per step, ~ (λh)^5/120 of the fastest mode, is
+    on a mode that decays by e^-1 per step; every candidate is re-run at a quarter step) that
+    puts every segment boundary of the trajectory (where the time law's jerk jumps) and the
+    horizon on the grid."""
     fastest = _fastest_rate(gains)
     times = [horizon] + [t for extent in trajectory.segment_extents() for t in extent[:2]]
     for step in (1e-2, 5e-3, 2e-3, 1e-3, 5e-4, 2e-4, 1e-4):
-        if fastest * step > 0.5:
+        if fastest * step > 1.0:
             continue
         if all(abs(t / step - round(t / step)) < 1e-6 for t in times):
             return step
@@ -448,6 +462,7 @@ def falsify(
     from qverify.kernels.kinematics import compiled_chain
 
     started = time.perf_counter()
+    requested = runs
     rng = np.random.default_rng(seed)
     dof = chain.dof
     rac = controller == "rac"
@@ -463,6 +478,14 @@ def falsify(
     notes = []
     if total == 0:
         notes.append("no envelope, no finite certified level and no orientation task")
+    step = choose_step(gains, trajectory, horizon_s)
+    affordable = int(STEP_BUDGET // max(1.0, horizon_s / step))
+    if affordable < runs:
+        notes.append(
+            f"{runs} runs requested; {affordable} fit the compute budget at a {step:g} s step "
+            "(stiff gains need a fine step)"
+        )
+        runs = max(affordable, 10)
     counts = {k: int(round(runs * v / total)) if total else 0 for k, v in shares.items()}
     parts = []
     if counts["envelope"]:
@@ -495,9 +518,8 @@ def falsify(
         monitor, decay_level, tolerance_position_m, math.radians(tolerance_orientation_deg),
         min_singularity_margin,
     )  # fmt: skip
-    step = choose_step(gains, trajectory, horizon_s)
     empty = FalsificationResult(
-        0, runs, dict.fromkeys(counts, 0), 0, 0, {}, [], 0, step, horizon_s,
+        0, requested, dict.fromkeys(counts, 0), 0, 0, {}, [], 0, step, horizon_s,
         time.perf_counter() - started, 0.0, 0.0, 0, notes,
     )  # fmt: skip
     if not parts:
@@ -516,6 +538,8 @@ def falsify(
     verdicts = _verdicts(setup, families, result)
     candidates = [b for b, (what, _) in enumerate(verdicts) if what is not None]
     confirmed: list[dict] = []
+    untested = max(0, len(candidates) - MAX_CONFIRMATIONS)
+    candidates = candidates[:MAX_CONFIRMATIONS]
     if candidates:
         # A finer step must reproduce the violation before it counts.
         fine = _integrate(setup, q0[candidates], q_dot0[candidates], horizon_s, step / 4)
@@ -553,13 +577,14 @@ def falsify(
     excess = np.where(clean & np.isfinite(result.decay_excess), result.decay_excess, np.nan)
     return FalsificationResult(
         runs=len(families),
-        requested=runs,
+        requested=requested,
         placed={k: sum(1 for f in families if f == k) for k in counts},
         unplaced=int(np.sum(~placed)),
         judged=judged,
         unjudged=unjudged,
         counterexamples=confirmed,
         unconfirmed=len(candidates) - len(confirmed),
+        untested=untested,
         step_s=step,
         horizon_s=horizon_s,
         wall_s=time.perf_counter() - started,

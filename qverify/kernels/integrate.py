@@ -183,7 +183,8 @@ def _run(
             elif decay0 > 0.0:
                 # V(t) <= V(0) e^{-γ t} is the certificate's claim; the excess is how far
                 # a run rises above it, relative to V(0).
-                over = value * np.exp(rate * k * step) / decay0 - 1.0
+                # V below 1e-10 V(0) is round-off, where e^{γ t} would only amplify noise.
+                over = max(value - 1e-10 * decay0, 0.0) * np.exp(rate * k * step) / decay0 - 1.0
                 if over > excess:
                     excess, excess_at = over, k * step
         if k == steps:

@@ -1,0 +1,160 @@
+"""Full-arm falsification (qverify.proofs.falsify): placement against the reference IK, the
+Lyapunov monitors against closed forms, planted and real counterexamples, and a counterexample
+re-run in Drake."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from qverify.proofs.falsify import _envelope_starts, _place, _Setup, choose_step, falsify
+from qverify.proofs.status import Status
+from qverify.proofs.suite import ProofInputs, prove
+
+from qverify.config import load_config
+from qverify.gains import build_gains
+from qverify.gate import envelope_of, run_gate
+from qverify.kernels.kinematics import compiled_chain
+
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+
+
+def _proved(name: str):
+    config = load_config(EXAMPLES / name)
+    req = config.requirements
+    report = prove(
+        ProofInputs(
+            chain=config.chain, controller=config.controller, gains=config.gains,
+            trajectory=config.trajectory, start_q=config.start_q, task=config.task,
+            control_rate_hz=req.control_rate_hz, envelope=envelope_of(config),
+            min_singularity_margin=req.min_singularity_margin,
+            settle_time_s=req.settle_time_s, tolerance_position_m=req.tolerance_position_m,
+            tolerance_orientation_deg=req.tolerance_orientation_deg, empirical_samples=0,
+        )
+    )  # fmt: skip
+    gains = build_gains(config.controller, config.task, config.gains, config.chain.dof)
+    return config, report.certificate, gains
+
+
+def _falsify(config, certificate, gains, runs, **overrides):
+    req = config.requirements
+    settle = req.settle_time_s or config.trajectory.end_time
+    options = dict(
+        runs=runs,
+        horizon_s=max(settle, config.trajectory.end_time) + 1.0,
+        tolerance_position_m=req.tolerance_position_m,
+        tolerance_orientation_deg=req.tolerance_orientation_deg,
+        min_singularity_margin=req.min_singularity_margin,
+    )
+    options.update(overrides)
+    return falsify(
+        config.chain, config.controller, gains, config.task, config.trajectory, config.start_q,
+        certificate, envelope_of(config), **options,
+    )  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def puma():
+    return _proved("puma560_rmrc.yaml")
+
+
+def test_placement_matches_the_reference_ik(puma):
+    """The compiled continuation IK lands where systems.simulation's does (same sheet)."""
+    from qverify.systems.simulation import InitialError, initial_state_from_error
+
+    from qverify.gate import _closed_loop_spec
+
+    config, _, gains = puma
+    starts = _envelope_starts(envelope_of(config), 5, 6, "pose", np.random.default_rng(3))
+    setup = _Setup(
+        config.chain, "rmrc", gains, "pose", config.trajectory, config.start_q, None, None,
+        None, 1e-3, 1e-3,
+    )  # fmt: skip
+    q0, q_dot0, residual = _place(setup, starts, compiled_chain(config.chain))
+    spec = _closed_loop_spec(config)
+    for b in range(5):
+        error = InitialError(
+            position=starts.p_err[b], orientation_angle=starts.angle[b],
+            orientation_axis=starts.axis[b], velocity=starts.joint_velocity_err[b],
+        )  # fmt: skip
+        q_ref, q_dot_ref = initial_state_from_error(spec, error)
+        assert residual[b] < 1e-12
+        np.testing.assert_allclose(q0[b], q_ref, atol=1e-10)
+        np.testing.assert_allclose(q_dot0[b], q_dot_ref, atol=1e-9)
+
+
+def test_a_pass_where_the_certificates_hold(puma):
+    """From 300 starts no run rises above its certified V(0) e^(-γ t); V(0) equals the
+    closed form α[2 - 2cos(θ/2) + |p~|²/2] + |v~|²/2 of the placed errors."""
+    config, certificate, gains = puma
+    result = _falsify(config, certificate, gains, runs=300)
+    check = result.check()
+    assert check.status is Status.PASS, check.reason
+    assert result.placed["envelope"] > 100 and result.placed["certified_set"] > 10
+    assert result.max_relative_rise <= 1e-7
+    assert result.max_decay_excess <= 1e-6
+    assert "not a proof" in check.reason
+
+
+def test_a_planted_false_decay_rate_is_found(puma):
+    """A certificate claiming 3x the certified decay rate is refuted by the envelope runs."""
+    config, certificate, gains = puma
+    bogus = dict(certificate, certified_decay_rate=3.0 * certificate["certified_decay_rate"])
+    result = _falsify(config, bogus, gains, runs=60)
+    check = result.check()
+    assert check.status is Status.FAIL
+    assert "certified V(0) e^(-γt)" in check.reason
+    first = result.counterexamples[0]
+    assert first["family"] == "envelope" and len(first["q0"]) == 6
+
+
+@pytest.fixture(scope="module")
+def wrist_singularity():
+    return _proved("puma560_rmrc_wrist_singularity.yaml")
+
+
+def test_the_wrist_singularity_example_is_refuted_and_drake_agrees(wrist_singularity):
+    """The 45° envelope: every proof passes, but envelope starts run into the wrist
+    singularity; a Drake run from the reported initial state sees sigma_min fall too."""
+    from qverify.systems.simulation import simulate
+
+    from qverify.gate import _closed_loop_spec
+
+    config, certificate, gains = wrist_singularity
+    assert certificate["largest_envelope_scale"] > 1.0  # the proofs pass
+    result = _falsify(config, certificate, gains, runs=400)
+    check = result.check()
+    assert check.status is Status.FAIL, check.reason
+    example = next(c for c in result.counterexamples if "sigma_min" in c["what"])
+    spec = _closed_loop_spec(config)
+    run = simulate(
+        spec, initial_state=(np.array(example["q0"]), np.array(example["q_dot0"])), duration=1.0
+    )
+    assert float(np.min(run.sigma_min)) < config.requirements.min_singularity_margin
+
+
+def test_the_gate_fails_on_a_confirmed_counterexample(wrist_singularity):
+    config, _, _ = wrist_singularity
+    result = run_gate(replace(config, simulation_runs=1), empirical_samples=0, falsify_runs=400)
+    by_id = {c.id: c for c in result.checks}
+    assert by_id["roa_envelope"].status is Status.PASS
+    assert by_id["falsification"].status is Status.FAIL
+    assert result.verdict is Status.FAIL
+    assert result.certificate["falsification"]["counterexample_count"] >= 1
+
+
+def test_no_sim_skips_the_falsification(puma):
+    config, _, _ = puma
+    result = run_gate(config, simulate=False, empirical_samples=0)
+    assert {c.id: c.status for c in result.checks}["falsification"] is Status.SKIPPED
+
+
+def test_the_step_puts_segment_boundaries_on_the_grid(puma):
+    config, _, gains = puma
+    step = choose_step(gains, config.trajectory, 5.5)
+    times = [t for extent in config.trajectory.segment_extents() for t in extent[:2]]
+    assert all(math.isclose(t / step, round(t / step), abs_tol=1e-6) for t in times)
+    assert step * 40.0 <= 1.0  # λ_max h <= 1 with Kv = 40
