@@ -664,14 +664,21 @@ class _RmrcAnalysis(_Analysis):
 
 
 def _position_candidates(a: np.ndarray) -> list[np.ndarray]:
-    """Lyapunov matrices ``P`` of the position loop (61), ``x' = A x``: ``AᵀP + PA = -I``
-    (python-control's ``lyap(Aᵀ, I)``: note the transpose) and the most robust one, which
+    """Lyapunov matrices ``P`` of the position loop (61), ``x' = A x``:
+    ``(A + σI)ᵀP + P(A + σI) = -Q`` for a few ``σ`` and ``Q ∈ {I, blkdiag(Kpp, I)}``
+    (python-control's ``lyap(Aᵀ, Q)``: note the transpose) and the most robust one, which
     maximises ``λ_min(-(AᵀP + PA))`` subject to ``||P B|| <= 1`` (an SDP, Clarabel). Any
     ``P ≻ 0`` with ``AᵀP + PA ≺ 0`` serves: the caller re-checks every one by eigenvalues."""
     import cvxpy as cp
     from qverify.proofs import sdp
 
-    candidates = [control.lyap(a.T, np.eye(6))]
+    abscissa = -float(np.max(np.linalg.eigvals(a).real))
+    stiffness = np.block([[-a[3:, :3], np.zeros((3, 3))], [np.zeros((3, 3)), np.eye(3)]])
+    candidates = [
+        control.lyap((a + sigma * np.eye(6)).T, weight)
+        for sigma in (0.0, 0.5 * abscissa, 0.8 * abscissa)
+        for weight in (np.eye(6), 0.5 * (stiffness + stiffness.T))
+    ]
     p_var = cp.Variable((6, 6), symmetric=True)
     t = cp.Variable()
     b = np.vstack([np.zeros((3, 3)), np.eye(3)])
