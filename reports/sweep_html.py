@@ -137,11 +137,15 @@ def _ink(rgba) -> str:
 
 
 def _markers(axis, keys, current, chosen):
-    for point, style, label in ((current, "w*", "current gains"), (chosen, "wD", "tuned gains")):
+    """Hollow markers, so that a cell's printed value stays readable under them."""
+    for point, marker, size, color, label in (
+        (current, "*", 16, "black", "current gains"),
+        (chosen, "D", 22, "#d63384", "tuned gains"),
+    ):
         if point and all(point.get(k) is not None for k in keys[:2]):
             axis.plot(
-                [point[keys[0]]], [point[keys[1]]], style, ms=12 if style == "w*" else 8,
-                mec="k", label=label,
+                [point[keys[0]]], [point[keys[1]]], marker, ms=size, mfc="none", mec=color,
+                mew=2, label=label,
             )
 
 
@@ -201,8 +205,11 @@ def _heat_map(figure, axis, table, column, title, current, chosen):
     axis.set_xlabel(keys[0])
     axis.set_ylabel(keys[1])
     handles += axis.get_legend_handles_labels()[0]
-    if handles:
-        axis.legend(handles=handles, fontsize=7, loc="upper right")
+    if handles:  # below the map, clear of the cells
+        axis.legend(
+            handles=handles, fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.14),
+            ncol=3, markerscale=0.5, frameon=False,
+        )
 
 
 def _grid_ticks(axes, which: str, values, log: bool) -> None:
