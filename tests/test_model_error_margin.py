@@ -125,18 +125,23 @@ def test_payload_disturbance_bound_holds_against_drake(name):
         assert np.linalg.eigvalsh(mass[k] - payload[k])[0] >= bounds.rho * (1 - 1e-9)
 
 
-def test_desired_acceleration_bound_against_dense_sampling(puma):
+@pytest.mark.parametrize("interpolation", ["slerp", "angle_axis", "squad"])
+@pytest.mark.parametrize("time_law", ["quintic", "trapezoidal"])
+def test_desired_acceleration_bound_against_dense_sampling(puma, interpolation, time_law):
     q0 = puma.named_pose("qn")
     p, xi = puma.forward_kinematics(q0)
     turn = quaternion_product(quaternion_from_axis_angle([1.0, 0.0, 0.0], 0.4), xi)
     trajectory = Trajectory(
-        p, xi, [Waypoint(p + [0.1, 0.0, 0.0], turn, 1.0), Waypoint(p, xi, 2.0)]
+        p, xi, [Waypoint(p + [0.1, 0.0, 0.0], turn, 1.0), Waypoint(p, xi, 2.0)],
+        interpolation=interpolation, time_law=time_law,
     )
     accel, w_d, exact = _desired_bounds(trajectory)
     samples = trajectory.evaluate(np.linspace(0.0, trajectory.end_time, 40001))
     sampled = np.max(np.linalg.norm(np.concatenate([samples.p_ddot, samples.w_dot], 1), axis=1))
-    assert exact and sampled <= accel <= sampled * 1.001
-    assert np.max(np.linalg.norm(samples.w, axis=1)) <= w_d
+    assert exact == (interpolation != "squad")  # squad's figures are estimates, said so
+    if exact:
+        assert sampled <= accel <= sampled * 1.001
+        assert np.max(np.linalg.norm(samples.w, axis=1)) <= w_d
 
 
 # ---------------------------------------------------------------------------- the verdicts
