@@ -20,8 +20,9 @@ side by side in one process:
    saturation and three loggers that evaluate the controller once more per step), for
    reference.
 
-Reported: wall time of ``AdvanceTo`` (best of ``--repeat``), integrator steps, derivative
-evaluations, time per evaluation, and ratios to run 3.
+Reported: process CPU time and wall time of ``AdvanceTo`` (the run with the best CPU time of
+``--repeat``, repeats interleaved across the runs), integrator steps, derivative evaluations,
+CPU time per evaluation, and ratios to run 3.
 """
 
 from __future__ import annotations
@@ -81,6 +82,14 @@ class PythonInverseDynamics(LeafSystem):
         )
 
 
+def _timed_advance(simulator, duration):
+    """``(wall s, process CPU s, simulator)`` of ``AdvanceTo(duration)``. CPU time is the
+    steadier figure on a shared machine (it excludes the time the process waits for a core)."""
+    cpu, started = time.process_time(), time.perf_counter()
+    simulator.AdvanceTo(duration)
+    return time.perf_counter() - started, time.process_time() - cpu, simulator
+
+
 def joint_space_run(chain, spline, x0, duration, accuracy, python: bool):
     builder = DiagramBuilder()
     plant = builder.AddSystem(MultibodyPlant(0.0))
@@ -113,9 +122,7 @@ def joint_space_run(chain, spline, x0, duration, accuracy, python: bool):
         plant.GetMyMutableContextFromRoot(simulator.get_mutable_context()), x0
     )
     simulator.Initialize()
-    started = time.perf_counter()
-    simulator.AdvanceTo(duration)
-    return time.perf_counter() - started, simulator
+    return _timed_advance(simulator, duration)
 
 
 def task_space_run(chain, controller_class, gains, trajectory, x0, duration, accuracy):
@@ -139,9 +146,7 @@ def task_space_run(chain, controller_class, gains, trajectory, x0, duration, acc
         plant.GetMyMutableContextFromRoot(simulator.get_mutable_context()), x0
     )
     simulator.Initialize()
-    started = time.perf_counter()
-    simulator.AdvanceTo(duration)
-    return time.perf_counter() - started, simulator
+    return _timed_advance(simulator, duration)
 
 
 def main() -> None:
@@ -167,17 +172,15 @@ def main() -> None:
     def rmrc_once():
         loop, simulator = prepare_simulation(spec, q_start, v_start)
         simulator.Initialize()
-        started = time.perf_counter()
-        simulator.AdvanceTo(args.duration)
-        return time.perf_counter() - started, simulator, loop
+        return (*_timed_advance(simulator, args.duration), loop)
 
     runs = {}
     best = None
     for _ in range(args.repeat):
-        wall, simulator, loop = rmrc_once()
-        if best is None or wall < best[0]:
-            best = (wall, simulator, loop)
-    wall, simulator, loop = best
+        candidate = rmrc_once()
+        if best is None or candidate[1] < best[1]:
+            best = candidate
+    wall, cpu, simulator, loop = best
     log = loop.loggers["state"].FindLog(simulator.get_context())
     times, states = log.sample_times(), log.data()
     keep = np.concatenate([[True], np.diff(times) > 1e-9])
@@ -205,25 +208,26 @@ def main() -> None:
                 joint_space_run(chain, spline, x0, args.duration, args.accuracy, python)
             )
     for name, results in candidates.items():
-        runs[name] = min(results, key=lambda r: r[0])
-    runs["rmrc_simulate"] = (wall, simulator)
+        runs[name] = min(results, key=lambda r: r[1])  # best CPU time
+    runs["rmrc_simulate"] = (wall, cpu, simulator)
 
-    reference = runs["idc_cpp"][0]
     import os
 
+    reference_wall, reference_cpu = runs["idc_cpp"][0], runs["idc_cpp"][1]
     print(f"# Closed loop, PUMA 560, {args.duration:g} s, RK3, accuracy {args.accuracy:g}")
     load = ", ".join(f"{x:.2f}" for x in os.getloadavg())
-    print(f"best of {args.repeat}; load average at the end: {load}\n")
+    print(f"best CPU time of {args.repeat}; load average at the end: {load}\n")
     print(
-        "| run | wall (s) | steps | derivative evaluations | us per evaluation | ratio to C++ IDC |"
+        "| run | CPU (s) | wall (s) | steps | derivative evaluations | CPU us per evaluation "
+        "| CPU ratio to C++ IDC | wall ratio |"
     )
-    print("|---|---|---|---|---|---|")
-    for name, (run_wall, run_simulator) in runs.items():
-        integrator = run_simulator.get_integrator()
-        evaluations = integrator.get_num_derivative_evaluations()
+    print("|---|---|---|---|---|---|---|---|")
+    for name, (run_wall, run_cpu, run_simulator) in runs.items():
+        evaluations = run_simulator.get_integrator().get_num_derivative_evaluations()
         print(
-            f"| {name} | {run_wall:.3f} | {run_simulator.get_num_steps_taken()} | {evaluations} "
-            f"| {run_wall / evaluations * 1e6:.0f} | {run_wall / reference:.2f} |"
+            f"| {name} | {run_cpu:.3f} | {run_wall:.3f} | {run_simulator.get_num_steps_taken()} "
+            f"| {evaluations} | {run_cpu / evaluations * 1e6:.0f} "
+            f"| {run_cpu / reference_cpu:.2f} | {run_wall / reference_wall:.2f} |"
         )
 
 

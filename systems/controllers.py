@@ -142,10 +142,11 @@ class _TaskSpaceController(LeafSystem):
                 ),
                 {self.all_input_ports_ticket(), self.all_state_ticket()},
             )
+            cache_eval = self._cache.Eval
             self.DeclareVectorOutputPort(
                 "generalized_force",
                 BasicVector(n),
-                self._CalcTorque,
+                lambda context, output: output.SetFromVector(cache_eval(context)[:n]),
                 {self.all_input_ports_ticket(), self.all_state_ticket()},
             )
             self.DeclareVectorOutputPort(
@@ -200,11 +201,10 @@ class _TaskSpaceController(LeafSystem):
         def evaluate(context, lift_sign: float, out: np.ndarray) -> None:
             state = state_eval(context)
             kernel(state, desired_eval(context), lift_sign, setup, chain_data, revolute, gains3,
-                   gn, kv, out)  # fmt: skip
+                   gn, kv, out)  # fmt: skip  (out = [a, errors, h])
             set_state(model_context, state)
             force_elements(model_context, forces)
             out[:n] = inverse_dynamics(model_context, out[:n], forces)  # (38)
-            out[-1] = lift_sign
 
         return evaluate
 
@@ -212,9 +212,6 @@ class _TaskSpaceController(LeafSystem):
         # One discrete group (h), so the whole discrete state vector is [h]: the cheapest read.
         lift_sign = context.get_discrete_state_vector().GetAtIndex(0)
         self._evaluate(context, lift_sign, value.get_mutable_value())
-
-    def _CalcTorque(self, context, output) -> None:  # noqa: N802
-        output.SetFromVector(self._cache.Eval(context)[: self.dof])  # the cache's torque rows
 
     def _CalcErrors(self, context, output) -> None:  # noqa: N802
         output.SetFromVector(self._cache.Eval(context)[self.dof :])

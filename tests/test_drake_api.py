@@ -82,7 +82,7 @@ def test_controller_kernel_matches_the_numpy_laws(arm, task, rng):
         sample = chain.kinematics_at(q, q_dot)
         for sign in (1.0, -1.0):
             for gains in (rmrc_gains, RAC_GAINS):
-                out = np.zeros(n + 7 + n)
+                out = np.full(n + max(7 + n, 13) + 1, np.nan)
                 controller_output_into(
                     np.concatenate([q, q_dot]), desired_vector, sign,
                     *controller_pack(chain, gains, task), out,
@@ -102,6 +102,7 @@ def test_controller_kernel_matches_the_numpy_laws(arm, task, rng):
                 scale = 1.0 + np.max(np.abs(ref.acceleration))
                 assert np.max(np.abs(out[:n] - ref.acceleration)) < 1e-12 * scale
                 assert np.max(np.abs(out[n : n + errors.size] - errors)) < 1e-12 * scale
+                assert out[n + errors.size] == sign
 
 
 @pytest.mark.parametrize("interpolation", ["slerp", "angle_axis"])

@@ -402,10 +402,12 @@ def controller_output_into(
     (int64); ``chain_data`` (n + 1, 10) holds rows ``[origin_position, origin_quaternion,
     axis]`` per joint and ``[tool_position, tool_quaternion, 0, 0, 0]`` last; ``gains3``
     (3, 3, 3) is ``(g1, g2, g3)`` of :func:`gain_pack`, ``gn`` its ``gn`` and ``kv`` its ``kv``.
-    Writes ``out[:n] = a`` and ``out[n:n + e] = errors`` (``e = 7 + n`` for the RMRC, 13 for
-    the RAC); see :func:`rmrc` and :func:`rac`. The rest of ``out`` is left alone.
+    Writes ``out[:n] = a``, ``out[n:n + e] = errors`` (``e = 7 + n`` for the RMRC, 13 for
+    the RAC; see :func:`rmrc` and :func:`rac`) and ``out[n + e] = lift_sign``.
     """
     n = revolute.shape[0]
+    if state.shape[0] != 2 * n or out.shape[0] < n + (7 + n if setup[0] == RMRC else 13) + 1:
+        raise ValueError("controller_output_into: expected state (2n,) and out (>= n + e + 1,)")
     q = state[:n]
     q_dot = state[n : 2 * n]
     frames = np.empty((2, n, 3))
@@ -425,6 +427,7 @@ def controller_output_into(
         out[i] = acc[i]
     for i in range(errors.shape[0]):
         out[n + i] = errors[i]
+    out[n + errors.shape[0]] = lift_sign
 
 
 def controller_pack(chain: SerialChain, gains: RmrcGains | RacGains, task: str = "pose"):
