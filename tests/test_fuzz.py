@@ -13,7 +13,8 @@ Three properties: hostile gains files (a valid file, mutated structurally and th
 wrong types, huge and tiny numbers, NaN, unknown keys, aliases, merge keys, encodings, NUL
 bytes, truncation); in-range files (every number at or near an edge of its documented range,
 which must never be invalid input and never crash); and hostile command lines for ``check``,
-``report``, ``sweep``, ``tune`` and ``arm``.
+``report``, ``sweep``, ``tune``, ``arm`` and ``schema`` (with ``--falsify``, ``--format``,
+``--version``, and ``--in-place`` beside ``-o``, which must be refused).
 
 The default run is small and derandomised (the same examples every time, about 30 s) so it
 belongs in ``make test``. ``QVERIFY_FUZZ=nightly`` multiplies the examples by 50 and draws new
@@ -411,15 +412,18 @@ def grid_arguments(draw):
 
 @st.composite
 def command_lines(draw, folder: pathlib.Path, scratch: pathlib.Path):
-    command = draw(st.sampled_from(["check", "check", "report", "sweep", "tune", "arm", "bogus"]))
+    command = draw(st.sampled_from(["check", "check", "report", "sweep", "tune", "arm", "bogus",
+                                    "schema"]))
     argv = [command] if command != "bogus" else [draw(WORDS)]
+    if command == "schema":
+        return argv + draw(st.sampled_from([[], ["--path"], ["--bogus"], ["x.yaml"]]))
     if command == "arm":
         argv.append(draw(st.one_of(st.sampled_from(["puma560", "ur5e_urdf", "panda", "abb"]),
                                    file_arguments(folder))))
         if draw(st.booleans()):
             argv += ["--end-effector", draw(WORDS)]
         if draw(st.booleans()):
-            argv += ["--pose", draw(WORDS)]
+            argv += ["--pose", draw(st.one_of(WORDS, st.just("zero")))]
         return argv
     names = ("puma560_rmrc.yaml", "rrr_position.yaml", "puma560_rac.yaml")
     valid_file = st.sampled_from([str(folder / name) for name in names])
@@ -435,6 +439,10 @@ def command_lines(draw, folder: pathlib.Path, scratch: pathlib.Path):
             argv += ["--report", draw(output_arguments(folder, scratch, files))]
         if draw(st.integers(0, 4)) == 0:
             argv += ["--samples", draw(NUMBERS_AS_TEXT)]
+        if draw(st.integers(0, 4)) == 0:
+            argv += ["--falsify", draw(st.one_of(st.sampled_from(["1", "8"]), NUMBERS_AS_TEXT))]
+        if draw(st.integers(0, 4)) == 0:
+            argv += ["--format", draw(st.sampled_from(["text", "json", "xml"]))]
     if command == "report" and draw(st.integers(0, 9)):
         argv += ["-o", draw(output_arguments(folder, scratch, files))]
     if command in ("sweep", "tune"):
@@ -453,13 +461,15 @@ def command_lines(draw, folder: pathlib.Path, scratch: pathlib.Path):
             argv.append("--no-sim")
             if draw(st.integers(0, 9)):
                 argv += ["-o", draw(output_arguments(folder, scratch, files))]
+                if draw(st.integers(0, 9)) == 0:
+                    argv.append("--in-place")  # with -o: refused (writing in place is not fuzzed)
         elif draw(st.booleans()):
             argv += ["-o", draw(output_arguments(folder, scratch, files))]
         if draw(st.booleans()):
             argv += ["--report", draw(output_arguments(folder, scratch, files))]
     if draw(st.integers(0, 9)) == 0:
         argv.insert(draw(st.integers(0, len(argv))), draw(st.sampled_from(
-            ["--debug", "--json", "--no-sim", "--bogus", "-o", "--", "-"])))
+            ["--debug", "--json", "--no-sim", "--bogus", "-o", "--", "-", "--version"])))
     return argv
 
 
