@@ -64,6 +64,8 @@ class FalsificationResult:
     unwound: int  # near_2pi runs with the continuous lift that crossed to E1's side
     notes: list[str] = field(default_factory=list)
     untested: int = 0  # candidates beyond MAX_CONFIRMATIONS, not re-run
+    samples: dict = field(default_factory=dict)  # per start: theta_rad, position_m, velocity,
+    #                                              family, outcome (for the report's ROA plot)
 
     @property
     def runs_per_s(self) -> float:
@@ -130,6 +132,11 @@ class FalsificationResult:
             )
         if self.unconfirmed:
             extra.append(f"{self.unconfirmed} candidate(s) not confirmed at a finer step")
+        if self.unplaced:
+            extra.append(
+                f"{self.unplaced} of {self.requested} starts could not be placed (beyond the "
+                "joint limits or the arm's reach)"
+            )
         return CheckResult(
             "falsification",
             Status.PASS,
@@ -561,6 +568,30 @@ def falsify(
                 },
                 "V0": float(result.v0[b]) if np.isfinite(result.v0[b]) else None,
             })
+    confirmed_starts = {c["index"] for c in confirmed}
+    outcome = [
+        "counterexample" if b in confirmed_starts else ("ok" if judged_run else "not judged")
+        for b, (_, judged_run) in enumerate(verdicts)
+    ]
+    kept = np.flatnonzero(placed)
+    if rac:
+        angular = []
+        for b, original in enumerate(kept):
+            if not np.isnan(starts.task_velocity_err[original, 0]):
+                angular.append(float(np.linalg.norm(starts.task_velocity_err[original, 3:])))
+            else:
+                _, _, jac = compiled.jacobian(q0[b])
+                angular.append(float(np.linalg.norm(jac[3:] @ starts.joint_velocity_err[original])))
+        velocity = np.array(angular)
+    else:
+        velocity = np.linalg.norm(starts.joint_velocity_err[kept], axis=1)
+    samples = {
+        "theta_rad": starts.angle[kept].tolist(),
+        "position_m": np.linalg.norm(starts.p_err[kept], axis=1).tolist(),
+        "velocity": velocity.tolist(),
+        "family": families,
+        "outcome": outcome,
+    }
     unjudged: dict[str, int] = {}
     for family, (_, judged) in zip(families, verdicts, strict=True):
         if not judged:
@@ -592,4 +623,5 @@ def falsify(
         max_decay_excess=float(np.nanmax(excess)) if np.any(np.isfinite(excess)) else math.nan,
         unwound=unwound,
         notes=notes,
+        samples=samples,
     )

@@ -215,9 +215,13 @@ def run_gate(
             _model_error_check(config, next(c for c in sim_checks if c.id == "simulation"))
         )
         say("falsification: compiled full-arm runs from the envelope and the certified set")
-        falsification = _falsification_check(config, envelope, certificate, falsify_runs)
+        falsification, samples = _falsification_check(
+            config, envelope, certificate, falsify_runs
+        )
         checks.append(falsification)
         evidence.update(sim_evidence)
+        if samples:
+            evidence["falsification_samples"] = samples
         certificate["peak_torque_ratio"] = sim_evidence.get("peak_torque_ratio")
         certificate["min_singularity_margin_sim"] = sim_evidence.get("min_sigma_min")
         timing["simulation_s"] = time.perf_counter() - sim_started
@@ -386,7 +390,7 @@ def _simulation_checks(config: GateConfig, envelope: Envelope | None, say: Progr
 
 def _falsification_check(
     config: GateConfig, envelope: Envelope | None, certificate: dict, runs: int | None
-) -> CheckResult:
+) -> tuple[CheckResult, dict]:
     """``falsification``: compiled full-arm runs that try to break the pass
     (:mod:`qverify.proofs.falsify`); sampled evidence, a fail only on a confirmed
     counterexample."""
@@ -399,7 +403,7 @@ def _falsification_check(
             "falsification", Status.SKIPPED,
             "the compiled runs assume ideal inverse dynamics; with a controller model that "
             "differs from the plant the Drake runs (simulation, model_error) judge instead",
-        )  # fmt: skip
+        ), {}  # fmt: skip
     settle = req.settle_time_s if req.settle_time_s is not None else config.trajectory.end_time
     horizon = max(settle, config.trajectory.end_time) + 1.0
     try:
@@ -417,11 +421,11 @@ def _falsification_check(
         return CheckResult(
             "falsification", Status.INCONCLUSIVE,
             f"the falsification runs could not be made: {type(exc).__name__}: {exc}",
-        )  # fmt: skip
+        ), {}  # fmt: skip
     certificate["falsification"] = {
         k: v for k, v in result.as_dict().items() if k != "counterexamples"
     }
-    return result.check()
+    return result.check(), result.samples
 
 
 def _corner_label(index: int, error, task: str) -> str:
