@@ -263,15 +263,25 @@ def test_ultimate_bound_holds_on_a_perturbed_drake_run(puma, controller):
     scale = 1.0 + 0.8 * probe.margin
     spec = ClosedLoopSpec(puma, controller, gains, trajectory, q0,
                           controller_chain=puma.with_payload_scale(scale))
-    run = simulate(spec, InitialError(), 4.0)
+    envelope = Envelope(0.01, math.radians(5.0), 0.05)
+    start = InitialError(position=np.array([0.01, 0.0, 0.0]), orientation_angle=math.radians(5.0),
+                         orientation_axis=np.array([0.0, 1.0, 0.0]),
+                         velocity=np.full(6, 0.05 / math.sqrt(6.0)) if controller == "rmrc"
+                         else None)
+    run = simulate(spec, start, 4.0)
     assert run.terminated_early is None
     # The proof's assumption: the motion stays within the velocity limits.
     assert np.all(np.abs(run.q_dot) <= puma.velocity_limits)
     result = prove_model_error_margin(
         puma, controller, gains, "pose", trajectory, None, payload_scale=scale,
-        final_q=run.q[-1], **TOLERANCE,
+        final_q=run.q[-1], envelope=envelope, **TOLERANCE,
     )
     assert result.invariant
+    if controller == "rmrc":  # the certified sublevel set is invariant along the run
+        alpha, level = result.parameters["alpha"], result.parameters["level"]
+        v = alpha * (2 * (1 - run.eta_err) + 0.5 * np.sum(run.p_err**2, axis=1)) + 0.5 * np.sum(
+            run.v_err**2, axis=1)
+        assert v[0] <= level and np.max(v) <= level
     after = run.t >= 3.0
     position = np.max(np.linalg.norm(run.p_err[after], axis=1))
     angle = np.degrees(np.max(run.orientation_error_angle[after]))
