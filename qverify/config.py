@@ -99,12 +99,6 @@ class ConfigError(QverifyError, ValueError):
         """Every problem found: this one alone (see :class:`ConfigErrors`)."""
         return [self]
 
-    def in_file(self, file: str) -> ConfigError:
-        """The same error, naming ``file``."""
-        return ConfigError(
-            self.detail, self.key, self.line, file, expected=self.expected, found=self.found
-        )
-
     def as_json(self) -> dict[str, Any]:
         return {
             "file": self.file,
@@ -142,8 +136,8 @@ class ConfigErrors(ConfigError):
     def errors(self) -> list[ConfigError]:
         return list(self._errors)
 
-    def in_file(self, file: str) -> ConfigErrors:
-        return ConfigErrors([error.in_file(file) for error in self._errors])
+    def __reduce__(self):  # pickled whole (a Dask worker's error reaches the client)
+        return (ConfigErrors, (self._errors,))
 
 
 # ------------------------------------------------------------------------ physical ranges

@@ -207,6 +207,19 @@ def test_every_independent_error_is_reported_with_its_key_and_line(tmp_path):
             assert error.detail.startswith(f"expected {error.expected}, found {error.found}")
 
 
+def test_config_errors_survive_pickling_as_from_a_dask_worker():
+    import pickle
+
+    with pytest.raises(ConfigErrors) as info:
+        parse_config(_all_edits(), "g.yaml")
+    copy = pickle.loads(pickle.dumps(info.value))
+    assert str(copy) == str(info.value) and (copy.key, copy.line) == (
+        info.value.key,
+        info.value.line,
+    )
+    assert [e.as_json() for e in copy.errors] == [e.as_json() for e in info.value.errors]
+
+
 def test_a_wrong_arm_stops_the_gains_and_trajectory_but_not_the_rest():
     text = _all_edits().replace("arm: puma560", "arm: puma561")
     with pytest.raises(ConfigErrors) as info:
