@@ -164,11 +164,21 @@ class DesiredTrajectorySource(LeafSystem):
             self._sample = self.trajectory.sample
         # The 19-vector is computed once per time (the port's own cache); the named ports
         # slice it.
+        if self._compiled is not None:
+            boundaries, segments, rest = self._compiled
+
+            def calc(context, output) -> None:  # the hot path: prebound, one compiled call
+                desired_state_into(
+                    context.get_time(), boundaries, segments, rest, output.get_mutable_value()
+                )
+        else:
+            sample = self._sample
+
+            def calc(context, output) -> None:
+                output.SetFromVector(sample(context.get_time()))
+
         self._desired_port = self.DeclareVectorOutputPort(
-            "desired_state",
-            BasicVector(DESIRED_SIZE),
-            self._CalcDesiredState,
-            {self.time_ticket()},
+            "desired_state", BasicVector(DESIRED_SIZE), calc, {self.time_ticket()}
         )
         for name, rows in DESIRED_LAYOUT.items():
             self.DeclareVectorOutputPort(
@@ -179,12 +189,6 @@ class DesiredTrajectorySource(LeafSystem):
                 ),
                 {self.time_ticket()},
             )
-
-    def _CalcDesiredState(self, context, output) -> None:  # noqa: N802 (Drake callback naming)
-        if self._compiled is not None:
-            desired_state_into(context.get_time(), *self._compiled, output.get_mutable_value())
-        else:
-            output.SetFromVector(self._sample(context.get_time()))
 
     def get_output_port_desired_state(self):
         """The 19-vector ``[p_d, p_d_dot, p_d_ddot, xi_d, w_d, w_d_dot]``."""
