@@ -528,9 +528,13 @@ class _Analysis:
         return low
 
     def ultimate(self, delta: float):
-        """``(parameter, W_∞, rate, V_0-level)`` minimising the ultimate position bound, the
-        level shrunk while the smaller set stays invariant; None when none is valid."""
+        """``(score, parameter, result, start level, start result, (|p~|, w))`` of the
+        certificate minimising the ultimate position bound (orientation for an orientation
+        task), the level shrunk while the smaller set stays invariant; None when none is
+        valid. Every valid certificate bounds the same trajectories, so the returned ``w``
+        (``|p~|``) is the smallest over all of them."""
         best = None
+        smallest = [math.inf, math.inf]
         for parameter in self.parameters:
             found = self._levels(parameter, delta)
             if found is None:
@@ -546,10 +550,13 @@ class _Analysis:
                     break
                 c, result = smaller, candidate
             bounds = self.final_bounds(parameter, c, result, delta)
+            smallest = [min(smallest[0], bounds[0]), min(smallest[1], bounds[1])]
             score = bounds[0 if self.task == "pose" else 1]
             if best is None or score < best[0]:
                 best = (score, parameter, result, start_level, start_result, bounds)
-        return best
+        if best is None:
+            return None
+        return (*best[:5], tuple(smallest))
 
     def final_bounds(self, parameter, c, result, delta) -> tuple[float, float]:
         """``(|p~| bound, w bound)`` as ``t -> ∞``: the Lyapunov read-out, sharpened by
@@ -720,10 +727,13 @@ class _RacAnalysis(_Analysis):
                 if not (p_values[0] > 0 and decay > 0):
                     continue
                 coupling = float(np.linalg.norm(p_mat[:, 3:], 2))
+                # sup{|p~|² : xᵀ P x <= 1} = λ_max((P⁻¹)_pp), the position block of P⁻¹.
+                reach = float(np.linalg.eigvalsh(np.linalg.inv(p_mat)[:3, :3])[-1])
                 loops.append((float(p_values[0]), float(p_values[-1]), coupling, decay,
-                              float(p_values[-1]) * (pos**2 + (bounds.kjp * vel) ** 2)))
+                              float(p_values[-1]) * (pos**2 + (bounds.kjp * vel) ** 2),
+                              min(reach, 1.0 / float(p_values[0])) * (1.0 + 1e-9)))
         else:
-            loops.append((1.0, 1.0, 0.0, 1.0, 0.0))
+            loops.append((1.0, 1.0, 0.0, 1.0, 0.0, 0.0))
         beta_cap = math.sqrt(2.0 * self.ell)
         for index, loop in enumerate(loops):
             for beta in beta_cap * np.geomspace(1e-3, 0.9, 8):
@@ -739,11 +749,11 @@ class _RacAnalysis(_Analysis):
                     self.parameters.append(key)
                     self.initial[key] = loop[4] + mu * vo0
                     self.top[key] = 4.0 * mu * lower * (1.0 - 1e-9)  # w <= c/(2μ lower) < 2
-                    self.store[key] = (*loop[:4], lower, mu_o)
+                    self.store[key] = (*loop[:4], lower, mu_o, loop[5])
 
     def level(self, key, c, delta) -> _Level:
         _, beta, mu = key
-        p_min, p_max, coupling, decay, lower, mu_o = self.store[key]
+        p_min, p_max, coupling, decay, lower, mu_o, _ = self.store[key]
         b = self.b
         w_bar = c / (2.0 * mu * lower)
         if not w_bar < 2.0:
@@ -778,9 +788,9 @@ class _RacAnalysis(_Analysis):
         return b.acceleration_gain * self.accel + b.spin_gain * self.w_d**2 + b.k_c * b.gravity
 
     def readout(self, key, ultimate):
-        p_min, _, _, _, lower, _ = self.store[key]
+        _, _, _, _, lower, _, reach = self.store[key]
         _, _, mu = key
-        position = ultimate / math.sqrt(p_min) if self.position else 0.0
+        position = ultimate * math.sqrt(reach) if self.position else 0.0  # V >= V_p
         return position, ultimate**2 / (2.0 * mu * lower)
 
 
