@@ -298,9 +298,15 @@ def chain_from_plant(
                 "its parent (a free-floating body); expected a chain welded to the world"
             )
         if joint.type_name() not in ("revolute", "prismatic", "weld"):
+            hint = (
+                " (a floating base: weld it with plant.WeldFrames(plant.world_frame(), ...) "
+                "before Finalize)"
+                if "floating" in joint.type_name()
+                else ""
+            )
             raise PlantMismatchError(
                 f"joint {joint.name()!r}: expected a revolute, prismatic or weld joint on the "
-                f"path to {frame.name()!r}, found type {joint.type_name()!r}"
+                f"path to {frame.name()!r}, found type {joint.type_name()!r}{hint}"
             )
         path.append(joint)
         body = joint.parent_body()

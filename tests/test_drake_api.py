@@ -341,14 +341,28 @@ def test_docs_examples_run(tmp_path):
     text = (Path(__file__).parent.parent / "docs" / "drake_api.md").read_text()
     blocks = re.findall(r"```python\n(.*?)```", text, flags=re.S)
     assert len(blocks) == 2
-    outputs = []
-    for index, block in enumerate(blocks):
-        script = tmp_path / f"block{index}.py"
-        script.write_text(block)
-        result = subprocess.run(
-            [sys.executable, str(script)], capture_output=True, text=True, timeout=300
-        )
-        assert result.returncode == 0, result.stderr
-        outputs.append(result.stdout)
+    # One interpreter for both blocks (they share no names that clash): half the start-up.
+    script = tmp_path / "examples.py"
+    script.write_text("\n".join(blocks))
+    result = subprocess.run(
+        [sys.executable, str(script)], capture_output=True, text=True, timeout=300
+    )
+    assert result.returncode == 0, result.stderr
+    outputs = [result.stdout]
     match = re.search(r"final position error: (\S+) m, eta~ = (\S+)", outputs[0])
     assert float(match.group(1)) < 1e-3 and float(match.group(2)) > 0.9999
+
+
+def test_floating_base_is_refused_with_a_hint():
+    """Without the world weld Drake gives the base a floating joint: refused, with the fix."""
+    import re
+
+    from qverify.urdf import chain_to_urdf
+
+    urdf = re.sub(r'\s*<link name="world"/>', "", chain_to_urdf(load_arm("ur5e")))
+    urdf = re.sub(r'\s*<joint name="world_to_base".*?</joint>', "", urdf, flags=re.S)
+    plant = MultibodyPlant(0.0)
+    Parser(plant).AddModelsFromString(urdf, "urdf")
+    plant.Finalize()
+    with pytest.raises(PlantMismatchError, match=r"floating.*WeldFrames"):
+        chain_from_plant(plant, "tool0")
