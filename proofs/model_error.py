@@ -65,7 +65,7 @@ __all__ = [
 # A strict, scale-free re-check: λ_min(Q - γ P) >= RECHECK λ_max(Q) (numpy eigenvalues).
 RECHECK = 1e-9
 _COM_EVALUATIONS = 4_000_000  # branch-and-bound budget for sup ||J_c|| (proved either way)
-_MASS_SAMPLES = 4000  # configurations for the estimate of λ_min(M - M_pay) (no rotors)
+_MASS_SAMPLES = 4000  # configurations for the estimate of λ_min(M) (no rotor inertia)
 
 
 class ModelErrorInputError(QverifyError, ValueError):
@@ -146,8 +146,8 @@ class PayloadBounds:
 
     mass: float  # m, the plant's payload (kg)
     lever: float  # |r|: centre of mass from the tool point (m)
-    inertia_max: float  # λ_M(I) (kg m^2)
-    inertia_min: float  # λ_m(I)
+    inertia_max: float  # ||I|| (kg m^2): Λ(I) for a PSD inertia
+    inertia_min: float  # λ_m(I), unclipped (the spin term uses (Λ(I) - λ_m(I)) / 2)
     gravity: float  # |g0|
     kjc: float  # sup ||J_c|| (centre of mass)
     kjp: float
@@ -240,7 +240,8 @@ def payload_bounds(chain: SerialChain, samples: int = _MASS_SAMPLES) -> PayloadB
     ))
     reflected = min(j.reflected_inertia for j in chain.joints)
     inertia_min = float(max(values[0], 0.0))
-    if reflected > 0.0 and _inertias_psd(chain):
+    psd = _inertias_psd(chain)
+    if reflected > 0.0 and psd:
         # M ⪰ m J_cᵀ J_c + ρ I and M ⪰ λ_m(I) J_oᵀ J_o + ρ I (docs/model_error.md, Section 2).
         rho = reflected
         ingredients.append(Ingredient(
@@ -257,13 +258,15 @@ def payload_bounds(chain: SerialChain, samples: int = _MASS_SAMPLES) -> PayloadB
             "configurations (an estimate: it over-estimates the true minimum)",
         ))
         if rho > 0:
-            k_c = min(math.sqrt(body.mass / rho), body.mass * kjc / rho)
-            k_o = kjo / rho if inertia_min <= 0 else min(kjo / rho,
-                                                         1.0 / math.sqrt(rho * inertia_min))
+            # The sharper forms need every link term PSD (M ⪰ m J_cᵀ J_c, M ⪰ λ(I) J_oᵀ J_o).
+            k_c = min(math.sqrt(body.mass / rho), body.mass * kjc / rho) if psd else (
+                body.mass * kjc / rho)
+            k_o = min(kjo / rho, 1.0 / math.sqrt(rho * inertia_min)) if (
+                psd and inertia_min > 0) else kjo / rho
         else:
             k_c = k_o = math.inf
     return PayloadBounds(
-        body.mass, lever, float(values[-1]), float(max(values[0], 0.0)),
+        body.mass, lever, float(np.max(np.abs(values))), float(values[0]),
         float(np.linalg.norm(chain.gravity)), kjc, kjp, kjo, lipschitz, speed, rho, k_c, k_o,
         tuple(ingredients),
     )
