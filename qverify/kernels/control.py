@@ -19,6 +19,11 @@ hybrid lift's ``h ∈ {+1, -1}`` (Mayhew, Sanfelice & Teel, IEEE TAC 56(11), 201
 ``J^T (J J^T)^{-1}`` with more joints than task rows, so ``J J^+ = I`` (Section 3.2); both are
 applied by Gaussian elimination with partial pivoting, never by forming an inverse.
 
+For the Drake LeafSystems (:mod:`qverify.systems.controllers`): :func:`controller_output_into`
+(state in; kinematics and law in one call, packed arguments, written in place) and
+:func:`desired_state_into` (the desired 19-vector of a geodesic/quintic trajectory), with their
+packers :func:`controller_pack` and :func:`desired_pack`.
+
 Error vectors, in the layout of the Drake controllers' ``errors`` port (without ``h``):
 RMRC ``[p~ (3), eta~, eps~ (3), v~ (n)]``; RAC ``[p~ (3), p~_dot (3), eta~, eps~ (3), w~ (3)]``.
 """
@@ -185,12 +190,32 @@ def _rmrc_into(
     for i in range(m):
         rhs[i] = u[r0 + i]
     _task_solve(jac, r0, m, gram, rhs, lu, y, v_d)  # v_d = J^+ u (50)
+    saved = vecs[7]  # y = (J J^T)^-1 u, kept for the redundant term below
+    for i in range(m):
+        saved[i] = y[i]
     for i in range(m):
         total = u_dot[r0 + i]
         for j in range(n):
             total -= jac_dot[r0 + i, j] * v_d[j]
         rhs[i] = total
     _task_solve(jac, r0, m, gram, rhs, lu, y, v_d_dot)  # v_d_dot = J^+ (u_dot - J_dot v_d)
+    if m < n:
+        # The exact d/dt (J^+ u) of a redundant task adds (I - J^+ J) J_dot^T (J J^T)^-1 u,
+        # so that v~' = -Kv v~ holds exactly (see control_laws.rmrc_control).
+        extra = acc  # scratch until acc is written below
+        for j in range(n):
+            total = 0.0
+            for i in range(m):
+                total += jac_dot[r0 + i, j] * saved[i]
+            extra[j] = total
+        for i in range(m):
+            total = 0.0
+            for j in range(n):
+                total += jac[r0 + i, j] * extra[j]
+            rhs[i] = total
+        _task_solve(jac, r0, m, gram, rhs, lu, y, u)  # u no longer needed: J^+ J extra
+        for j in range(n):
+            v_d_dot[j] += extra[j] - u[j]
     errors[0], errors[1], errors[2] = p_err[0], p_err[1], p_err[2]
     errors[3], errors[4], errors[5], errors[6] = eta_err, ex, ey, ez
     for j in range(n):
