@@ -575,10 +575,9 @@ def _run_check(
     report_option: str = "--report",
 ) -> int:
     from qverify.config import ConfigError
-    from qverify.gate import exit_code, run_gate
-    from qverify.output import CheckProgress, human_table, json_line, junit_xml, output_width
 
-    # Validate every file, option and output before running anything.
+    # Validate every file, option and output before running anything (and before the gate's
+    # imports, which take seconds).
     _check_samples(samples)
     try:
         configs = _load_all(files, simulate=not no_sim)
@@ -587,6 +586,9 @@ def _run_check(
             for line in _invalid_json_lines(exc, files):
                 print(line, flush=True)
         raise
+    from qverify.gate import exit_code, run_gate
+    from qverify.output import CheckProgress, human_table, json_line, junit_xml, output_width
+
     plan = OutputPlan(_input_files(files, configs), notify=_say)
     if junit is not None:
         plan.add(junit, "--junit")

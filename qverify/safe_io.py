@@ -109,6 +109,17 @@ def decode_utf8(data: bytes, file: str = "") -> str:
     try:
         text = data.decode("utf-8")
     except UnicodeDecodeError as exc:
+        nul = data.find(b"\x00")
+        if 0 <= nul < exc.start and data.count(0) * 3 > len(data):
+            # UTF-16 without a byte-order mark: its first NUL, not a later non-ASCII character
+            prefix = data[:nul].decode("utf-8")
+            line, column = _line_column(prefix, len(prefix))
+            raise InputFileError(
+                f"column {column}: a NUL byte; it looks like UTF-16 or binary data: save it as "
+                "UTF-8 text",
+                file,
+                line,
+            ) from None
         good = data[: exc.start].decode("utf-8", errors="replace")
         line, column = _line_column(good, len(good))
         byte = data[exc.start]

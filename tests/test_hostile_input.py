@@ -81,9 +81,10 @@ def _gains(tmp_path: pathlib.Path, text: str | bytes, name: str = "gains.yaml") 
         (BASE.replace("# PUMA", "# PUMA é").encode("latin-1"), (":1:", "byte 0xe9", "Latin-1")),
         (BASE.encode("utf-16"), ("UTF-16", "UTF-8")),
         (BASE.encode("utf-16-le"), ("NUL byte", "UTF-16")),
+        (BASE.replace("# PUMA", "# PUMA 30°").encode("utf-16-le"), (":1:", "column 2", "NUL byte")),
         (bytes(range(256)) * 8, ("not UTF-8",)),
     ],
-    ids=["latin-1", "utf-16-bom", "utf-16-no-bom", "binary"],
+    ids=["latin-1", "utf-16-bom", "utf-16-no-bom", "utf-16-no-bom-non-ascii", "binary"],
 )
 def test_gains_file_that_is_not_utf8_is_invalid_input(
     data, fragments, tmp_path, capsys, no_checks_may_run
