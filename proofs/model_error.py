@@ -714,7 +714,6 @@ class _RacAnalysis(_Analysis):
         self.norm_kpo = float(np.linalg.eigvalsh(gains.Kpo)[-1])
         self.ell = 1.0 / self.norm_kpo  # λ(Kpo^-1)
         self.ell_max = 1.0 / self.lm
-        self.a_x = float(np.linalg.norm(np.hstack([gains.Kpp, gains.Kvp]), 2))
         a = np.block([[np.zeros((3, 3)), np.eye(3)], [-gains.Kpp, -gains.Kvp]])
         self.position = task == "pose"
         pos = envelope.position_m if envelope else 0.0
@@ -722,24 +721,34 @@ class _RacAnalysis(_Analysis):
         vel = envelope.velocity if envelope else 0.0
         w_err = bounds.kjo * vel
         self.parameters, self.initial, self.top, self.store = [], {}, {}, {}
-        loops = []  # (p_min, p_max, ||P B||, λ_min(-(AᵀP + PA)), V_p(0))
+        # Per Lyapunov matrix P of (61), in the coordinate y_0 = sqrt(V_p) (so V_p = y_0²):
+        # (1, 1, ||P^½ B||, rate λ_min(P^-½ (-(AᵀP + PA)) P^-½), V_p(0), reach, ||C P^-½||),
+        # with C = [Kpp Kvp] (|C x| = |Kpp p~ + Kvp p~'| <= ||C P^-½|| y_0).
+        loops = []
+        c_matrix = np.hstack([gains.Kpp, gains.Kvp])
         if self.position:
             for p_mat in _position_candidates(a):
-                p_values = np.linalg.eigvalsh(p_mat)
-                decay = float(np.linalg.eigvalsh(-(a.T @ p_mat + p_mat @ a))[0])
-                if not (p_values[0] > 0 and decay > 0):
+                p_values, p_vectors = np.linalg.eigh(p_mat)
+                if not p_values[0] > 0:
                     continue
-                coupling = float(np.linalg.norm(p_mat[:, 3:], 2))
+                root = p_vectors @ np.diag(p_values**0.5) @ p_vectors.T
+                inverse_root = p_vectors @ np.diag(p_values**-0.5) @ p_vectors.T
+                decay = float(np.linalg.eigvalsh(
+                    inverse_root @ -(a.T @ p_mat + p_mat @ a) @ inverse_root)[0]) * (1 - 1e-9)
+                if not decay > 0:
+                    continue
+                coupling = float(np.linalg.norm(root[:, 3:], 2)) * (1 + 1e-9)
+                c_gain = float(np.linalg.norm(c_matrix @ inverse_root, 2)) * (1 + 1e-9)
                 # sup{|p~|² : xᵀ P x <= 1} = λ_max((P⁻¹)_pp), the position block of P⁻¹.
                 reach = float(np.linalg.eigvalsh(np.linalg.inv(p_mat)[:3, :3])[-1])
-                loops.append((float(p_values[0]), float(p_values[-1]), coupling, decay,
+                loops.append((1.0, 1.0, coupling, decay,
                               float(p_values[-1]) * (pos**2 + (bounds.kjp * vel) ** 2),
-                              min(reach, 1.0 / float(p_values[0])) * (1.0 + 1e-9)))
+                              min(reach, 1.0 / float(p_values[0])) * (1.0 + 1e-9), c_gain))
         else:
-            loops.append((1.0, 1.0, 0.0, 1.0, 0.0, 0.0))
+            loops.append((1.0, 1.0, 0.0, 1.0, 0.0, 0.0, 0.0))
         beta_cap = math.sqrt(2.0 * self.ell)
         for index, loop in enumerate(loops):
-            for beta in beta_cap * np.geomspace(1e-3, 0.9, 8):
+            for beta in beta_cap * np.geomspace(3e-3, 0.9, 10):
                 lower = 1.0 - beta**2 / (2.0 * self.ell)
                 mu_o = float(np.linalg.eigvalsh(
                     np.array([[1.0, -beta / 2], [-beta / 2, self.ell / 2]]))[0])
@@ -752,11 +761,11 @@ class _RacAnalysis(_Analysis):
                     self.parameters.append(key)
                     self.initial[key] = loop[4] + mu * vo0
                     self.top[key] = 4.0 * mu * lower * (1.0 - 1e-9)  # w <= c/(2μ lower) < 2
-                    self.store[key] = (*loop[:4], lower, mu_o, loop[5])
+                    self.store[key] = (*loop[:4], lower, mu_o, loop[5], loop[6])
 
     def level(self, key, c, delta) -> _Level:
         _, beta, mu = key
-        p_min, p_max, coupling, decay, lower, mu_o, _ = self.store[key]
+        p_min, p_max, coupling, decay, lower, mu_o, _, c_gain = self.store[key]
         b = self.b
         w_bar = c / (2.0 * mu * lower)
         if not w_bar < 2.0:
@@ -767,7 +776,7 @@ class _RacAnalysis(_Analysis):
         k1, k2 = b.acceleration_gain, b.spin_gain
         kjp = b.kjp if self.position else 0.0
         h = np.array([2.0 * coupling * kjp, mu * beta * b.kjo, mu * self.ell_max * b.kjo])
-        a = np.array([k1 * self.a_x, k1 * self.norm_kpo,
+        a = np.array([k1 * c_gain, k1 * self.norm_kpo,
                       k1 * self.gains.kv + k2 * (2.0 * self.w_d + omega)])
         q = np.zeros((3, 3))
         q[0, 0] = decay
@@ -791,7 +800,7 @@ class _RacAnalysis(_Analysis):
         return b.acceleration_gain * self.accel + b.spin_gain * self.w_d**2 + b.k_c * b.gravity
 
     def readout(self, key, ultimate):
-        _, _, _, _, lower, _, reach = self.store[key]
+        _, _, _, _, lower, _, reach, _ = self.store[key]
         _, _, mu = key
         position = ultimate * math.sqrt(reach) if self.position else 0.0  # V >= V_p
         return position, ultimate**2 / (2.0 * mu * lower)
