@@ -16,6 +16,7 @@ import pytest
 from qverify.proofs.model_error import (
     ModelErrorInputError,
     _desired_bounds,
+    _position_candidates,
     mass_matrix,
     payload_bounds,
     payload_disturbance_bound,
@@ -281,6 +282,16 @@ def test_ultimate_bound_holds_on_a_perturbed_drake_run(puma, controller):
         alpha, level = result.parameters["alpha"], result.parameters["level"]
         v = alpha * (2 * (1 - run.eta_err) + 0.5 * np.sum(run.p_err**2, axis=1)) + 0.5 * np.sum(
             run.v_err**2, axis=1)
+        assert v[0] <= level and np.max(v) <= level
+    else:  # V = V_p + μ V_o, rebuilt from the parameters the proof reports
+        a = np.block([[np.zeros((3, 3)), np.eye(3)], [-gains.Kpp, -gains.Kvp]])
+        p_x = _position_candidates(a)[int(result.parameters["position_lyapunov"])]
+        beta, mu, level = (result.parameters[k] for k in ("beta", "mu", "level"))
+        x = np.concatenate([run.p_err, run.p_err_dot], axis=1)
+        v_o = ((run.eta_err - 1) ** 2 + np.sum(run.eps_err**2, axis=1)
+               + 0.5 * np.einsum("ti,ij,tj->t", run.w_err, np.linalg.inv(gains.Kpo), run.w_err)
+               + beta * np.sum(run.eps_err * run.w_err, axis=1))
+        v = np.einsum("ti,ij,tj->t", x, p_x, x) + mu * v_o
         assert v[0] <= level and np.max(v) <= level
     after = run.t >= 3.0
     position = np.max(np.linalg.norm(run.p_err[after], axis=1))
