@@ -12,8 +12,10 @@ Each run integrates the closed loop of the *actual arm* (``q`` evolves; the pose
   within tolerance at the end of the horizon (the settle time plus 1 s, as the Drake runs).
 * ``certified_set``: 0.95–0.999 of the certified level (``{V < 4α}``, or ``{V_o < 4}`` of the
   RAC), far beyond the envelope where the level allows. ``V`` must not rise while the arm is
-  within the joint box where the Jacobian bounds are proved; a run that leaves the box first is
-  not judged (the certificate's assumption is gone), and is counted as such.
+  within the joint box where the Jacobian bounds are proved; a run that leaves the box first,
+  or comes near a singularity (``sigma_min`` below the required margin, at least 1e-3: the
+  full-rank assumption fails, and a fixed step no longer resolves ``v_d``), is not judged, and
+  is counted as such.
 * ``near_2pi``: orientation errors of 340°–359.5°, the neighbourhood of E2. With the hybrid lift
   they must settle like the envelope's; with the paper's continuous lift they unwind (E2 is
   unstable, not a claim), so they are evidence only and never fail the check.
@@ -44,6 +46,7 @@ MAX_CONFIRMATIONS = 40  # candidates re-run at a quarter step
 PLACEMENT_TOLERANCE = 1e-9  # task error residual below which a start counts as placed
 RISE_TOLERANCE = 1e-7  # relative rise of V (RK4 round-off is orders of magnitude below)
 LIMIT_TOLERANCE = 1e-9  # rad (m) beyond a joint limit before it counts
+NEAR_SINGULAR = 1e-3  # sigma_min(J) below which a certified-set run is not judged
 
 
 @dataclass
@@ -365,18 +368,23 @@ def _verdicts(setup: _Setup, families: list[str], result, judged_mask=None):
         settled &= _final_angle(result) <= setup.tolerance_orientation_rad
     hybrid = setup.hysteresis is not None
     sigma = result.sigma_min
-    singular = (sigma < setup.min_singularity_margin) | result.diverged
+    near_singular = max(setup.min_singularity_margin, NEAR_SINGULAR)
+    singular = (sigma < near_singular) | result.diverged
     out = []
     for b, family in enumerate(families):
         if family == "near_2pi" and not hybrid:
             out.append((None, False))  # evidence of unwinding, not a claim
             continue
-        if family == "certified_set" and (singular[b] or left_box[b]):
-            # Beyond the envelope the assumptions (full rank, the joint box) may fail first;
-            # a rise of V before that would still count.
+        if family == "certified_set" and singular[b]:
+            # Beyond the envelope the full-rank assumption may fail, and near a singularity
+            # v_d changes faster than a fixed step resolves: not judged.
+            out.append((None, False))
+            continue
+        if family == "certified_set" and left_box[b]:
+            # Outside the joint box the Jacobian bounds are not proved; a rise of V before
+            # the arm leaves it would still count.
             rose = np.isfinite(rise[b]) and rise[b] > RISE_TOLERANCE
-            early = not left_box[b] or result.v_rise_at[b] < limit_at[b]
-            if rose and early and not result.diverged[b]:
+            if rose and result.v_rise_at[b] < limit_at[b]:
                 out.append((
                     f"V rose by {rise[b]:.3g} of V(0) at t = {result.v_rise_at[b]:.3g} s from "
                     "inside the certified set, within the joint limits",
@@ -490,7 +498,7 @@ def falsify(
     if affordable < runs:
         notes.append(
             f"{runs} runs requested; {affordable} fit the compute budget at a {step:g} s step "
-            "(stiff gains need a fine step)"
+            "(a long horizon, or stiff gains that need a fine step)"
         )
         runs = max(affordable, 10)
     counts = {k: int(round(runs * v / total)) if total else 0 for k, v in shares.items()}

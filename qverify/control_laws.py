@@ -112,7 +112,8 @@ def rmrc_control(
     """RMRC torque, Eqs. (50), (52)-(54) of Campa & Camarillo (2008).
 
     ``v_d = J^+ u``, ``u = [p_d_dot + Kp p~; w_d + Ko eps~]`` (50);
-    ``v_d_dot = J^+ (u_dot - J_dot(q, q_dot) v_d)`` with
+    ``v_d_dot = d/dt (J^+ u) = J^+ (u_dot - J_dot(q, q_dot) v_d)`` (plus, for a redundant
+    task, the self-motion part ``(I - J^+ J) J_dot^T (J J^T)^-1 u``) with
     ``u_dot = [p_d_ddot + Kp (p_d_dot - J_p q_dot); w_d_dot + Ko eps~']`` (54, corrected);
     ``tau = M (v_d_dot + Kv v~) + C q_dot + g`` with ``v~ = v_d - q_dot`` (52, 53); this
     returns ``a = v_d_dot + Kv v~`` and :func:`computed_torque` forms ``tau``.
@@ -132,9 +133,16 @@ def rmrc_control(
             desired.w_dot + gains.Ko @ eps_err_dot,
         ]
     )
-    pseudoinverse = task_pseudoinverse(jacobian[rows])
+    task_jacobian = jacobian[rows]
+    pseudoinverse = task_pseudoinverse(task_jacobian)
     v_desired = pseudoinverse @ u[rows]
     v_desired_dot = pseudoinverse @ (u_dot[rows] - jacobian_dot[rows] @ v_desired)
+    if task_jacobian.shape[0] < task_jacobian.shape[1]:
+        # Redundant task: d/dt J^+ = -J^+ J_dot J^+ + (I - J^+ J) J_dot^T (J J^T)^-1, so the
+        # exact v_d_dot has a self-motion part as well; without it v~' = -Kv v~ fails off the
+        # task rows and the Lyapunov function (57) can rise (found by the falsification).
+        extra = jacobian_dot[rows].T @ np.linalg.solve(task_jacobian @ task_jacobian.T, u[rows])
+        v_desired_dot = v_desired_dot + extra - pseudoinverse @ (task_jacobian @ extra)
     v_err = v_desired - q_dot
     acceleration = v_desired_dot + gains.Kv @ v_err
     return RmrcResult(acceleration, p_err, eta_err, eps_err, v_err, v_desired, v_desired_dot)

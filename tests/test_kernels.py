@@ -380,3 +380,39 @@ def test_compiled_run_matches_a_drake_run_from_the_same_state():
     assert np.max(np.abs(compiled.q_dot[0] - drake.q_dot[-1])) < 1e-6
     # The run really moves: the comparison is not between two resting arms.
     assert np.max(np.abs(drake.q - q0)) > 0.1
+
+
+@pytest.mark.parametrize("name, task", [("panda", "pose"), ("ur5e", "position")])
+def test_v_d_dot_is_the_time_derivative_of_v_d_on_redundant_tasks(name, task, rng):
+    """For more joints than task rows, ``v_d = J^+ u`` changes in the self-motion directions
+    too; the law's ``v_d_dot`` (reference and kernel) is its exact time derivative, checked by
+    central differences along a smooth joint motion and a desired trajectory."""
+    chain = load_arm(name)
+    rows = task_rows(task)
+    gains = RmrcGains(_spd(rng, 3), _spd(rng, 3), _spd(rng, chain.dof))
+    q_mid = 0.5 * (chain.lower_limits + chain.upper_limits)
+    trajectory = _waypoint_trajectory(chain, q_mid)
+    q_dot0 = rng.normal(size=chain.dof)
+    q_ddot = rng.normal(size=chain.dof)
+
+    def state(t):
+        q = q_mid + q_dot0 * t + 0.5 * q_ddot * t * t
+        return q, q_dot0 + q_ddot * t
+
+    def law(t):
+        q, q_dot = state(t)
+        desired = DesiredSample.from_vector(trajectory.sample(t))
+        return rmrc_control(chain.kinematics_at(q, q_dot), q_dot, desired, gains, rows)
+
+    t, h = 0.3, 1e-5
+    numeric = (law(t + h).v_desired - law(t - h).v_desired) / (2 * h)
+    analytic = law(t).v_desired_dot
+    assert np.max(np.abs(numeric - analytic)) < 1e-6 * max(1.0, np.max(np.abs(analytic)))
+    q, q_dot = state(t)
+    sample = chain.kinematics_at(q, q_dot)
+    pose = np.concatenate([sample.position, sample.quaternion])
+    _, _, _, kernel_v_d_dot = kc.rmrc(
+        pose, sample.jacobian, sample.jacobian_dot, q_dot, trajectory.sample(t),
+        gains.Kp, gains.Ko, gains.Kv, rows.start, rows.stop, 1.0,
+    )  # fmt: skip
+    assert _close(kernel_v_d_dot, analytic)

@@ -21,8 +21,37 @@ Kernels use ``error_model="numpy"`` (a zero division gives inf/nan, as in numpy,
 a Python exception; the integrator's divergence monitor reports it) and never ``fastmath``,
 so they round like the numpy reference.
 
-This package imports nothing at package import, so ``import qverify`` (and even
+This package imports nothing heavy at package import (it only checks that the kernel cache
+matches the sources: :func:`_drop_stale_cache`), so ``import qverify`` (and even
 ``import qverify.kernels``) does not load numba; the submodules do. The first call of each
 kernel compiles it (seconds); ``cache=True`` stores the machine code next to the source,
 so later processes load it instead.
 """
+
+import hashlib as _hashlib
+from pathlib import Path as _Path
+
+
+def _drop_stale_cache() -> None:
+    """numba keys a cached kernel to its own file's timestamp, not to the kernels it inlines
+    from other files, so after an edit or an upgrade of one module a caller cached in another
+    would keep the old code. One stamp over every kernel source drops the whole cache when any
+    of them changes (a read-only install keeps numba's behaviour)."""
+    here = _Path(__file__).resolve().parent
+    digest = _hashlib.sha256()
+    for source in sorted(here.glob("*.py")):
+        digest.update(source.name.encode() + source.read_bytes())
+    cache = here / "__pycache__"
+    stamp = cache / "qverify-kernels.sha256"
+    try:
+        if stamp.is_file() and stamp.read_text() == digest.hexdigest():
+            return
+        cache.mkdir(exist_ok=True)
+        for stale in (*cache.glob("*.nbi"), *cache.glob("*.nbc")):
+            stale.unlink(missing_ok=True)
+        stamp.write_text(digest.hexdigest())
+    except OSError:
+        pass
+
+
+_drop_stale_cache()
