@@ -279,6 +279,9 @@ def connect(address: str, timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S):
         ) from None
 
 
+SWEEP_FALSIFY_RUNS = 200  # full-arm falsification runs per simulated sweep point
+
+
 def evaluate_point(
     text: str,
     file: str,
@@ -289,7 +292,8 @@ def evaluate_point(
     falsify_runs: int | None = None,
 ) -> dict[str, Any]:
     """One table row for the configuration ``text`` with ``overrides`` (pure; picklable);
-    ``falsify_runs`` goes to :func:`qverify.gate.run_gate` (``None``: its default)."""
+    ``falsify_runs`` goes to :func:`qverify.gate.run_gate` (``None``:
+    :data:`SWEEP_FALSIFY_RUNS`, fewer than a single check makes, since a sweep makes many)."""
     row: dict[str, Any] = {**overrides}
     try:
         from qverify.gate import run_gate
@@ -297,8 +301,10 @@ def evaluate_point(
         with warnings.catch_warnings():  # a Dask worker's stderr is the user's terminal too
             warnings.simplefilter("ignore", RuntimeWarning)
             config = _apply(parse_config(text, file, Path(base)), overrides)
-            options = {} if falsify_runs is None else {"falsify_runs": falsify_runs}
-            result = run_gate(config, simulate=simulate, empirical_samples=samples, **options)
+            runs = SWEEP_FALSIFY_RUNS if falsify_runs is None else falsify_runs
+            result = run_gate(
+                config, simulate=simulate, empirical_samples=samples, falsify_runs=runs
+            )
         cert = result.certificate
         sampled = next((c for c in result.checks if c.id == "sampled_data"), None)
         e1 = None
@@ -455,7 +461,7 @@ def run_sweep(
     """Evaluate every grid point. ``executor``: ``local`` (in this process) or ``dask`` (a
     ``LocalCluster`` with ``workers`` processes, or the cluster at ``scheduler``, reached
     within ``connect_timeout`` seconds). ``falsify_runs``: the gate's full-arm falsification
-    runs per point (``None``: its default). ``progress``: ``True`` for a
+    runs per point (``None``: :data:`SWEEP_FALSIFY_RUNS`). ``progress``: ``True`` for a
     :class:`SweepProgress` on stderr, a ``callable(done, total)``, or ``None``. Invalid input
     raises :class:`ConfigError` before any point runs."""
     path = Path(file)
