@@ -31,6 +31,7 @@ LOG_WIDTH = 100
 MIN_WIDTH = 60
 """The narrowest width text is wrapped to, however narrow the terminal."""
 MIN_REASON_WIDTH = 30
+"""The reason column keeps at least this many columns (a line may then pass the width)."""
 REFRESH_S = 0.5
 """How often the live bar redraws (its clock moves during a long step)."""
 
