@@ -20,6 +20,10 @@ CORE_MODULES = [
     "qverify.arms.ur5e",
     "qverify.arms.panda",
     "qverify.joint_limits",
+    "qverify.linearize",
+    "qverify.proofs.falsify",
+    "qverify.proofs.model_error",
+    "qverify.kernels.placement",
     "qverify.cli",
 ]
 
