@@ -18,7 +18,11 @@ An **envelope** is a box of initial errors: ``|p~| <= position_m``, orientation 
 since ``eps~^T eps~ + (eta~ - 1)^2 = 2 - 2 cos(θ/2)`` for every axis.
 
 **Empirical** evidence (an estimate, labelled so): :func:`sample_rmrc_convergence` and
-:func:`sample_rac_convergence` integrate the reduced error dynamics from many initial states.
+:func:`sample_rac_convergence` integrate the reduced error dynamics from many initial states,
+by default with the compiled kernels of :mod:`qverify.kernels.error_dynamics` (numba threads,
+or Dask workers); ``engine="numpy"`` runs the readable numpy reference (``_rmrc_chunk``,
+``_rac_chunk``) in processes. ``density="stratified"`` spreads the samples so that they reach
+the certified boundary while many stay near the requested envelope.
 """
 
 from __future__ import annotations
@@ -26,6 +30,7 @@ from __future__ import annotations
 import math
 import os
 from concurrent.futures import ProcessPoolExecutor
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -95,6 +100,15 @@ def _largest_scale(worst, level: float, envelope: Envelope) -> float:
     return low
 
 
+def _reach(envelope: Envelope, theta: float, position: float, velocity: float) -> float:
+    """Largest of ``extent / envelope`` over the axes the envelope spans (0 if none)."""
+    pairs = (
+        (theta, envelope.orientation_rad), (position, envelope.position_m),
+        (velocity, envelope.velocity),
+    )  # fmt: skip
+    return max((extent / size for extent, size in pairs if size > 0 and extent > 0), default=0.0)
+
+
 @dataclass(frozen=True)
 class RmrcRegion:
     """The certified set ``{V < level}`` of the RMRC, ``level = 4α`` (``V(E2)``)."""
@@ -122,6 +136,15 @@ class RmrcRegion:
 
     def contains_states(self, p_err, eta_err, eps_err, v_err) -> np.ndarray:
         return rmrc_lyapunov(self.alpha, p_err, eta_err, eps_err, v_err) < self.level
+
+    def reach(self, envelope: Envelope) -> float:
+        """Envelope scale of the certified set's farthest point along one error axis: the
+        boundary ``V = 4α`` meets the velocity axis at ``|v~| = sqrt(8α)``, the position axis
+        at ``|p~| = sqrt(8)`` and the orientation axis at ``θ = 2π`` (E2)."""
+        return _reach(
+            envelope, 2.0 * math.pi, math.sqrt(2.0 * self.level / self.alpha),
+            math.sqrt(2.0 * self.level),
+        )  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -153,10 +176,20 @@ class RacRegion:
         return _largest_scale(self.worst_value, self.level, envelope)
 
     def contains_states(self, eta_err, eps_err, w_err) -> np.ndarray:
-        return (
-            rac_orientation_lyapunov(self.beta, eta_err, eps_err, w_err, np.linalg.inv(self.Kpo))
-            < self.level
-        )
+        return self.lyapunov(eta_err, eps_err, w_err) < self.level
+
+    def lyapunov(self, eta_err, eps_err, w_err) -> np.ndarray:
+        return rac_orientation_lyapunov(self.beta, eta_err, eps_err, w_err, np.linalg.inv(self.Kpo))
+
+    def reach(self, envelope: Envelope) -> float:
+        """Envelope scale of the certified set's farthest point along one error axis: ``θ =
+        2π`` (E2), and ``|w~| = sqrt(2 level λmax(Kpo))`` at ``eps~ = 0`` (``|w~| = kJo ×
+        velocity``); the position loop is global and sets no reach."""
+        lam = float(np.linalg.eigvalsh(self.Kpo)[-1])
+        return _reach(
+            Envelope(0.0, envelope.orientation_rad, envelope.velocity), 2.0 * math.pi, 0.0,
+            math.sqrt(2.0 * self.level * lam) / self.kJo if self.kJo > 0 else 0.0,
+        )  # fmt: skip
 
 
 # ------------------------------------------------------------------------------ sampling
@@ -167,20 +200,100 @@ def _random_unit(rng: np.random.Generator, count: int, size: int) -> np.ndarray:
     return x / np.linalg.norm(x, axis=1, keepdims=True)
 
 
-def sample_initial_states(envelope: Envelope, count: int, dof: int, seed: int, scale_max: float):
-    """Initial errors whose position, orientation and velocity magnitudes are drawn
-    independently, each uniform in ``[0, scale_max] ×`` the envelope's; a sample's ``scale``
-    is the largest of its three (so ``scale <= 1`` means inside the requested envelope)."""
+DENSITIES = ("uniform", "stratified")
+BOUNDARY_BAND = (0.8, 1.2)  # the boundary stratum's V / level, both sides of the boundary
+_BISECTIONS = 40
+
+
+def sample_initial_states(
+    envelope: Envelope,
+    count: int,
+    dof: int,
+    seed: int,
+    scale_max: float,
+    density: str = "uniform",
+    *,
+    lyapunov=None,
+    level: float | None = None,
+    active: tuple[bool, bool, bool] = (True, True, True),
+):
+    """Initial errors with orientation angle, position and velocity magnitudes at their own
+    envelope scales (the ``scale`` of a sample is the largest of its three, so ``scale <= 1``
+    means inside the requested envelope); directions are uniform.
+
+    ``density="uniform"``: each of the three scales uniform in ``[0, scale_max]``.
+    ``"stratified"``: a third with ``scale`` uniform on ``[0, min(2, scale_max)]`` (inside and
+    just past the requested envelope); a third with ``scale`` log-uniform on
+    ``[2, scale_max]`` (``[scale_max / 2, scale_max]`` below 4);
+    a third near the certified boundary: along the ray of random relative scales, the scale
+    where ``lyapunov(theta, p, eta, eps, v) = f level``, ``f`` uniform in
+    :data:`BOUNDARY_BAND` (found by bisection; ``scale_max`` if the ray stays below). In each
+    stratum one component (in the last, one of those ``active``, i.e. that ``lyapunov``
+    reads) sits at the sample's scale and the others uniform below it, the law of the uniform
+    draw given its largest scale. Without ``lyapunov`` the boundary third is drawn
+    log-uniform as well. Strata are shuffled, so a prefix of the samples keeps the mix."""
+    if density not in DENSITIES:
+        raise ValueError(f"density: expected one of {DENSITIES}, found {density!r}")
     rng = np.random.default_rng(seed)
-    scales = rng.uniform(0.0, scale_max, size=(count, 3))
-    scale = np.max(scales, axis=1)
-    theta = np.minimum(scales[:, 0] * envelope.orientation_rad, 2 * np.pi - 1e-3)
+    ray = np.zeros(count, dtype=bool)
+    if density == "uniform":
+        scales = rng.uniform(0.0, scale_max, size=(count, 3))
+    else:
+        boundary = lyapunov is not None and level is not None
+        scales, ray = _stratified_scales(rng, count, scale_max, active, boundary)
     axis = _random_unit(rng, count, 3)
-    p_err = _random_unit(rng, count, 3) * (scales[:, 1] * envelope.position_m)[:, None]
-    v_err = _random_unit(rng, count, dof) * (scales[:, 2] * envelope.velocity)[:, None]
-    eta = np.cos(theta / 2.0)
-    eps = np.sin(theta / 2.0)[:, None] * axis
+    p_unit = _random_unit(rng, count, 3)
+    v_unit = _random_unit(rng, count, dof)
+
+    def states(component_scales, rows):
+        theta = np.minimum(component_scales[:, 0] * envelope.orientation_rad, 2 * np.pi - 1e-3)
+        p_err = p_unit[rows] * (component_scales[:, 1] * envelope.position_m)[:, None]
+        v_err = v_unit[rows] * (component_scales[:, 2] * envelope.velocity)[:, None]
+        eps = np.sin(theta / 2.0)[:, None] * axis[rows]
+        return theta, p_err, np.cos(theta / 2.0), eps, v_err
+
+    if ray.any():  # the boundary stratum: bisect each ray's scale for V = f level
+        rows = np.flatnonzero(ray)
+        shares = scales[rows]
+        target = rng.uniform(*BOUNDARY_BAND, size=rows.size) * level
+        low = np.zeros(rows.size)
+        high = np.full(rows.size, float(scale_max))
+        reaches = lyapunov(*states(shares * high[:, None], rows)) >= target
+        for _ in range(_BISECTIONS):
+            middle = 0.5 * (low + high)
+            above = lyapunov(*states(shares * middle[:, None], rows)) >= target
+            high = np.where(above & reaches, middle, high)
+            low = np.where(above | ~reaches, low, middle)
+        scales[rows] = shares * high[:, None]
+    scale = np.max(scales, axis=1)
+    theta, p_err, eta, eps, v_err = states(scales, slice(None))
     return scale, theta, p_err, eta, eps, v_err
+
+
+def _stratified_scales(rng, count, scale_max, active, boundary: bool):
+    """Component scales (count, 3) of ``density="stratified"``, strata shuffled, and the mask
+    of the boundary stratum, whose rows hold relative scales (largest 1) to be bisected."""
+    inner = count // 3
+    rays = count // 3 if boundary else 0
+    outer = count - inner - rays
+    low = min(2.0, scale_max)
+    parts = [_at_scale(rng, rng.uniform(0.0, low, inner), (True, True, True))]
+    bottom = min(low, 0.5 * scale_max)
+    outer_scale = np.exp(rng.uniform(math.log(bottom), math.log(scale_max), outer))
+    parts.append(_at_scale(rng, outer_scale, (True, True, True)))
+    parts.append(_at_scale(rng, np.ones(rays), active))
+    order = rng.permutation(count)
+    ray = np.arange(count) >= inner + outer
+    return np.concatenate(parts)[order], ray[order]
+
+
+def _at_scale(rng, scale: np.ndarray, active) -> np.ndarray:
+    """One ``active`` component (random) at ``scale``, the other two uniform in ``[0, scale]``."""
+    choices = np.flatnonzero(active) if any(active) else np.arange(3)
+    top = choices[rng.integers(0, len(choices), size=scale.shape[0])]
+    shares = rng.uniform(0.0, 1.0, size=(scale.shape[0], 3))
+    shares[np.arange(scale.shape[0]), top] = 1.0
+    return shares * scale[:, None]
 
 
 @dataclass
@@ -228,7 +341,8 @@ class EmpiricalRoa:
 def _bin(empirical: EmpiricalRoa, edges: np.ndarray) -> list[dict]:
     rows = []
     for low, high in zip(edges[:-1], edges[1:], strict=True):
-        mask = (empirical.scale >= low) & (empirical.scale < high)
+        below = empirical.scale <= high if high == edges[-1] else empirical.scale < high
+        mask = (empirical.scale >= low) & below
         if np.any(mask):
             rows.append(
                 {
@@ -240,6 +354,14 @@ def _bin(empirical: EmpiricalRoa, edges: np.ndarray) -> list[dict]:
                 }
             )
     return rows
+
+
+def _bin_edges(scale_max: float, density: str) -> np.ndarray:
+    """Eight bins on ``[0, scale_max]``: even for ``uniform``; for ``stratified`` four even ones
+    up to 2 and four geometric ones beyond (the strata's own spacing)."""
+    if density == "uniform" or scale_max <= 4.0:
+        return np.linspace(0.0, scale_max, 9)
+    return np.concatenate([np.linspace(0.0, 2.0, 5), np.geomspace(2.0, scale_max, 5)[1:]])
 
 
 def _step_schedule(horizon: float, first: float, largest: float) -> np.ndarray:
@@ -304,12 +426,20 @@ CONFIRM_BUDGET_S = 5.0  # wall time for the confirmations; the rest stay unconfi
 MAX_STEPS = 6000  # RK4 steps per pass; stiffer or slower gains are not sampled
 
 
-SAMPLE_STEP_BUDGET = 4e6  # samples × RK4 steps per pass (about a second or two on 2 cores)
+SAMPLE_STEP_BUDGET = 4e6  # samples × RK4 steps per pass, numpy (a second or two on 2 cores)
+COMPILED_STEP_BUDGET = 4e7  # the same for the compiled kernels (a second or two on 2 cores)
+ENGINES = ("compiled", "numpy")
 
 
-def _affordable(count: int, steps: int) -> int:
+def _budget(engine: str) -> float:
+    if engine not in ENGINES:
+        raise ValueError(f"engine: expected one of {ENGINES}, found {engine!r}")
+    return COMPILED_STEP_BUDGET if engine == "compiled" else SAMPLE_STEP_BUDGET
+
+
+def _affordable(count: int, steps: int, budget: float = SAMPLE_STEP_BUDGET) -> int:
     """Fewer samples when the gains need many steps, so a pass stays within its budget."""
-    return int(max(min(count, SAMPLE_STEP_BUDGET // max(steps, 1)), min(count, 500)))
+    return int(max(min(count, budget // max(steps, 1)), min(count, 500)))
 
 
 class SamplingTooCostly(RuntimeError):
@@ -322,7 +452,8 @@ def _kj_of(j_p: np.ndarray, j_o: np.ndarray) -> tuple[float, float]:
 
 
 def _extend(
-    converged, certified, state: list, integrate_on, horizon: float, steps: int
+    converged, certified, state: list, integrate_on, horizon: float, steps: int,
+    budget: float = SAMPLE_STEP_BUDGET,
 ) -> float:
     """Integrate the certified samples that have not converged further, one horizon at a time
     (in place), up to ``EXTEND_FACTOR`` horizons: slow convergence is not a counterexample.
@@ -330,7 +461,7 @@ def _extend(
     total = horizon
     pending = np.flatnonzero(certified & ~converged)
     spent = 0
-    while pending.size and total < EXTEND_FACTOR * horizon and spent < SAMPLE_STEP_BUDGET:
+    while pending.size and total < EXTEND_FACTOR * horizon and spent < budget:
         spent += pending.size * steps
         new_state, done = integrate_on(pending, state, total)
         for x, value in zip(state, new_state, strict=True):
@@ -474,6 +605,79 @@ def _parallel(function, chunks, workers: int, client=None):
         return list(pool.map(function, chunks))
 
 
+def _rmrc_chunk_compiled(args):
+    """:func:`_rmrc_chunk` by the compiled kernel (numba threads of this process)."""
+    from qverify.kernels.error_dynamics import integrate_rmrc
+
+    (p_err, eta, eps, v_err, gains, j_p, j_o, w_d, horizon, first, largest, *rest) = args
+    steps = _step_schedule(horizon, first, largest)
+    return list(
+        integrate_rmrc(p_err, eta, eps, v_err, gains.Kp, gains.Ko, gains.Kv, j_p, j_o, w_d,
+                       steps, rest[0] if rest else 0.0)  # fmt: skip
+    )
+
+
+def _rac_chunk_compiled(args):
+    """:func:`_rac_chunk` by the compiled kernel (numba threads of this process)."""
+    from qverify.kernels.error_dynamics import integrate_rac
+
+    (eta, eps, w_err, kpo, kv, w_d, horizon, step) = args
+    return list(integrate_rac(eta, eps, w_err, kpo, kv, w_d, horizon, step))
+
+
+@contextmanager
+def _numba_threads(count: int | None):
+    """numba's thread count set to ``count`` (all of them if None) for the block."""
+    import numba
+
+    previous = numba.get_num_threads()
+    wanted = numba.config.NUMBA_NUM_THREADS if count is None else count
+    numba.set_num_threads(max(1, min(int(wanted), numba.config.NUMBA_NUM_THREADS)))
+    try:
+        yield
+    finally:
+        numba.set_num_threads(previous)
+
+
+class _Engine:
+    """Where the chunks of a pass run: the numpy reference in ``workers`` processes, or the
+    compiled kernel in one call on ``workers`` numba threads; on a Dask ``client`` either way
+    one chunk per worker. ``local`` runs one chunk here (extensions), timed apart from the
+    first call's compilation or cache load (:meth:`warm`)."""
+
+    def __init__(self, engine: str, numpy_chunk, compiled_chunk, workers, client):
+        _budget(engine)
+        self.compiled = engine == "compiled"
+        self.function = compiled_chunk if self.compiled else numpy_chunk
+        self.workers, self.client = workers, client
+
+    def splits(self, count: int) -> list[np.ndarray]:
+        if self.client is not None:
+            parts = max(1, len(self.client.scheduler_info()["workers"]))
+        elif self.compiled:
+            parts = 1
+        else:
+            parts = self.workers or min(2, os.cpu_count() or 1)
+        return np.array_split(np.arange(count), parts)
+
+    def warm(self, chunk) -> None:
+        if self.compiled and self.client is None:
+            with _numba_threads(self.workers):
+                self.function(chunk)
+
+    def run(self, chunks: list) -> list:
+        if self.client is not None or not self.compiled:
+            return _parallel(self.function, chunks, len(chunks), self.client)
+        with _numba_threads(self.workers):
+            return [self.function(chunk) for chunk in chunks]
+
+    def local(self, chunk):
+        if not self.compiled:
+            return self.function(chunk)
+        with _numba_threads(self.workers):
+            return self.function(chunk)
+
+
 def sample_rmrc_convergence(
     gains: RmrcGains,
     region: RmrcRegion,
@@ -487,17 +691,26 @@ def sample_rmrc_convergence(
     seed: int = 0,
     workers: int | None = None,
     client=None,
+    *,
+    engine: str = "compiled",
+    density: str = "uniform",
 ) -> EmpiricalRoa:
-    """Integrate (57) from ``count`` sampled initial errors (RK4, vectorised, ``workers``
-    processes). ``J`` is frozen at the given matrices (the arm's start configuration) and
-    ``w_d`` is constant, of magnitude ``||w_d||_M`` in a random direction per sample: the
-    error-space model, not the full arm (Drake runs cover that)."""
+    """Integrate (57) from ``count`` sampled initial errors (RK4; ``engine`` ``compiled``
+    on ``workers`` numba threads, or ``numpy`` vectorised in ``workers`` processes; chunks on
+    the Dask ``client`` if given). ``J`` is frozen at the given matrices (the arm's start
+    configuration) and ``w_d`` is constant, of magnitude ``||w_d||_M`` in a random direction
+    per sample: the error-space model, not the full arm (Drake runs cover that). ``density``:
+    see :func:`sample_initial_states` (``stratified`` reaches the certified boundary)."""
     import time
 
     n = gains.dof
+    budget = _budget(engine)
     scale, theta, p_err, eta, eps, v_err = sample_initial_states(
-        envelope, count, n, seed, scale_max
-    )
+        envelope, count, n, seed, scale_max, density,
+        lyapunov=lambda th, p, e, s, v: rmrc_lyapunov(region.alpha, p, e, s, v),
+        level=region.level,
+        active=(envelope.orientation_rad > 0, envelope.position_m > 0, envelope.velocity > 0),
+    )  # fmt: skip
     rng = np.random.default_rng(seed + 1)
     w_d = _random_unit(rng, count, 3) * w_d_max
     slowest = min(
@@ -527,20 +740,20 @@ def sample_rmrc_convergence(
             f"the gains need {steps} RK4 steps over a {horizon:.3g} s horizon (budget "
             f"{MAX_STEPS}): too stiff to sample"
         )
-    count = _affordable(count, steps)
+    count = _affordable(count, steps, budget)
     scale, theta, p_err, eta, eps, v_err, w_d = (
         x[:count] for x in (scale, theta, p_err, eta, eps, v_err, w_d)
     )
-    workers = workers or min(2, os.cpu_count() or 1)
-    if client is not None:  # one chunk per Dask worker
-        workers = max(1, len(client.scheduler_info()["workers"]))
-    splits = np.array_split(np.arange(count), workers)
-    chunks = [
-        (p_err[i], eta[i], eps[i], v_err[i], gains, j_p, j_o, w_d[i], horizon, first, largest)
-        for i in splits
-    ]
+    runner = _Engine(engine, _rmrc_chunk, _rmrc_chunk_compiled, workers, client)
+
+    def chunk(i, *rest):
+        return (p_err[i], eta[i], eps[i], v_err[i], gains, j_p, j_o, w_d[i], horizon, first,
+                largest, *rest)  # fmt: skip
+
+    chunks = [chunk(i) for i in runner.splits(count)]
+    runner.warm(chunk(slice(0, 1)))
     started = time.perf_counter()
-    finals = _parallel(_rmrc_chunk, chunks, workers, client)
+    finals = runner.run(chunks)
     elapsed = time.perf_counter() - started
     final_p = np.concatenate([f[0] for f in finals])
     final_eta = np.concatenate([f[1] for f in finals])
@@ -554,15 +767,16 @@ def sample_rmrc_convergence(
     certified = region.contains_states(p_err, eta, eps, v_err)
 
     def integrate_on(indices, state, start):
-        p, e, s_ = _rmrc_chunk(
+        p, e, s_ = runner.local(
             (*(x[indices] for x in state), v_err[indices], gains, j_p, j_o, w_d[indices],
              horizon, largest, largest, start)
         )
         return (p, e, s_), has_converged(p, e)
 
     extended = _extend(
-        converged, certified, [final_p, final_eta, final_eps], integrate_on, horizon, steps
-    )
+        converged, certified, [final_p, final_eta, final_eps], integrate_on, horizon, steps,
+        budget,
+    )  # fmt: skip
 
     def confirm(index):
         return _confirm_rmrc(
@@ -588,7 +802,7 @@ def sample_rmrc_convergence(
         resolved=resolved,
         unconfirmed=unconfirmed,
     )
-    empirical.bins = _bin(empirical, np.linspace(0.0, scale_max, 9))
+    empirical.bins = _bin(empirical, _bin_edges(scale_max, density))
     return empirical
 
 
@@ -615,12 +829,22 @@ def sample_rac_convergence(
     seed: int = 0,
     workers: int | None = None,
     client=None,
+    *,
+    engine: str = "compiled",
+    density: str = "uniform",
 ) -> EmpiricalRoa:
     """Integrate the RAC orientation loop (62) from sampled ``(xi~, w~)`` (``|w~| <=
-    kJo × velocity``); ``w_d`` constant of magnitude ``||w_d||_M``, random direction."""
+    kJo × velocity``); ``w_d`` constant of magnitude ``||w_d||_M``, random direction.
+    ``engine``, ``workers``, ``client``, ``density``: as :func:`sample_rmrc_convergence`."""
     import time
 
-    scale, theta, _, eta, eps, w_unit = sample_initial_states(envelope, count, 3, seed, scale_max)
+    budget = _budget(engine)
+    scale, theta, _, eta, eps, w_unit = sample_initial_states(
+        envelope, count, 3, seed, scale_max, density,
+        lyapunov=lambda th, p, e, s, w: region.lyapunov(e, s, w * region.kJo),
+        level=region.level,
+        active=(envelope.orientation_rad > 0, False, envelope.velocity > 0 and region.kJo > 0),
+    )  # fmt: skip
     w_err = w_unit * region.kJo
     rng = np.random.default_rng(seed + 1)
     w_d = _random_unit(rng, count, 3) * w_d_max
@@ -642,17 +866,19 @@ def sample_rac_convergence(
             f"the gains need {horizon / step:.0f} RK4 steps over a {horizon:.3g} s horizon "
             f"(budget {MAX_STEPS}): too stiff to sample"
         )
-    count = _affordable(count, int(math.ceil(horizon / step)))
+    count = _affordable(count, int(math.ceil(horizon / step)), budget)
     scale, theta, eta, eps, w_err, w_d = (
         x[:count] for x in (scale, theta, eta, eps, w_err, w_d)
     )
-    workers = workers or min(2, os.cpu_count() or 1)
-    splits = np.array_split(np.arange(count), workers)
-    chunks = [
-        (eta[i], eps[i], w_err[i], gains.Kpo, gains.kv, w_d[i], horizon, step) for i in splits
-    ]
+    runner = _Engine(engine, _rac_chunk, _rac_chunk_compiled, workers, client)
+
+    def chunk(i):
+        return (eta[i], eps[i], w_err[i], gains.Kpo, gains.kv, w_d[i], horizon, step)
+
+    chunks = [chunk(i) for i in runner.splits(count)]
+    runner.warm(chunk(slice(0, 1)))
     started = time.perf_counter()
-    finals = _parallel(_rac_chunk, chunks, workers, client)
+    finals = runner.run(chunks)
     elapsed = time.perf_counter() - started
     final_eta = np.concatenate([f[0] for f in finals])
     final_eps = np.concatenate([f[1] for f in finals])
@@ -661,7 +887,7 @@ def sample_rac_convergence(
     certified = region.contains_states(eta, eps, w_err)
 
     def integrate_on(indices, state, start):
-        e, s_, w = _rac_chunk(
+        e, s_, w = runner.local(
             (*(x[indices] for x in state), gains.Kpo, gains.kv, w_d[indices], horizon, step)
         )
         return (e, s_, w), e > 1.0 - 1e-6
@@ -673,6 +899,7 @@ def sample_rac_convergence(
         integrate_on,
         horizon,
         int(math.ceil(horizon / step)),
+        budget,
     )
 
     def confirm(index):
@@ -699,5 +926,5 @@ def sample_rac_convergence(
         resolved=resolved,
         unconfirmed=unconfirmed,
     )
-    empirical.bins = _bin(empirical, np.linspace(0.0, scale_max, 9))
+    empirical.bins = _bin(empirical, _bin_edges(scale_max, density))
     return empirical
