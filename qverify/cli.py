@@ -476,7 +476,8 @@ def _run_sweep(args, tuning: bool, debug: bool) -> int:
         _say("qverify tune: no grid point passes every check")
         return EXIT_FAIL
     column, label = OBJECTIVES[args.objective]
-    plan.write_text(output, tuned_yaml_text(read_config_text(args.file), args.file, best, keys))
+    tuned = tuned_yaml_text(read_config_text(args.file), args.file, best, keys, output=output)
+    plan.write_text(output, tuned)
     point = {k: best[k] for k in keys}
     wrote = f"{output} in place" if in_place else output
     print(f"best point {point}: {label} = {best[column]:.4g}; wrote {wrote}")

@@ -476,6 +476,30 @@ def test_tune_in_place_rewrites_the_input_with_the_best_point(tmp_path, capsys):
     assert yaml.safe_load(gains.read_text())["trajectory"] == untouched["trajectory"]
 
 
+def test_tune_in_place_keeps_a_relative_urdf_path(tmp_path, capsys):
+    shutil.copytree(EXAMPLES / "urdf", tmp_path / "urdf")
+    gains = tmp_path / "rrr.yaml"
+    shutil.copy(EXAMPLES / "rrr_position.yaml", gains)
+    urdf = tmp_path / "urdf" / "rrr_position_arm.urdf"
+    before = _digest(urdf)
+    code, out, err = _run(
+        capsys,
+        "tune",
+        gains,
+        "--grid",
+        "gains.Kv=30:60:2",
+        "--executor",
+        "local",
+        "--no-sim",
+        "--samples",
+        "0",
+        "--in-place",
+    )
+    assert code == EXIT_OK, err
+    assert yaml.safe_load(gains.read_text())["arm"] == "urdf/rrr_position_arm.urdf"
+    assert load_config(gains).chain.dof == 3 and _digest(urdf) == before
+
+
 def test_output_plan_replaces_only_the_named_input(tmp_path):
     gains, urdf = tmp_path / "gains.yaml", tmp_path / "arm.urdf"
     gains.write_text("a")
