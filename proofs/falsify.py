@@ -346,6 +346,7 @@ def _integrate(setup: _Setup, q0, q_dot0, horizon, step, lift_signs=None):
         setup.chain, setup.controller, setup.gains, setup.trajectory, q0, q_dot0, horizon, step,
         task=setup.task, lift_signs=lift_signs, hysteresis=setup.hysteresis,
         lyapunov=setup.monitor, max_joint_speed=guard, monitor_sigma=True,
+        sigma_exact_below=max(setup.min_singularity_margin, NEAR_SINGULAR),
     )  # fmt: skip
 
 

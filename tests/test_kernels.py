@@ -416,3 +416,42 @@ def test_v_d_dot_is_the_time_derivative_of_v_d_on_redundant_tasks(name, task, rn
         gains.Kp, gains.Ko, gains.Kv, rows.start, rows.stop, 1.0,
     )  # fmt: skip
     assert _close(kernel_v_d_dot, analytic)
+
+
+def test_sigma_lower_bound_is_below_the_smallest_singular_value(rng):
+    """The AM–GM bound that lets the integrator skip most eigenvalue calls never exceeds
+    sigma_min (numpy's SVD), on random and nearly singular task Jacobians."""
+    from qverify.kernels.integrate import _sigma_lower_bound
+
+    gram, lu = np.empty((6, 6)), np.empty((6, 6))
+    for n, (r0, r1) in [(6, (0, 6)), (7, (0, 6)), (6, (0, 3)), (3, (3, 6))]:
+        for scale in (1.0, 1e-4):
+            jac = rng.normal(size=(6, n))
+            jac[r0] = jac[r0 + 1] + scale * rng.normal(size=n)  # near-dependent rows
+            values = np.linalg.svd(jac[r0:r1], compute_uv=False)
+            exact = values[-1]
+            bound = _sigma_lower_bound(jac, r0, r1, gram, lu)
+            # Forming G = J J^T costs ~eps ||J||^2 in lambda, so ~eps ||J||^2 / sigma in sigma.
+            round_off = 1e-15 * values[0] ** 2 / exact
+            assert 0.0 <= bound <= exact * (1 + 1e-12) + round_off
+            assert bound >= exact * (r1 - r0) ** -0.25 * (1 - 1e-9) - round_off
+
+
+def test_sigma_monitor_is_exact_below_its_threshold():
+    chain = load_arm("puma560")
+    q0 = chain.named_pose("qn")
+    trajectory = _waypoint_trajectory(chain, q0)
+    gains = RmrcGains.from_values(8, 8, 40, 6)
+    common = dict(monitor_sigma=True)
+    exact = simulate_batch(chain, "rmrc", gains, trajectory, q0, np.zeros(6), 1.6, 0.01, **common)
+    value = float(exact.sigma_min[0])
+    above = simulate_batch(
+        chain, "rmrc", gains, trajectory, q0, np.zeros(6), 1.6, 0.01, **common,
+        sigma_exact_below=2 * value,
+    )  # fmt: skip
+    below = simulate_batch(
+        chain, "rmrc", gains, trajectory, q0, np.zeros(6), 1.6, 0.01, **common,
+        sigma_exact_below=0.5 * value,
+    )  # fmt: skip
+    assert above.sigma_min[0] == pytest.approx(value, rel=1e-12)
+    assert 0.5 * value <= below.sigma_min[0] <= value * (1 + 1e-12)

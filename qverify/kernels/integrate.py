@@ -95,10 +95,62 @@ def _sigma_min(jac, r0, r1, gram):
 
 
 @njit(cache=True, error_model="numpy")
+def _sigma_lower_bound(jac, r0, r1, gram, lu):
+    """``sigma_min(J_t) >= ||G^-1||_F^(-1/2)``, ``G = J_t J_t^T`` (m × m), since the Frobenius
+    norm bounds the spectral one, ``||G^-1||_F <= sqrt(m) / lambda_min(G)``: within a factor
+    ``m^(1/4)`` of sigma_min, by one LU of G and m solves (no eigenvalue call). Like the
+    exact monitor, it inherits the round-off of forming G (~eps ||J||^2 / sigma in sigma)."""
+    m = r1 - r0
+    n = jac.shape[1]
+    for i in range(m):
+        for j in range(m):
+            total = 0.0
+            for k in range(n):
+                total += jac[r0 + i, k] * jac[r0 + j, k]
+            gram[i, j] = total
+            lu[i, j] = total
+    order = np.arange(m)
+    for k in range(m):
+        pivot = k
+        for i in range(k + 1, m):
+            if abs(lu[i, k]) > abs(lu[pivot, k]):
+                pivot = i
+        if lu[pivot, k] == 0.0:
+            return 0.0
+        if pivot != k:
+            for j in range(m):
+                lu[k, j], lu[pivot, j] = lu[pivot, j], lu[k, j]
+            order[k], order[pivot] = order[pivot], order[k]
+        for i in range(k + 1, m):
+            lu[i, k] /= lu[k, k]
+            for j in range(k + 1, m):
+                lu[i, j] -= lu[i, k] * lu[k, j]
+    column = np.empty(m)
+    total = 0.0
+    for e in range(m):
+        for i in range(m):  # forward substitution of the permuted unit vector
+            value = 1.0 if order[i] == e else 0.0
+            for j in range(i):
+                value -= lu[i, j] * column[j]
+            column[i] = value
+        for i in range(m - 1, -1, -1):
+            value = column[i]
+            for j in range(i + 1, m):
+                value -= lu[i, j] * column[j]
+            column[i] = value / lu[i, i]
+        for i in range(m):
+            total += column[i] * column[i]
+    if not (total > 0.0 and np.isfinite(total)):
+        return 0.0
+    return total ** -0.25
+
+
+@njit(cache=True, error_model="numpy")
 def _run(
     b, controller, g1, g2, g3, gn, kv, null_damping, r0, r1, op, oq, axes, revolute, tp, tq,
     desired, step, q0, q_dot0, lift_signs, hysteresis, lower, upper, max_joint_speed,
-    monitor_sigma, lyapunov, kpo_inverse, trace, q_out, q_dot_out, h_out, monitors,
+    monitor_sigma, sigma_exact_below, lyapunov, kpo_inverse, trace, q_out, q_dot_out, h_out,
+    monitors,
 ):  # fmt: skip
     """Run ``b`` of :func:`rk4_batch`, writing row ``b`` of the outputs."""
     n = q0.shape[1]
@@ -165,7 +217,11 @@ def _run(
                 jac, jac_dot, mats, vecs, slopes[0], errors,
             )  # fmt: skip
         if monitor_sigma:
-            sigma = min(sigma, _sigma_min(jac, r0, r1, mats[0]))
+            bound = _sigma_lower_bound(jac, r0, r1, mats[0], mats[1])
+            if bound < sigma_exact_below:
+                sigma = min(sigma, _sigma_min(jac, r0, r1, mats[0]))
+            else:
+                sigma = min(sigma, bound)
         if invariance_on:
             value = _lyapunov(
                 controller, errors, h, lyapunov[1], position_on, orientation_on, kpo_inverse
@@ -248,7 +304,7 @@ def _run(
 def rk4_batch(
     controller, g1, g2, g3, gn, kv, null_damping, r0, r1, op, oq, axes, revolute, tp, tq,
     desired, step, q0, q_dot0, lift_signs, hysteresis, lower, upper, max_joint_speed,
-    monitor_sigma, lyapunov, kpo_inverse, trace, threads,
+    monitor_sigma, sigma_exact_below, lyapunov, kpo_inverse, trace, threads,
 ):  # fmt: skip
     """Integrate ``q_ddot = a(t, q, q_dot)`` by RK4 from each of ``B`` initial states.
 
@@ -293,8 +349,8 @@ def rk4_batch(
             _run(
                 b, controller, g1c, g2c, g3c, gnc, kv, null_damping, r0, r1, opc, oqc, axc,
                 rvc, tpc, tqc, desired_c, step, q0, q_dot0, lift_signs, hysteresis, lower_c,
-                upper_c, max_joint_speed, monitor_sigma, lyapunov_c, kpo_inverse_c, trace,
-                q_out, q_dot_out, h_out, monitors,
+                upper_c, max_joint_speed, monitor_sigma, sigma_exact_below, lyapunov_c,
+                kpo_inverse_c, trace, q_out, q_dot_out, h_out, monitors,
             )  # fmt: skip
     return q_out, q_dot_out, h_out, monitors
 
@@ -414,6 +470,7 @@ def simulate_batch(
     joint_upper=None,
     max_joint_speed: float = 100.0,
     monitor_sigma: bool = False,
+    sigma_exact_below: float = np.inf,
     record: bool = False,
     lyapunov: LyapunovMonitor | None = None,
 ) -> BatchResult:
@@ -423,6 +480,9 @@ def simulate_batch(
     ``hysteresis`` (in (0, 1)) turns on the hybrid lift. The joint limits default to the
     chain's. The desired trajectory is sampled at ``t = k step / 2`` from ``t = 0``, as the
     Drake simulation's trajectory source is. ``lyapunov`` turns on the Lyapunov monitors.
+    With ``monitor_sigma``, ``sigma_min`` is exact wherever a cheap lower bound
+    (:func:`_sigma_lower_bound`) is below ``sigma_exact_below`` (default: everywhere), and
+    that lower bound elsewhere: so it is exact whenever it is below ``sigma_exact_below``.
     """
     compiled = chain if isinstance(chain, CompiledChain) else compiled_chain(chain)
     source = compiled.source
@@ -456,7 +516,7 @@ def simulate_batch(
         code, g1, g2, g3, gn, kv, null, start, stop, *compiled.arrays, desired, float(step),
         q0, q_dot0, signs, float(hysteresis or 0.0), np.ascontiguousarray(lower, dtype=float),
         np.ascontiguousarray(upper, dtype=float), float(max_joint_speed), bool(monitor_sigma),
-        lyapunov_vector, kpo_inverse, trace, numba.get_num_threads(),
+        float(sigma_exact_below), lyapunov_vector, kpo_inverse, trace, numba.get_num_threads(),
     )  # fmt: skip
     return BatchResult(
         q=q,
