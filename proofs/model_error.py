@@ -312,6 +312,7 @@ class ModelErrorMargin:
     settle_time_s: float | None = None  # proved time after which the tolerance holds
     steady_error_estimate: dict[str, float] | None = None  # equilibrium at the final pose
     parameters: dict[str, float] = field(default_factory=dict)
+    lyapunov: dict[str, Any] = field(default_factory=dict)  # the certificate that was used
     unsupported: str | None = None  # why no margin could be computed
 
     @property
@@ -338,6 +339,7 @@ class ModelErrorMargin:
             "estimated": list(self.estimated),
             "ingredients": [i.as_dict() for i in self.ingredients],
             "parameters": dict(self.parameters),
+            "lyapunov": dict(self.lyapunov),
             "unsupported": self.unsupported,
         }
 
@@ -544,14 +546,7 @@ class _Analysis:
                 continue
             c, result = found
             start_level, start_result = c, result
-            for _ in range(60):  # shrink: trajectories enter {V <= W_∞²} for every c' > W_∞²
-                smaller = result.ultimate**2 * (1.0 + 1e-6)
-                if not smaller < c * (1.0 - 1e-6):
-                    break
-                candidate = self.level(parameter, smaller, delta) if smaller > 0 else None
-                if candidate is None or not candidate.valid:
-                    break
-                c, result = smaller, candidate
+            c, result = self._shrink(parameter, c, result, delta)
             bounds = self.final_bounds(parameter, c, result, delta)
             smallest = [min(smallest[0], bounds[0]), min(smallest[1], bounds[1])]
             score = bounds[0 if self.task == "pose" else 1]
@@ -560,6 +555,19 @@ class _Analysis:
         if best is None:
             return None
         return (*best[:5], tuple(smallest))
+
+    def _shrink(self, parameter, c, result, delta):
+        """Trajectories in a valid ``{V <= c}`` enter ``{V <= c'}`` for every ``c' > W_∞²``;
+        while that smaller set is itself valid they stay in it."""
+        for _ in range(60):
+            smaller = result.ultimate**2 * (1.0 + 1e-6)
+            if not (0 < smaller < c * (1.0 - 1e-6)):
+                break
+            candidate = self.level(parameter, smaller, delta)
+            if not candidate.valid:
+                break
+            c, result = smaller, candidate
+        return c, result
 
     def final_bounds(self, parameter, c, result, delta) -> tuple[float, float]:
         """``(|p~| bound, w bound)`` as ``t -> ∞``: the Lyapunov read-out, sharpened by
@@ -667,6 +675,9 @@ class _RmrcAnalysis(_Analysis):
             b.acceleration_gain * self.accel + b.spin_gain * self.w_d**2 + b.k_c * b.gravity
         )
 
+    def describe(self, alpha) -> dict[str, Any]:
+        return {"kind": "rmrc", "alpha": float(alpha)}
+
     def readout(self, alpha, ultimate):
         """``(|p~| bound, w bound)`` on ``{V <= W²}``."""
         position = math.sqrt(2.0 / alpha) * ultimate if self.task == "pose" else 0.0
@@ -704,6 +715,34 @@ def _position_candidates(a: np.ndarray) -> list[np.ndarray]:
     return [0.5 * (c + c.T) for c in candidates]
 
 
+def _position_loops(gains: RacGains, bounds: PayloadBounds, pos: float, vel: float):
+    """Per Lyapunov matrix ``P`` of (61), in the coordinate ``y_0 = sqrt(V_p)``
+    (``V_p = y_0²``): ``(1, 1, ||P^½ B||, λ_min(P^-½ (-(AᵀP + PA)) P^-½), V_p(0), reach,
+    ||C P^-½||)`` with ``C = [Kpp Kvp]`` (``|Kpp p~ + Kvp p~'| = |C x| <= ||C P^-½|| y_0``)
+    and ``reach = sup{|p~|² : xᵀ P x <= 1}``."""
+    a = np.block([[np.zeros((3, 3)), np.eye(3)], [-gains.Kpp, -gains.Kvp]])
+    loops = []
+    c_matrix = np.hstack([gains.Kpp, gains.Kvp])
+    for p_mat in _position_candidates(a):
+        p_values, p_vectors = np.linalg.eigh(p_mat)
+        if not p_values[0] > 0:
+            continue
+        root = p_vectors @ np.diag(p_values**0.5) @ p_vectors.T
+        inverse_root = p_vectors @ np.diag(p_values**-0.5) @ p_vectors.T
+        decay = float(np.linalg.eigvalsh(
+            inverse_root @ -(a.T @ p_mat + p_mat @ a) @ inverse_root)[0]) * (1 - 1e-9)
+        if not decay > 0:
+            continue
+        coupling = float(np.linalg.norm(root[:, 3:], 2)) * (1 + 1e-9)
+        c_gain = float(np.linalg.norm(c_matrix @ inverse_root, 2)) * (1 + 1e-9)
+        # sup{|p~|² : xᵀ P x <= 1} = λ_max((P⁻¹)_pp), the position block of P⁻¹.
+        reach = float(np.linalg.eigvalsh(np.linalg.inv(p_mat)[:3, :3])[-1])
+        loops.append((1.0, 1.0, coupling, decay,
+                      float(p_values[-1]) * (pos**2 + (bounds.kjp * vel) ** 2),
+                      min(reach, 1.0 / float(p_values[0])) * (1.0 + 1e-9), c_gain, p_mat))
+    return loops
+
+
 class _RacAnalysis(_Analysis):
     """RAC (61), (62) with ``-J d``; ``V = V_p + μ V_o``, rows ``(|x|, |eps~|, |w~|)``."""
 
@@ -714,38 +753,15 @@ class _RacAnalysis(_Analysis):
         self.norm_kpo = float(np.linalg.eigvalsh(gains.Kpo)[-1])
         self.ell = 1.0 / self.norm_kpo  # λ(Kpo^-1)
         self.ell_max = 1.0 / self.lm
-        a = np.block([[np.zeros((3, 3)), np.eye(3)], [-gains.Kpp, -gains.Kvp]])
         self.position = task == "pose"
         pos = envelope.position_m if envelope else 0.0
         theta = min(envelope.orientation_rad, 2 * math.pi) if envelope else 0.0
         vel = envelope.velocity if envelope else 0.0
         w_err = bounds.kjo * vel
         self.parameters, self.initial, self.top, self.store = [], {}, {}, {}
-        # Per Lyapunov matrix P of (61), in the coordinate y_0 = sqrt(V_p) (so V_p = y_0²):
-        # (1, 1, ||P^½ B||, rate λ_min(P^-½ (-(AᵀP + PA)) P^-½), V_p(0), reach, ||C P^-½||),
-        # with C = [Kpp Kvp] (|C x| = |Kpp p~ + Kvp p~'| <= ||C P^-½|| y_0).
-        loops = []
-        c_matrix = np.hstack([gains.Kpp, gains.Kvp])
-        if self.position:
-            for p_mat in _position_candidates(a):
-                p_values, p_vectors = np.linalg.eigh(p_mat)
-                if not p_values[0] > 0:
-                    continue
-                root = p_vectors @ np.diag(p_values**0.5) @ p_vectors.T
-                inverse_root = p_vectors @ np.diag(p_values**-0.5) @ p_vectors.T
-                decay = float(np.linalg.eigvalsh(
-                    inverse_root @ -(a.T @ p_mat + p_mat @ a) @ inverse_root)[0]) * (1 - 1e-9)
-                if not decay > 0:
-                    continue
-                coupling = float(np.linalg.norm(root[:, 3:], 2)) * (1 + 1e-9)
-                c_gain = float(np.linalg.norm(c_matrix @ inverse_root, 2)) * (1 + 1e-9)
-                # sup{|p~|² : xᵀ P x <= 1} = λ_max((P⁻¹)_pp), the position block of P⁻¹.
-                reach = float(np.linalg.eigvalsh(np.linalg.inv(p_mat)[:3, :3])[-1])
-                loops.append((1.0, 1.0, coupling, decay,
-                              float(p_values[-1]) * (pos**2 + (bounds.kjp * vel) ** 2),
-                              min(reach, 1.0 / float(p_values[0])) * (1.0 + 1e-9), c_gain))
-        else:
-            loops.append((1.0, 1.0, 0.0, 1.0, 0.0, 0.0, 0.0))
+        loops = _position_loops(gains, bounds, pos, vel) if self.position else [
+            (1.0, 1.0, 0.0, 1.0, 0.0, 0.0, 0.0, None)]
+        self.loops = loops
         beta_cap = math.sqrt(2.0 * self.ell)
         for index, loop in enumerate(loops):
             for beta in beta_cap * np.geomspace(3e-3, 0.9, 10):
@@ -799,11 +815,157 @@ class _RacAnalysis(_Analysis):
         b = self.b
         return b.acceleration_gain * self.accel + b.spin_gain * self.w_d**2 + b.k_c * b.gravity
 
+    def final_state(self, key, ultimate):
+        """``(P_x, sup xᵀ P_x x, sup |eps~|, sup |w~|, sup w)`` on ``{V <= ultimate²}``."""
+        _, _, _, _, lower, mu_o, _, _ = self.store[key]
+        level = ultimate**2
+        w = level / (2.0 * key[2] * lower)
+        return (self.loops[key[0]][7], level, math.sqrt(min(2.0 * w, 1.0)),
+                math.sqrt(level / (key[2] * mu_o)), w)
+
+    def describe(self, key) -> dict[str, Any]:
+        matrix = self.loops[key[0]][7]
+        return {"kind": "rac_global", "beta": float(key[1]), "mu": float(key[2]),
+                "P_x": None if matrix is None else matrix.tolist()}
+
     def readout(self, key, ultimate):
         _, _, _, _, lower, _, reach, _ = self.store[key]
         _, _, mu = key
         position = ultimate * math.sqrt(reach) if self.position else 0.0  # V >= V_p
         return position, ultimate**2 / (2.0 * mu * lower)
+
+
+class _RacLocalAnalysis(_Analysis):
+    """RAC with a local quadratic certificate of the orientation loop (62) near E1
+    (``docs/model_error.md``, Section 3): ``V = V_p + μ zᵀ P_q z``, ``z = (eps~, w~)``, on the
+    branch ``eta~ > 0`` (kept, since ``|eps~| < 1`` on the set); rows
+    ``(sqrt(V_p), sqrt(zᵀ P_q z))``."""
+
+    def __init__(self, gains: RacGains, bounds: PayloadBounds, accel: float, w_d: float,
+                 envelope: Envelope | None, task: str, loops=None):
+        self.gains, self.b, self.accel, self.w_d, self.task = gains, bounds, accel, w_d, task
+        self.position = task == "pose"
+        self.norm_kpo = float(np.linalg.eigvalsh(gains.Kpo)[-1])
+        pos = envelope.position_m if envelope else 0.0
+        theta = min(envelope.orientation_rad, 2 * math.pi) if envelope else 0.0
+        vel = envelope.velocity if envelope else 0.0
+        self.parameters, self.initial, self.top, self.store = [], {}, {}, {}
+        # A start beyond π is not on the branch eta~ > 0: the local sets are then only
+        # entered later (ultimate_within), never from the envelope.
+        beyond = not theta < math.pi
+        if loops is None:
+            loops = _position_loops(gains, bounds, pos, vel) if self.position else [
+                (1.0, 1.0, 0.0, 1.0, 0.0, 0.0, 0.0, None)]
+        # (62) linearised at E1: eps~' = ½ w~ + r, w~' = -kv w~ - Kpo eps~ - J_o d.
+        a_o = np.block([[np.zeros((3, 3)), 0.5 * np.eye(3)],
+                        [-gains.Kpo, -gains.kv * np.eye(3)]])
+        self.orientation = []
+        for p_mat in _position_candidates(a_o):
+            values, vectors = np.linalg.eigh(p_mat)
+            if not values[0] > 0:
+                continue
+            root = vectors @ np.diag(values**0.5) @ vectors.T
+            inverse_root = vectors @ np.diag(values**-0.5) @ vectors.T
+            decay = float(np.linalg.eigvalsh(
+                inverse_root @ -(a_o.T @ p_mat + p_mat @ a_o) @ inverse_root)[0]) * (1 - 1e-9)
+            if not decay > 0:
+                continue
+            up = 1 + 1e-9
+            self.orientation.append(dict(
+                matrix=p_mat, decay=decay,
+                n_e=float(np.linalg.norm(root[:, :3], 2)) * up,  # ||P^½ E_eps||
+                n_w=float(np.linalg.norm(root[:, 3:], 2)) * up,
+                g_e=float(np.linalg.norm(inverse_root[:3, :], 2)) * up,  # ||E_epsᵀ P^-½||
+                g_w=float(np.linalg.norm(inverse_root[3:, :], 2)) * up,
+                v0=float(values[-1]) * (math.sin(theta / 2.0) ** 2 + (bounds.kjo * vel) ** 2),
+                largest=float(values[-1]),
+            ))
+        for i, loop in enumerate(loops):
+            for j, local in enumerate(self.orientation):
+                for mu in np.geomspace(1e-3, 1e3, 13) if self.position else [1.0]:
+                    key = (i, j, float(mu))
+                    self.parameters.append(key)
+                    self.initial[key] = math.inf if beyond else loop[4] + mu * local["v0"]
+                    self.top[key] = mu / local["g_e"] ** 2 * (1.0 - 1e-9)  # |eps~| < 1
+                    self.store[key] = (loop, local)
+
+    def level(self, key, c, delta) -> _Level:
+        loop, local = self.store[key]
+        mu = key[2]
+        b = self.b
+        reach_q = math.sqrt(c / mu)  # sup sqrt(zᵀ P_q z) on the set
+        e_max = local["g_e"] * reach_q
+        if not e_max < 1.0:
+            return _Level(False)
+        w_bar = 1.0 - math.sqrt(1.0 - e_max**2)  # sup (1 - eta~)
+        omega = local["g_w"] * reach_q  # sup |w~|
+        # |r| <= (½ w̄ + ½ e_max) |w~| + ||w_d||_M |eps~| <= rho_r sqrt(zᵀ P_q z)
+        rho_r = (0.5 * w_bar + 0.5 * e_max) * local["g_w"] + self.w_d * local["g_e"]
+        k1, k2 = b.acceleration_gain, b.spin_gain
+        kjp = b.kjp if self.position else 0.0
+        h = np.array([2.0 * loop[2] * kjp, 2.0 * mu * local["n_w"] * b.kjo])
+        a = np.array([k1 * loop[6], k1 * self.norm_kpo * local["g_e"]
+                      + (k1 * self.gains.kv + k2 * (2.0 * self.w_d + omega)) * local["g_w"]])
+        q = np.diag([loop[3], mu * (local["decay"] - 2.0 * local["n_e"] * rho_r)])
+        q = q - delta * 0.5 * (np.outer(h, a) + np.outer(a, h))
+        p = np.diag([1.0, mu])
+        low = np.array([1.0, mu])
+        if not self.position:
+            q, p, h, low = q[1:, 1:], p[1:, 1:], h[1:], low[1:]
+        rate = _rate(q, p)
+        if not rate > 0:
+            return _Level(False)
+        eta = math.sqrt(float(np.sum(h**2 / low)))
+        ultimate = delta * self.constant() * eta / rate
+        return _Level(ultimate**2 < c, rate, ultimate)
+
+    def constant(self) -> float:
+        b = self.b
+        return b.acceleration_gain * self.accel + b.spin_gain * self.w_d**2 + b.k_c * b.gravity
+
+    def ultimate_within(self, state, delta):
+        """The local certificate entered from a set where ``xᵀ P_g x <= v_p_max``,
+        ``|eps~| <= e_max``, ``|w~| <= w_max`` and ``eta~ > 0`` (``state``, e.g. the global
+        certificate's ultimate set, which trajectories enter): ``(parameter, level, result,
+        (|p~|, w))`` with the smallest position bound, or None."""
+        p_global, v_p_max, e_max, w_max, w = state
+        if not w < 1.0:  # eta~ > 0 there: the local certificate's branch
+            return None
+        ratios = {}  # sup xᵀ P x / xᵀ P_g x = λ_max(P_g^-½ P P_g^-½)
+        best = None
+        for key in self.parameters:
+            loop, local = self.store[key]
+            c = key[2] * local["largest"] * (e_max**2 + w_max**2)
+            if loop[7] is not None:
+                if key[0] not in ratios:
+                    values, vectors = np.linalg.eigh(p_global)
+                    inverse_root = vectors @ np.diag(values**-0.5) @ vectors.T
+                    ratios[key[0]] = float(np.linalg.eigvalsh(
+                        inverse_root @ loop[7] @ inverse_root)[-1]) * (1 + 1e-9)
+                c += ratios[key[0]] * v_p_max
+            c *= 1.0 + 1e-6
+            if not c < self.top[key]:
+                continue
+            result = self.level(key, c, delta)
+            if not result.valid:
+                continue
+            c, result = self._shrink(key, c, result, delta)
+            bounds = self.final_bounds(key, c, result, delta)
+            if best is None or bounds[0 if self.position else 1] < best[3][0 if self.position
+                                                                              else 1]:
+                best = (key, c, result, bounds)
+        return best
+
+    def describe(self, key) -> dict[str, Any]:
+        loop, local = self.store[key]
+        return {"kind": "rac_local", "mu": float(key[2]), "P_q": local["matrix"].tolist(),
+                "P_x": None if loop[7] is None else loop[7].tolist()}
+
+    def readout(self, key, ultimate):
+        loop, local = self.store[key]
+        position = ultimate * math.sqrt(loop[5]) if self.position else 0.0
+        sine = local["g_e"] * ultimate / math.sqrt(key[2])
+        return position, (1.0 - math.sqrt(1.0 - sine**2)) if sine < 1.0 else 2.0
 
 
 # ---------------------------------------------------------------------------- the proof
@@ -904,33 +1066,47 @@ def prove_model_error_margin(
         "w_d_max", w_d, exact, "sup |w_d| in closed form" if exact else "numerical (squad)"
     ))
     if controller == "rmrc":
-        analysis: _Analysis = _RmrcAnalysis(gains, bounds, accel, w_d, envelope, task)
+        analyses: list[_Analysis] = [_RmrcAnalysis(gains, bounds, accel, w_d, envelope, task)]
     else:
-        analysis = _RacAnalysis(gains, bounds, accel, w_d, envelope, task)
-    margin = analysis.margin()
+        first = _RacAnalysis(gains, bounds, accel, w_d, envelope, task)
+        analyses = [first, _RacLocalAnalysis(gains, bounds, accel, w_d, envelope, task,
+                                             first.loops)]
+    margins = [a.margin() if a.parameters else 0.0 for a in analyses]
+    margin = max(margins)
     payload_range = (max(0.0, 1.0 - margin), 1.0 + margin)
     ultimate_p = ultimate_o = settle = None
     invariant = False
-    parameters: dict[str, float] = {"D0": analysis.constant()}
+    parameters: dict[str, float] = {"D0": analyses[0].constant()}
+    lyapunov: dict[str, Any] = {}
     if delta == 0.0:
         invariant = margin > 0.0
         ultimate_p = 0.0 if task == "pose" else None
         ultimate_o = 0.0
     else:
-        best = analysis.ultimate(delta)
-        if best is not None:
-            _, parameter, result, start_level, start, (position, w) = best
+        # Every valid certificate bounds the same trajectories: keep the smallest bounds.
+        found = [(a, a.ultimate(delta)) for a in analyses if a.parameters]
+        found = [(a, best) for a, best in found if best is not None]
+        if found:
+            analysis, best = min(found, key=lambda item: item[1][0])
+            _, parameter, result, start_level, start, _ = best
+            position = min(b[5][0] for _, b in found)
+            w = min(b[5][1] for _, b in found)
+            if controller == "rac" and found[0][0] is analyses[0]:
+                # Chain: the global certificate's ultimate set is entered, and from there a
+                # local one applies when its invariant set contains it.
+                global_best = found[0][1]
+                state = analyses[0].final_state(global_best[1], global_best[2].ultimate)
+                chained = analyses[1].ultimate_within(state, delta)
+                if chained is not None:
+                    position, w = min(position, chained[3][0]), min(w, chained[3][1])
+                    parameters["chained_local_level"] = chained[1]
             invariant = True
             ultimate_p = position if task == "pose" else None
             ultimate_o = _orientation_angle_deg(w)
             parameters.update(rate=result.rate, ultimate_sqrt_V=result.ultimate,
                               level=start_level, level_rate=start.rate)
-            if isinstance(parameter, tuple):
-                parameters.update(position_lyapunov=float(parameter[0]),
-                                  beta=float(parameter[1]), mu=float(parameter[2]))
-            else:
-                parameters.update(alpha=float(parameter))
-            settle = _settle(analysis, parameter, start_level, start, result,
+            lyapunov = analysis.describe(parameter)
+            settle = _settle(analysis, parameter, start_level, start,
                              tolerance_position_m, tolerance_orientation_deg, task)
     steady = None
     if final_q is not None and delta > 0:
@@ -939,28 +1115,36 @@ def prove_model_error_margin(
         margin=margin, payload_range=payload_range, ultimate_position_m=ultimate_p,
         ultimate_orientation_deg=ultimate_o, invariant=invariant,
         ingredients=tuple(ingredients), settle_time_s=settle, steady_error_estimate=steady,
-        parameters=parameters, **common,
+        parameters=parameters, lyapunov=lyapunov, **common,
     )
 
 
-def _settle(analysis, parameter, level, start, final, tol_p, tol_deg, task) -> float | None:
+def _settle(analysis, parameter, level, start, tol_p, tol_deg, task) -> float | None:
     """A proved time after which the tolerance holds: on ``{V <= level}``, ``sqrt(V)`` obeys
     ``W' <= -γ/2 (W - W_∞)``, so ``W(t) <= W_∞ + (W_0 - W_∞) e^{-γ t / 2}``; the tolerance
-    holds once ``W`` is below the largest ``W*`` whose read-out is within it."""
-    w0 = math.sqrt(level)
-    position_per_w, w_per_w2 = analysis.readout(parameter, 1.0)
-    targets = []
-    if task == "pose" and position_per_w > 0:
-        targets.append(tol_p / position_per_w)
+    holds once ``W`` is below the largest ``W*`` whose read-out is within it (bisection: the
+    read-outs increase with ``W``)."""
     w_tol = 1.0 - math.cos(math.radians(tol_deg) / 2.0)
-    targets.append(math.sqrt(w_tol / w_per_w2))
-    target = min(targets)
-    ultimate, rate = start.ultimate, start.rate
-    if not target > ultimate:
+
+    def within(w_value: float) -> bool:
+        position, w = analysis.readout(parameter, w_value)
+        return w <= w_tol and (task != "pose" or position <= tol_p)
+
+    w0, ultimate, rate = math.sqrt(level), start.ultimate, start.rate
+    if not within(ultimate * (1.0 + 1e-9)):
         return None
-    if w0 <= target:
+    if within(w0):
         return 0.0
-    return 2.0 / rate * math.log((w0 - ultimate) / (target - ultimate))
+    low, high = ultimate, w0
+    for _ in range(100):
+        middle = 0.5 * (low + high)
+        if within(middle):
+            low = middle
+        else:
+            high = middle
+    if not low > ultimate:
+        return None
+    return 2.0 / rate * math.log((w0 - ultimate) / (low - ultimate))
 
 
 def steady_error_estimate(

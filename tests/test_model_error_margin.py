@@ -16,7 +16,6 @@ import pytest
 from qverify.proofs.model_error import (
     ModelErrorInputError,
     _desired_bounds,
-    _position_candidates,
     mass_matrix,
     payload_bounds,
     payload_disturbance_bound,
@@ -252,23 +251,31 @@ def test_orientation_task_at_the_wrist_centre_is_supported():
 
 
 # ------------------------------------------------------------------------- Drake runs
-@pytest.mark.parametrize("controller", ["rmrc", "rac"])
-def test_ultimate_bound_holds_on_a_perturbed_drake_run(puma, controller):
-    """A Drake run whose controller model carries s x the payload settles below the proved
-    ultimate bound, at the equilibrium the steady-error estimate predicts."""
+@pytest.mark.parametrize(("controller", "kind"), [
+    ("rmrc", "rmrc"), ("rac", "rac_global"), ("rac", "rac_local"), ("rac", "rac_chained")])
+def test_ultimate_bound_holds_on_a_perturbed_drake_run(puma, controller, kind):
+    """A Drake run whose controller model carries s x the payload stays in the certified set
+    and settles below the proved ultimate bound, at the equilibrium the steady-error estimate
+    predicts. ``rac_local``: no initial error and a small mismatch, where the local quadratic
+    certificate of the orientation loop gives the bound; ``rac_chained``: the global
+    certificate from the envelope, then the local one from its ultimate set."""
     q0 = puma.named_pose("qn")
     trajectory = _motion(puma, q0)
     gains = RMRC if controller == "rmrc" else RAC
-    probe = prove_model_error_margin(puma, controller, gains, "pose", trajectory, None,
-                                     payload_scale=1.0, **TOLERANCE)
-    scale = 1.0 + 0.8 * probe.margin
+    if kind == "rac_local":
+        envelope, start, scale = None, InitialError(), 1.01
+    else:
+        probe = prove_model_error_margin(puma, controller, gains, "pose", trajectory, None,
+                                         payload_scale=1.0, **TOLERANCE)
+        scale = 1.001 if kind == "rac_chained" else 1.0 + 0.8 * probe.margin
+        envelope = Envelope(0.01, math.radians(5.0), 0.05)
+        start = InitialError(position=np.array([0.01, 0.0, 0.0]),
+                             orientation_angle=math.radians(5.0),
+                             orientation_axis=np.array([0.0, 1.0, 0.0]),
+                             velocity=np.full(6, 0.05 / math.sqrt(6.0)) if controller == "rmrc"
+                             else None)
     spec = ClosedLoopSpec(puma, controller, gains, trajectory, q0,
                           controller_chain=puma.with_payload_scale(scale))
-    envelope = Envelope(0.01, math.radians(5.0), 0.05)
-    start = InitialError(position=np.array([0.01, 0.0, 0.0]), orientation_angle=math.radians(5.0),
-                         orientation_axis=np.array([0.0, 1.0, 0.0]),
-                         velocity=np.full(6, 0.05 / math.sqrt(6.0)) if controller == "rmrc"
-                         else None)
     run = simulate(spec, start, 4.0)
     assert run.terminated_early is None
     # The proof's assumption: the motion stays within the velocity limits.
@@ -278,21 +285,30 @@ def test_ultimate_bound_holds_on_a_perturbed_drake_run(puma, controller):
         final_q=run.q[-1], envelope=envelope, **TOLERANCE,
     )
     assert result.invariant
-    if controller == "rmrc":  # the certified sublevel set is invariant along the run
-        alpha, level = result.parameters["alpha"], result.parameters["level"]
+    # The certified sublevel set is invariant along the run: V rebuilt from the reported
+    # certificate (result.lyapunov) stays below its level.
+    certificate, level = result.lyapunov, result.parameters["level"]
+    assert certificate["kind"] == kind.replace("chained", "global")
+    assert ("chained_local_level" in result.parameters) == (kind == "rac_chained")
+    if certificate["kind"] == "rmrc":
+        alpha = certificate["alpha"]
         v = alpha * (2 * (1 - run.eta_err) + 0.5 * np.sum(run.p_err**2, axis=1)) + 0.5 * np.sum(
             run.v_err**2, axis=1)
-        assert v[0] <= level and np.max(v) <= level
-    else:  # V = V_p + μ V_o, rebuilt from the parameters the proof reports
-        a = np.block([[np.zeros((3, 3)), np.eye(3)], [-gains.Kpp, -gains.Kvp]])
-        p_x = _position_candidates(a)[int(result.parameters["position_lyapunov"])]
-        beta, mu, level = (result.parameters[k] for k in ("beta", "mu", "level"))
+    else:
         x = np.concatenate([run.p_err, run.p_err_dot], axis=1)
-        v_o = ((run.eta_err - 1) ** 2 + np.sum(run.eps_err**2, axis=1)
-               + 0.5 * np.einsum("ti,ij,tj->t", run.w_err, np.linalg.inv(gains.Kpo), run.w_err)
-               + beta * np.sum(run.eps_err * run.w_err, axis=1))
-        v = np.einsum("ti,ij,tj->t", x, p_x, x) + mu * v_o
-        assert v[0] <= level and np.max(v) <= level
+        v = np.einsum("ti,ij,tj->t", x, np.array(certificate["P_x"]), x)
+        if certificate["kind"] == "rac_global":
+            beta = certificate["beta"]
+            v_o = ((run.eta_err - 1) ** 2 + np.sum(run.eps_err**2, axis=1)
+                   + 0.5 * np.einsum("ti,ij,tj->t", run.w_err, np.linalg.inv(gains.Kpo),
+                                     run.w_err)
+                   + beta * np.sum(run.eps_err * run.w_err, axis=1))
+        else:
+            z = np.concatenate([run.eps_err, run.w_err], axis=1)
+            v_o = np.einsum("ti,ij,tj->t", z, np.array(certificate["P_q"]), z)
+            assert np.all(run.eta_err > 0)  # the branch the local certificate is on
+        v = v + certificate["mu"] * v_o
+    assert v[0] <= level and np.max(v) <= level
     after = run.t >= 3.0
     position = np.max(np.linalg.norm(run.p_err[after], axis=1))
     angle = np.degrees(np.max(run.orientation_error_angle[after]))
@@ -300,6 +316,9 @@ def test_ultimate_bound_holds_on_a_perturbed_drake_run(puma, controller):
     assert angle <= result.ultimate_orientation_deg
     steady = steady_error_estimate(puma, controller, gains, run.q[-1], scale)
     assert steady == result.steady_error_estimate
-    assert steady["position_m"] == pytest.approx(np.linalg.norm(run.p_err[-1]), rel=0.02)
+    # (a tiny steady error is still settling at t = 4 s: absolute slack of a few percent of
+    # the RMRC case's figures)
+    assert steady["position_m"] == pytest.approx(np.linalg.norm(run.p_err[-1]), rel=0.02,
+                                                 abs=1e-6)
     assert steady["orientation_deg"] == pytest.approx(
-        np.degrees(run.orientation_error_angle[-1]), rel=0.02)
+        np.degrees(run.orientation_error_angle[-1]), rel=0.02, abs=1e-4)
