@@ -642,8 +642,8 @@ def _numba_threads(count: int | None):
 class _Engine:
     """Where the chunks of a pass run: the numpy reference in ``workers`` processes, or the
     compiled kernel in one call on ``workers`` numba threads; on a Dask ``client`` either way
-    one chunk per worker. ``local`` runs one chunk here (extensions), timed apart from the
-    first call's compilation or cache load (:meth:`warm`)."""
+    one chunk per worker. :meth:`local` runs one chunk in this process (the extensions);
+    :meth:`warm` makes the first call (compilation or cache load) before the timed pass."""
 
     def __init__(self, engine: str, numpy_chunk, compiled_chunk, workers, client):
         _budget(engine)
