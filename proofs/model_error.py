@@ -882,7 +882,7 @@ class _RacLocalAnalysis(_Analysis):
             ))
         for i, loop in enumerate(loops):
             for j, local in enumerate(self.orientation):
-                for mu in np.geomspace(1e-3, 1e3, 13) if self.position else [1.0]:
+                for mu in np.geomspace(1e-3, 1e3, 7) if self.position else [1.0]:
                     key = (i, j, float(mu))
                     self.parameters.append(key)
                     self.initial[key] = math.inf if beyond else loop[4] + mu * local["v0"]
