@@ -22,7 +22,10 @@ The certificates of Section 5 of Campa & Camarillo (2008) assume exact inverse d
   E2, ``Q - |δ| Γ ⪰ γ P`` makes it input-to-state stable, ``sqrt(V)`` decays to
   ``W_∞ = |δ| D_0 η / γ``, and the set is invariant when ``W_∞² < c``.
 * **Margin**: the largest ``|δ|`` for which some such set containing the envelope is
-  invariant. **Ultimate bound**: ``|p̃|`` and the orientation angle on ``{V <= W_∞²}``.
+  invariant. **Ultimate bound**: ``|p̃|`` and the orientation angle on ``{V <= W_∞²}``,
+  sharpened for the RMRC by the cascade of asymptotic gains (velocity loop, then (57)), and
+  for the RAC by a local quadratic certificate of the orientation loop near E1, used from the
+  envelope or entered from the global certificate's ultimate set.
 
 Every constant is proved over the joint box, under the assumptions every certificate already
 makes (the motion stays within the joint position **and velocity** limits: ``|q̇|`` is bounded
