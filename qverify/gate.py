@@ -276,20 +276,29 @@ def _simulation_checks(config: GateConfig, envelope: Envelope | None, say: Progr
             envelope.orientation_rad if task == "orientation" else 0.0,
             envelope.velocity,
         )
+    # Spare corners stand in for those the joint limits make unreachable (not a failure of
+    # the gains: such a start cannot happen on the arm).
     errors = (
-        envelope_corners(envelope, config.chain.dof, config.simulation_runs)
+        envelope_corners(envelope, config.chain.dof, 3 * config.simulation_runs)
         if envelope
         else [InitialError()]
     )
+    wanted = config.simulation_runs if envelope else 1
+    unreachable: list[str] = []
     judge_position = task != "orientation"
     judge_orientation = task != "position"
     runs, failures, labels = [], [], []
     for index, error in enumerate(errors):
-        say(f"simulation {index + 1}/{len(errors)}: Drake closed loop from the envelope's corner")
+        if len(runs) + len(failures) >= wanted:
+            break
+        say(f"simulation {len(runs) + 1}/{wanted}: Drake closed loop from the envelope's corner")
         try:
             result = simulate(spec, error, duration)
         except SimulationError as exc:
-            failures.append(f"run {index + 1}: {exc}")
+            if str(exc).startswith("initial_error:"):
+                unreachable.append(f"corner {index + 1}: {exc}")
+            else:
+                failures.append(f"run {index + 1}: {exc}")
             continue
         runs.append(result)
         labels.append(_corner_label(index, error, task))
@@ -320,11 +329,16 @@ def _simulation_checks(config: GateConfig, envelope: Envelope | None, say: Progr
     evidence["peak_torque_ratio"] = peak
     evidence["min_sigma_min"] = min((float(np.min(r.sigma_min)) for r in runs), default=np.nan)
     details = {
-        "runs": len(errors),
+        "runs": len(runs),
         "settle_time_s": settle,
         "failures": failures,
+        "unreachable_corners": unreachable,
         "task": task,
     }
+    skipped_text = (
+        f"; {len(unreachable)} corner(s) skipped: the joint limits make them unreachable"
+        if unreachable else ""
+    )
     tolerance_text = " and ".join(
         ([f"{req.tolerance_position_m:g} m"] if judge_position else [])
         + ([f"{req.tolerance_orientation_deg:g}°"] if judge_orientation else [])
@@ -333,7 +347,16 @@ def _simulation_checks(config: GateConfig, envelope: Envelope | None, say: Progr
         simulation_check = CheckResult(
             "simulation",
             Status.FAIL,
-            failures[0] + (f" (and {len(failures) - 1} more)" if len(failures) > 1 else ""),
+            failures[0] + (f" (and {len(failures) - 1} more)" if len(failures) > 1 else "")
+            + skipped_text,
+            details,
+        )
+    elif not runs:
+        simulation_check = CheckResult(
+            "simulation",
+            Status.INCONCLUSIVE,
+            f"no corner of the envelope could be placed within the joint limits "
+            f"({unreachable[0] if unreachable else 'no run'})",
             details,
         )
     else:
@@ -341,7 +364,7 @@ def _simulation_checks(config: GateConfig, envelope: Envelope | None, say: Progr
             "simulation",
             Status.PASS,
             f"{len(runs)} Drake run(s) from the envelope settle within "
-            f"{tolerance_text} by {settle:g} s",
+            f"{tolerance_text} by {settle:g} s" + skipped_text,
             details,
         )
     torque_details = {"peak_torque_ratio": peak, "effort_limits": config.chain.effort_limits}

@@ -308,3 +308,20 @@ def test_tune_on_a_position_task_breaks_the_global_tie_by_the_certified_rate():
     rows = [r for r in table.rows if r["verdict"] == "pass"]
     assert len(rows) == 2 and best is not None
     assert best["certified_decay_rate"] == max(r["certified_decay_rate"] for r in rows)
+
+
+def test_unreachable_envelope_corners_are_skipped_not_failed():
+    """A corner of the envelope the joint limits make unreachable cannot happen on the arm,
+    so it is no evidence against the gains: spare corners stand in for it, and the reason
+    says how many were skipped (before, the spherical wrist's full check failed on it)."""
+    from qverify.config import load_config
+    from qverify.gate import run_gate
+
+    config = load_config(pathlib.Path(__file__).resolve().parent.parent
+                         / "examples" / "spherical_wrist.yaml")
+    result = run_gate(config, empirical_samples=0, falsify_runs=50)
+    simulation = next(c for c in result.checks if c.id == "simulation")
+    assert simulation.status is Status.PASS, simulation.reason
+    assert simulation.details["unreachable_corners"]
+    assert simulation.details["runs"] == config.simulation_runs
+    assert "unreachable" in simulation.reason
