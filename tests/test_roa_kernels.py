@@ -192,3 +192,19 @@ def test_stratified_sampling_bins_every_sample_and_finds_no_falsification():
     assert 0.2 < np.mean(empirical.certified) < 0.95  # samples on both sides of the boundary
     inside = empirical.scale <= 1.0
     assert np.all(empirical.converged[inside])
+
+
+def test_the_sampler_loads_numba_only_when_it_samples_and_never_pydrake():
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\n"
+        "import qverify.proofs.roa\n"
+        "assert 'numba' not in sys.modules, 'roa imported numba at import'\n"
+        "import qverify.kernels.error_dynamics\n"
+        "bad = sorted(m for m in sys.modules if m.startswith('pydrake'))\n"
+        "assert not bad, bad\n"
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
