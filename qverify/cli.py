@@ -319,7 +319,12 @@ def build_parser() -> argparse.ArgumentParser:
         "tune", help="best gains on a grid with every check passing", parents=[debug]
     )
     add_sweep_options(tune, simulate_default=True)
-    tune.add_argument("--objective", choices=("envelope", "decay"), default="envelope")
+    tune.add_argument(
+        "--objective", choices=("balanced", "envelope", "decay"), default="balanced",
+        help="balanced (default): ln envelope + ln certified decay rate + ln torque margin "
+        "+ ln rate margin (docs/sweeps.md); envelope: largest certified envelope; "
+        "decay: fastest decay at E1",
+    )
     target = tune.add_mutually_exclusive_group(required=True)
     target.add_argument("-o", "--output", metavar="PATH", help="the tuned gains.yaml to write")
     target.add_argument(
@@ -480,7 +485,13 @@ def _run_sweep(args, tuning: bool, debug: bool) -> int:
     plan.write_text(output, tuned)
     point = {k: best[k] for k in keys}
     wrote = f"{output} in place" if in_place else output
-    print(f"best point {point}: {label} = {best[column]:.4g}; wrote {wrote}")
+    terms = ", ".join(
+        f"{name} {value:.3g}"
+        for name, value in (best.get("objective_terms") or {}).items()
+        if value is not None
+    )
+    terms_text = f" (terms: {terms})" if terms else ""
+    print(f"best point {point}: {label} = {best[column]:.4g}{terms_text}; wrote {wrote}")
     return EXIT_OK
 
 
