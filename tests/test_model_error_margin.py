@@ -190,6 +190,16 @@ def test_an_envelope_beyond_the_certified_set_has_no_margin(puma):
         assert "no robustness margin" in result.check().reason
 
 
+def test_stiff_rac_small_mismatch_is_a_proved_pass(puma):
+    """The RAC's bound through its local orientation certificate (no initial error)."""
+    trajectory = _motion(puma, puma.named_pose("qn"))
+    stiff = RacGains.from_values(400, 40, 400, 40)
+    result = prove_model_error_margin(puma, "rac", stiff, "pose", trajectory, None,
+                                      payload_scale=1.001, **TOLERANCE)
+    assert result.check().status is Status.PASS, result.check().reason
+    assert result.lyapunov["kind"] == "rac_local"
+
+
 def test_margin_shrinks_as_gains_soften(puma):
     trajectory = _motion(puma, puma.named_pose("qn"))
     margins = []
