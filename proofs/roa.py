@@ -427,7 +427,7 @@ MAX_STEPS = 6000  # RK4 steps per pass; stiffer or slower gains are not sampled
 
 
 SAMPLE_STEP_BUDGET = 4e6  # samples × RK4 steps per pass, numpy (a second or two on 2 cores)
-COMPILED_STEP_BUDGET = 4e7  # the same for the compiled kernels (a second or two on 2 cores)
+COMPILED_STEP_BUDGET = 4e7  # the same, compiled (1-3 s on 2 cores: ~2e7 RAC, ~9e6 RMRC steps/CPU s)
 ENGINES = ("compiled", "numpy")
 
 
