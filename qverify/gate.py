@@ -108,10 +108,17 @@ class GateResult:
                           status=status("joint_limits"),
                           detail="the motion stays within the joint limits, where the kJ "
                           "bounds are proved (desired path and runs: sampled)"))
-        items.append(dict(name="exact_model", state="covered" if status("model_error") in
-                          ("pass", "fail", "inconclusive") else "assumed", by="model_error",
-                          status=status("model_error"),
-                          detail="the certificates assume exact inverse dynamics"))
+        model = by_id.get("model_error")
+        if model is not None and model.status is Status.PASS and model.details.get("proved") \
+                and not model.details.get("sampled"):
+            items.append(dict(name="exact_model", state="proved", by="model_error",
+                              status="pass", detail="the payload factor lies within the "
+                              "proved robustness margin (docs/model_error.md)"))
+        else:
+            items.append(dict(name="exact_model", state="covered" if status("model_error") in
+                              ("pass", "fail", "inconclusive") else "assumed", by="model_error",
+                              status=status("model_error"),
+                              detail="the certificates assume exact inverse dynamics"))
         w_exact = self.certificate.get("w_d_max_exact")
         items.append(dict(name="w_d_max", state="proved" if w_exact else "estimated",
                           by="condition_64" if self.controller == "rac" else "",
@@ -192,7 +199,8 @@ def run_gate(
         checks += [
             CheckResult("torque_limits", Status.SKIPPED, "simulation disabled (--no-sim)"),
             CheckResult("simulation", Status.SKIPPED, "simulation disabled (--no-sim)"),
-            _model_error_check(config, None),
+            _timed(timing, "model_error_s", _model_error_check, config, None,
+                   report.certificate, report.evidence),
             CheckResult("falsification", Status.SKIPPED, "simulation disabled (--no-sim)"),
         ]
     elif not gains_ok:
@@ -211,20 +219,25 @@ def run_gate(
                 checks[position] = merge_joint_limits(checks[position], sim_check)
             else:
                 checks.append(sim_check)
+        timing["simulation_s"] = time.perf_counter() - sim_started
         checks.append(
-            _model_error_check(config, next(c for c in sim_checks if c.id == "simulation"))
+            _timed(
+                timing, "model_error_s", _model_error_check, config,
+                next(c for c in sim_checks if c.id == "simulation"),
+                report.certificate, report.evidence,
+            )  # fmt: skip
         )
         say("falsification: compiled full-arm runs from the envelope and the certified set")
-        falsification, samples = _falsification_check(
-            config, envelope, certificate, falsify_runs
-        )
+        falsification, samples = _timed(
+            timing, "falsification_s", _falsification_check, config, envelope, certificate,
+            falsify_runs,
+        )  # fmt: skip
         checks.append(falsification)
         evidence.update(sim_evidence)
         if samples:
             evidence["falsification_samples"] = samples
         certificate["peak_torque_ratio"] = sim_evidence.get("peak_torque_ratio")
         certificate["min_singularity_margin_sim"] = sim_evidence.get("min_sigma_min")
-        timing["simulation_s"] = time.perf_counter() - sim_started
     timing["total_s"] = time.perf_counter() - started
     return GateResult(
         config.file,
@@ -411,6 +424,14 @@ def _simulation_checks(config: GateConfig, envelope: Envelope | None, say: Progr
     return [torque_check, simulation_check, *limit_checks], evidence
 
 
+def _timed(timing: dict, key: str, function, *args):
+    started = time.perf_counter()
+    try:
+        return function(*args)
+    finally:
+        timing[key] = time.perf_counter() - started
+
+
 def _falsification_check(
     config: GateConfig, envelope: Envelope | None, certificate: dict, runs: int | None
 ) -> tuple[CheckResult, dict]:
@@ -467,34 +488,64 @@ def _corner_label(index: int, error, task: str) -> str:
     return f"run {index + 1}: " + (", ".join(parts) if parts else "no initial error")
 
 
-def _model_error_check(config: GateConfig, simulation: CheckResult | None) -> CheckResult:
-    """``model_error``: the certificates assume exact inverse dynamics. With a controller model
-    that differs from the plant (``controller_model.payload_scale``), the Drake runs use it, so
-    the ``simulation`` verdict covers that mismatch (sampled, not proved)."""
+def _model_error_check(
+    config: GateConfig,
+    simulation: CheckResult | None,
+    certificate: dict | None = None,
+    evidence: dict | None = None,
+) -> CheckResult:
+    """``model_error``: the proved robustness margin under the payload mismatch
+    (:mod:`qverify.proofs.model_error`); where the proof is inconclusive, the Drake runs with
+    the mismatched model (``controller_model.payload_scale``) are sampled evidence, and a
+    failed one is the counterexample."""
+    from qverify.errors import QverifyError
+    from qverify.gains import build_gains
+    from qverify.proofs.model_error import prove_model_error_margin
+
+    req = config.requirements
     scale = config.payload_scale
+    path = (evidence or {}).get("path_q")
+    try:
+        margin = prove_model_error_margin(
+            config.chain, config.controller,
+            build_gains(config.controller, config.task, config.gains, config.chain.dof),
+            config.task, config.trajectory, certificate,
+            payload_scale=scale,
+            tolerance_position_m=req.tolerance_position_m,
+            tolerance_orientation_deg=req.tolerance_orientation_deg,
+            envelope=envelope_of(config),
+            final_q=None if path is None else path[-1],
+        )  # fmt: skip
+        check = margin.check()
+    except (QverifyError, np.linalg.LinAlgError, ValueError) as exc:
+        check = CheckResult("model_error", Status.INCONCLUSIVE, f"no margin proved: {exc}")
+    proved = bool(check.details.get("proved")) and check.status is Status.PASS
     if scale == 1.0:
+        if proved:
+            return check
         return CheckResult(
-            "model_error",
-            Status.SKIPPED,
-            "no model error requested: the controller's model is the plant (set "
-            "controller_model.payload_scale to check a mismatch); no robustness margin is proved",
-            {"payload_scale": scale},
-        )
+            "model_error", Status.SKIPPED,
+            "no model error requested (the controller's model is the plant; set "
+            "controller_model.payload_scale to check a mismatch); " + check.reason,
+            check.details,
+        )  # fmt: skip
+    if check.status is Status.PASS:
+        return check
     if simulation is None or simulation.status is Status.SKIPPED:
+        return check
+    if simulation.status is Status.FAIL:
         return CheckResult(
-            "model_error",
-            Status.INCONCLUSIVE,
-            f"the controller's model carries {scale:g}x the flange payload, but no simulation "
-            "ran: the proofs assume an exact model and cannot judge the mismatch",
-            {"payload_scale": scale},
-        )
+            "model_error", Status.FAIL,
+            f"Drake runs with the controller's model at {scale:g}x the flange payload: "
+            f"{simulation.reason}; {check.reason}",
+            check.details,
+        )  # fmt: skip
     return CheckResult(
-        "model_error",
-        simulation.status,
-        f"Drake runs with the controller's model at {scale:g}x the flange payload: "
-        f"{simulation.status.value} (sampled evidence; the proofs assume an exact model)",
-        {"payload_scale": scale},
-    )
+        "model_error", simulation.status,
+        f"not proved ({check.reason}); the Drake runs with the controller's model at "
+        f"{scale:g}x the flange payload: {simulation.status.value} (sampled evidence)",
+        {**check.details, "sampled": True},
+    )  # fmt: skip
 
 
 def _run_joint_limits(chain, runs) -> CheckResult:
