@@ -272,15 +272,18 @@ def _settle_time(inputs, gains, certificate, kjp, kjo, w_d_max) -> CheckResult:
 
 
 def _sample(inputs, gains, region, envelope, jacobian0, peak, scale):
-    """Empirical ROA sampling of the error dynamics (evidence, :mod:`qverify.proofs.roa`)."""
-    scale_max = max(2.0, min(scale * 1.5, 20.0))
+    """Empirical ROA sampling of the error dynamics (evidence, :mod:`qverify.proofs.roa`),
+    stratified out to 1.2x the certified set's reach along each error axis (capped at 1e3 so
+    the log-uniform third keeps ~370 samples per doubling of scale at 10^4 samples)."""
+    scale_max = min(max(2.0, 1.2 * scale, 1.2 * region.reach(envelope)), 1e3)
     if inputs.controller == "rmrc":
         return sample_rmrc_convergence(
             gains, region, envelope, jacobian0[:3], jacobian0[3:], peak.value,
-            count=inputs.empirical_samples, scale_max=scale_max,
+            count=inputs.empirical_samples, scale_max=scale_max, density="stratified",
         )
     return sample_rac_convergence(
-        gains, region, envelope, peak.value, count=inputs.empirical_samples, scale_max=scale_max
+        gains, region, envelope, peak.value, count=inputs.empirical_samples,
+        scale_max=scale_max, density="stratified",
     )
 
 

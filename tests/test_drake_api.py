@@ -99,7 +99,10 @@ def test_controller_kernel_matches_the_numpy_laws(arm, task, rng):
                     errors = np.concatenate(
                         [ref.p_err, ref.p_err_dot, [ref.eta_err], ref.eps_err, ref.w_err]
                     )
-                scale = 1.0 + np.max(np.abs(ref.acceleration))
+                # Two algorithms (elimination against numpy's SVD pseudoinverse) round apart
+                # by about eps times the condition number of the task Jacobian.
+                conditioning = max(1.0, float(np.linalg.cond(sample.jacobian[rows])))
+                scale = (1.0 + np.max(np.abs(ref.acceleration))) * conditioning
                 assert np.max(np.abs(out[:n] - ref.acceleration)) < 1e-12 * scale
                 assert np.max(np.abs(out[n : n + errors.size] - errors)) < 1e-12 * scale
                 assert out[n + errors.size] == sign

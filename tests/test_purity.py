@@ -24,6 +24,8 @@ CORE_MODULES = [
     "qverify.proofs.falsify",
     "qverify.proofs.model_error",
     "qverify.kernels.placement",
+    "qverify.kernels.error_dynamics",
+    "qverify.proofs.roa",
     "qverify.cli",
 ]
 

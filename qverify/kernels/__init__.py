@@ -13,7 +13,13 @@ lives elsewhere in qverify, and ``tests/test_kernels.py`` holds every kernel to 
   ``h``; reference :mod:`qverify.control_laws`.
 * :mod:`qverify.kernels.integrate` — batched fixed-step RK4 of the full-arm closed loop
   under ideal inverse dynamics (``q_ddot`` is the commanded acceleration), parallel over
-  initial states, with per-run monitors.
+  initial states, with per-run monitors (joint limits, ``sigma_min``, the Lyapunov functions
+  of Section 5 and the certified decay); reference: scipy's DOP853 on the numpy laws, and Drake.
+* :mod:`qverify.kernels.placement` — batched continuation IK placing initial task errors on
+  the continuous lift (for the falsification); reference
+  :func:`qverify.systems.simulation.initial_state_from_error`.
+* :mod:`qverify.kernels.error_dynamics` — batched RK4 of the reduced error dynamics (57) and
+  (62) for the ROA sampler; reference ``qverify.proofs.roa._rmrc_chunk`` / ``_rac_chunk``.
 
 Conventions are those of the references: quaternions scalar first (wxyz), angular
 velocities in the base frame, twists and Jacobian rows in the paper's order ``[v; w]``.
