@@ -470,10 +470,12 @@ def falsify(
     tolerance_orientation_deg: float = 0.1,
     min_singularity_margin: float = 0.0,
     seed: int = 0,
+    step_budget: float = STEP_BUDGET,
 ) -> FalsificationResult:
     """Run the falsification; see the module docstring. ``certificate`` is the proof suite's
     (``roa_alpha``/``roa_level`` or ``roa_beta``; ``decay_loop``, ``decay_parameter``,
-    ``certified_decay_rate``, ``decay_initial_level`` of the envelope's decay certificate)."""
+    ``certified_decay_rate``, ``decay_initial_level`` of the envelope's decay certificate).
+    ``step_budget`` caps runs × steps (``math.inf``: every requested run)."""
     from qverify.kernels.integrate import LyapunovMonitor
     from qverify.kernels.kinematics import compiled_chain
 
@@ -495,7 +497,7 @@ def falsify(
     if total == 0:
         notes.append("no envelope, no finite certified level and no orientation task")
     step = choose_step(gains, trajectory, horizon_s)
-    affordable = int(STEP_BUDGET // max(1.0, horizon_s / step))
+    affordable = int(min(step_budget, 1e15) // max(1.0, horizon_s / step))
     if affordable < runs:
         notes.append(
             f"{runs} runs requested; {affordable} fit the compute budget at a {step:g} s step "

@@ -45,8 +45,9 @@ MAX_SAMPLES = 1_000_000
 """Empirical ROA samples (--samples); 10 000, the default, take about a second."""
 MAX_MESSAGE_CHARS = 1000
 """An error line is cut to this length."""
-MAX_FALSIFY_RUNS = 1000
-"""Falsification runs (--falsify): each is a full-arm Drake run of a few seconds."""
+MAX_FALSIFY_RUNS = 100_000
+"""Falsification runs (--falsify): compiled full-arm runs of a few seconds each (about 10^2 to
+10^3 per second on 2 cores); the compute budget grows with the request."""
 VERSION_PACKAGES = ("drake", "numpy", "scipy", "cvxpy", "clarabel", "control")
 """The libraries whose versions ``qverify --version`` shows after its own."""
 

@@ -439,7 +439,7 @@ def _falsification_check(
     (:mod:`qverify.proofs.falsify`); sampled evidence, a fail only on a confirmed
     counterexample."""
     from qverify.gains import build_gains
-    from qverify.proofs.falsify import DEFAULT_RUNS, falsify
+    from qverify.proofs.falsify import DEFAULT_RUNS, STEP_BUDGET, falsify
 
     req = config.requirements
     if config.payload_scale != 1.0:
@@ -460,6 +460,8 @@ def _falsification_check(
             tolerance_position_m=req.tolerance_position_m,
             tolerance_orientation_deg=req.tolerance_orientation_deg,
             min_singularity_margin=req.min_singularity_margin,
+            # The compute budget grows with a request beyond the default (--falsify N).
+            step_budget=STEP_BUDGET * max(1.0, (runs or DEFAULT_RUNS) / DEFAULT_RUNS),
         )  # fmt: skip
     except Exception as exc:  # noqa: BLE001 — evidence that could not be gathered
         return CheckResult(
