@@ -23,3 +23,48 @@ def same_rotation(a: np.ndarray, b: np.ndarray, atol: float = 1e-12) -> bool:
     direct = np.max(np.abs(a - b), axis=-1)
     flipped = np.max(np.abs(a + b), axis=-1)
     return bool(np.all(np.minimum(direct, flipped) < atol))
+
+
+# ------------------------------------------------------------------ headless Chromium
+CHROMIUM_FLAGS = (
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--enable-logging=stderr",
+    "--v=0",
+)
+
+
+def chromium_or_skip() -> str:
+    """The browser's path; on CI a missing one fails (``.ci/run`` installs it)."""
+    import os
+    import shutil
+
+    for name in ("chromium", "chromium-browser", "google-chrome"):
+        found = shutil.which(name)
+        if found:
+            return found
+    if os.environ.get("CI"):
+        pytest.fail("chromium is not installed; .ci/run installs Debian's chromium")
+    pytest.skip("chromium is not installed here (.ci/run installs it on CI)")
+
+
+def chromium_dom(page, profile) -> tuple[str, list[str]]:
+    """Load ``page`` (a path) offline in headless Chromium: ``(DOM after scripts ran,
+    console lines)``; the load itself must succeed."""
+    import subprocess
+
+    browser = chromium_or_skip()
+    dom = subprocess.run(
+        [browser, *CHROMIUM_FLAGS, f"--user-data-dir={profile}", "--dump-dom", page.as_uri()],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert dom.returncode == 0, dom.stderr[-2000:]
+    return dom.stdout, [line for line in dom.stderr.splitlines() if "CONSOLE" in line]

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 import pathlib
 import re
 import shutil
@@ -15,6 +14,7 @@ import pytest
 
 from qverify.cli import main
 from qverify.config import ConfigError, parse_config
+from tests.conftest import CHROMIUM_FLAGS, chromium_dom, chromium_or_skip
 
 ROOT = pathlib.Path(__file__).parents[1]
 EXAMPLES = ROOT / "examples"
@@ -270,22 +270,10 @@ def test_user_urdf_relative_to_the_yaml_file(tmp_path, capsys):
     assert report["checks"][0]["status"] == "pass"
 
 
-def _chromium() -> str | None:
-    for name in ("chromium", "chromium-browser", "google-chrome"):
-        found = shutil.which(name)
-        if found:
-            return found
-    return None
-
-
 def test_report_in_headless_chromium(tmp_path):
     """The report renders offline in a real browser: no console errors, every section and
     plot present; a screenshot is kept next to it."""
-    browser = _chromium()
-    if browser is None:
-        if os.environ.get("CI"):
-            pytest.fail("chromium is not installed; .ci/run installs Debian's chromium")
-        pytest.skip("chromium is not installed here (.ci/run installs it on CI)")
+    browser = chromium_or_skip()
     report = tmp_path / "report.html"
     result = _qverify(
         "report", "examples/puma560_rmrc.yaml", "-o", str(report), "--samples", "2000"
@@ -295,39 +283,20 @@ def test_report_in_headless_chromium(tmp_path):
     # Self-contained: nothing is fetched (XML namespace URIs are names, not requests).
     assert not re.search(r"""(src|href)\s*=\s*["']?(https?:)?//""", text)
     assert "<link" not in text and "<script src" not in text
-    flags = [
-        "--headless",
-        "--no-sandbox",
-        "--disable-gpu",
-        "--disable-quic",
-        "--no-first-run",
-        "--disable-background-networking",
-        "--disable-component-update",
-        "--disable-sync",
-        f"--user-data-dir={tmp_path / 'profile'}",
-        "--enable-logging=stderr",
-        "--v=0",
-    ]
-    dom = subprocess.run(
-        [browser, *flags, "--dump-dom", report.as_uri()],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
-    assert dom.returncode == 0, dom.stderr[-2000:]
-    console = [line for line in dom.stderr.splitlines() if "CONSOLE" in line]
+    stdout, console = chromium_dom(report, tmp_path / "profile")
     assert not [line for line in console if "rror" in line], console
     from qverify.reports.html import SECTIONS
 
     for section in SECTIONS:
-        assert f'id="{section}"' in dom.stdout, section
+        assert f'id="{section}"' in stdout, section
     for section in ("tracking", "roa", "lyapunov", "unwinding", "singularity", "poles"):
-        start = dom.stdout.index(f'id="{section}"')
-        following = dom.stdout.find("<section", start + 1)
-        assert "<svg" in dom.stdout[start : following if following > 0 else None], section
+        start = stdout.index(f'id="{section}"')
+        following = stdout.find("<section", start + 1)
+        assert "<svg" in stdout[start : following if following > 0 else None], section
     shot = tmp_path / "report.png"
     subprocess.run(
-        [browser, *flags, "--window-size=1100,5200", f"--screenshot={shot}", report.as_uri()],
+        [browser, *CHROMIUM_FLAGS, f"--user-data-dir={tmp_path / 'profile'}",
+         "--window-size=1100,5200", f"--screenshot={shot}", report.as_uri()],
         capture_output=True,
         timeout=120,
         check=True,

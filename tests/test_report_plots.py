@@ -4,11 +4,8 @@ verdict of the check it comes from; numbers on the plots against independent com
 from __future__ import annotations
 
 import dataclasses
-import os
 import pathlib
 import re
-import shutil
-import subprocess
 import xml.etree.ElementTree as ET
 
 import control
@@ -21,6 +18,7 @@ from qverify.reports import plots
 
 from qverify.config import load_config
 from qverify.gate import run_gate
+from tests.conftest import chromium_dom
 
 ROOT = pathlib.Path(__file__).parents[1]
 SVG = "{http://www.w3.org/2000/svg}"
@@ -309,53 +307,20 @@ def test_peak_preserving_thinning_keeps_the_extremes(rng):
     assert np.all(np.diff(kept_t) > 0) and kept_t[0] == t[0] and kept_t[-1] == t[-1]
 
 
-def _chromium() -> str | None:
-    for name in ("chromium", "chromium-browser", "google-chrome"):
-        found = shutil.which(name)
-        if found:
-            return found
-    return None
-
-
 def test_report_plots_in_headless_chromium(passing_html, tmp_path):
     """The report loads in a real browser without script errors, with every figure and its
     limit lines in the DOM."""
-    browser = _chromium()
-    if browser is None:
-        if os.environ.get("CI"):
-            pytest.fail("chromium is not installed; .ci/run installs Debian's chromium")
-        pytest.skip("chromium is not installed here (.ci/run installs it on CI)")
     report = tmp_path / "report.html"
     report.write_text(passing_html, encoding="utf-8")
-    flags = [
-        "--headless",
-        "--no-sandbox",
-        "--disable-gpu",
-        "--disable-quic",
-        "--no-first-run",
-        "--disable-background-networking",
-        "--disable-component-update",
-        "--disable-sync",
-        f"--user-data-dir={tmp_path / 'profile'}",
-        "--enable-logging=stderr",
-        "--v=0",
-    ]
-    dom = subprocess.run(
-        [browser, *flags, "--dump-dom", report.as_uri()],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
-    assert dom.returncode == 0, dom.stderr[-2000:]
-    console = [line for line in dom.stderr.splitlines() if "CONSOLE" in line]
+    stdout, console = chromium_dom(report, tmp_path / "profile")
     assert not [line for line in console if "rror" in line], console
     for name in report_html.FIGURES:
-        start = dom.stdout.index(f'id="fig-{name}"')
-        assert "<svg" in dom.stdout[start : dom.stdout.index("</figure>", start)], name
+        start = stdout.index(f'id="fig-{name}"')
+        assert "<svg" in stdout[start : stdout.index("</figure>", start)], name
     for gid in ("torque-limit-1-upper", "joints-limit-1-lower", "tracking-tolerance-position",
                 "tracking-settle-position", "path-desired-x", "poles-inset", "poles-splane",
                 "roa-boundary-velocity", "roa-samples-stop-scale", "pole-table", "timing"):
-        assert f'id="{gid}"' in dom.stdout, gid
+        assert f'id="{gid}"' in stdout, gid
 
 
 def test_full_arm_starts_drawn_out_to_the_boundary(passing):

@@ -6,7 +6,6 @@ import io
 import json
 import pathlib
 import re
-import shutil
 import subprocess
 import sys
 from html.parser import HTMLParser
@@ -17,6 +16,7 @@ import qverify.sweep as sweep_module
 from qverify.cli import main
 from qverify.config import ConfigError
 from qverify.sweep import SweepProgress, SweepTable, parse_grid, run_sweep
+from tests.conftest import chromium_dom, chromium_or_skip
 
 ROOT = pathlib.Path(__file__).parents[1]
 EXAMPLE = ROOT / "examples" / "puma560_rmrc.yaml"
@@ -298,21 +298,11 @@ def test_sweep_report_prints_each_cell_and_tables_every_point(tmp_path, two_key_
     assert "<link" not in text and "<script src" not in text
 
 
-def _chromium() -> str | None:
-    return next(
-        (shutil.which(n) for n in ("chromium", "chromium-browser", "google-chrome")
-         if shutil.which(n)),
-        None,
-    )
-
-
 def test_the_table_sorts_in_headless_chromium(tmp_path, two_key_table):
     """A click on a heading sorts by it, a second click reverses; blanks go last."""
     from qverify.reports.sweep_html import write_sweep_report
 
-    browser = _chromium()
-    if browser is None:
-        pytest.skip("chromium is not installed here")
+    chromium_or_skip()
     report = write_sweep_report(two_key_table, {}, tmp_path / "s.html", "sweep")
     column = 2 + sweep_module.COLUMNS.index("certified_decay_rate")
     clicks = (
@@ -320,18 +310,13 @@ def test_the_table_sorts_in_headless_chromium(tmp_path, two_key_table):
         "th.click(); th.click();</script>"
     )
     report.write_text(report.read_text().replace("</body>", clicks + "</body>"))
-    dom = subprocess.run(
-        [browser, "--headless", "--no-sandbox", "--disable-gpu", "--no-first-run",
-         f"--user-data-dir={tmp_path / 'profile'}", "--dump-dom", report.as_uri()],
-        capture_output=True, text=True, timeout=120,
-    )
-    assert dom.returncode == 0, dom.stderr[-2000:]
+    stdout, _ = chromium_dom(report, tmp_path / "profile")
     parser = _Table()
-    parser.feed(dom.stdout)
+    parser.feed(stdout)
     shown = [float(cells[column]) for cells in parser.rows[1:]]
     expected = sorted((r["certified_decay_rate"] for r in two_key_table.rows), reverse=True)
     assert shown == pytest.approx(expected, rel=1e-2)
-    assert 'aria-sort="descending"' in dom.stdout
+    assert 'aria-sort="descending"' in stdout
 
 
 def test_tune_report_figures_verdict_markers_torque_limit_and_no_offset():
