@@ -21,6 +21,8 @@ EXAMPLES = ROOT / "examples"
 
 EXPECTED = {
     "puma560_rmrc.yaml": (0, {}),
+    # Every proof passes; the falsification (with simulation) finds the wrist singularity.
+    "puma560_rmrc_wrist_singularity.yaml": (0, {"falsification": "skipped"}),
     "puma560_rmrc_too_stiff.yaml": (1, {"sampled_data": "fail"}),
     "puma560_rac.yaml": (0, {}),
     "puma560_rac_unreachable_envelope.yaml": (1, {"roa_envelope": "fail"}),
