@@ -44,6 +44,7 @@ DEFAULT_RUNS = 1000
 STEP_BUDGET = 6e5  # runs × RK4 steps of one falsification (1000 runs of 6 s at 10 ms)
 MAX_CONFIRMATIONS = 40  # candidates re-run at a quarter step
 PLACEMENT_TOLERANCE = 1e-9  # task error residual below which a start counts as placed
+PLACEMENT_ROUNDS = 4  # draws per family to reach its count of placed starts
 RISE_TOLERANCE = 1e-7  # relative rise of V (RK4 round-off is orders of magnitude below)
 LIMIT_TOLERANCE = 1e-9  # rad (m) beyond a joint limit before it counts
 NEAR_SINGULAR = 1e-3  # sigma_min(J) below which a certified-set run is not judged
@@ -137,8 +138,10 @@ class FalsificationResult:
             extra.append(f"{self.unconfirmed} candidate(s) not confirmed at a finer step")
         if self.unplaced:
             extra.append(
-                f"{self.unplaced} of {self.requested} starts could not be placed (beyond the "
-                "joint limits or the arm's reach)"
+                f"{self.unplaced} drawn starts could not be placed (beyond the joint limits or "
+                "the arm's reach) and were redrawn"
+                + ("" if self.runs >= self.requested else
+                   f"; {self.runs} of {self.requested} placed after {PLACEMENT_ROUNDS} draws")
             )
         return CheckResult(
             "falsification",
@@ -271,6 +274,16 @@ def _near_2pi_starts(envelope: Envelope | None, count: int, dof: int, task: str,
         speed * _unit(rng, count, dof),
         None,
     )
+
+
+def _subset(starts: _Starts, index: np.ndarray) -> _Starts:
+    def pick(array):
+        return None if array is None else array[index]
+
+    return _Starts(
+        [starts.family[i] for i in index], starts.p_err[index], starts.angle[index],
+        starts.axis[index], pick(starts.joint_velocity_err), pick(starts.task_velocity_err),
+    )  # fmt: skip
 
 
 def _concatenate(parts: list[_Starts], dof: int) -> _Starts:
@@ -505,19 +518,16 @@ def falsify(
         )
         runs = max(affordable, 10)
     counts = {k: int(round(runs * v / total)) if total else 0 for k, v in shares.items()}
-    parts = []
-    if counts["envelope"]:
-        parts.append(_envelope_starts(envelope, counts["envelope"], dof, task, rng))
-    if counts["certified_set"]:
+    def draw(family: str, count: int) -> _Starts:
+        if family == "envelope":
+            return _envelope_starts(envelope, count, dof, task, rng)
+        if family == "near_2pi":
+            return _near_2pi_starts(envelope, count, dof, task, rng)
         if rac:
-            parts.append(_rac_level_starts(parameter, gains.Kpo, level, envelope,
-                                           counts["certified_set"], rng))
-        else:
-            reach = max(2.0 * envelope.position_m, 0.05) if envelope else 0.05
-            parts.append(_rmrc_level_starts(parameter, level, counts["certified_set"], dof,
-                                            task, reach, rng))
-    if counts["near_2pi"]:
-        parts.append(_near_2pi_starts(envelope, counts["near_2pi"], dof, task, rng))
+            return _rac_level_starts(parameter, gains.Kpo, level, envelope, count, rng)
+        reach = max(2.0 * envelope.position_m, 0.05) if envelope else 0.05
+        return _rmrc_level_starts(parameter, level, count, dof, task, reach, rng)
+
     decay_parameter = None
     decay_rate = 0.0
     decay_level = None
@@ -540,18 +550,37 @@ def falsify(
         0, requested, dict.fromkeys(counts, 0), 0, 0, {}, [], 0, step, horizon_s,
         time.perf_counter() - started, 0.0, 0.0, 0, notes,
     )  # fmt: skip
-    if not parts:
+    if not any(counts.values()):
         return empty
     compiled = compiled_chain(chain)
-    starts = _concatenate(parts, dof)
-    q0, q_dot0, residual = _place(setup, starts, compiled)
-    placed = residual < PLACEMENT_TOLERANCE
-    families = [f for f, ok in zip(starts.family, placed, strict=True) if ok]
-    q0, q_dot0 = q0[placed], q_dot0[placed]
-    if not families:
-        empty.unplaced = int(np.sum(~placed))
+    # Draw until each family has its count of placed starts: the joint limits and the arm's
+    # reach block some (counted), so more are drawn, up to PLACEMENT_ROUNDS times.
+    kept_parts, kept_q0, kept_q_dot0 = [], [], []
+    unplaced = 0
+    shortfall = 0  # what a family could not place goes to the next; the envelope's last
+    for family in ("near_2pi", "certified_set", "envelope"):
+        need = counts[family] + (shortfall if counts[family] else 0)
+        for round_ in range(PLACEMENT_ROUNDS):
+            if need <= 0:
+                break
+            batch = draw(family, need if round_ == 0 else 2 * need + 8)
+            q0_b, q_dot0_b, residual = _place(setup, batch, compiled)
+            ok = np.flatnonzero(residual < PLACEMENT_TOLERANCE)[:need]
+            unplaced += int(np.sum(residual >= PLACEMENT_TOLERANCE))
+            if ok.size:
+                kept_parts.append(_subset(batch, ok))
+                kept_q0.append(q0_b[ok])
+                kept_q_dot0.append(q_dot0_b[ok])
+            need -= ok.size
+        if counts[family]:
+            shortfall = max(need, 0)
+    if not kept_parts:
+        empty.unplaced = unplaced
         empty.wall_s = time.perf_counter() - started
         return empty
+    starts = _concatenate(kept_parts, dof)
+    families = starts.family
+    q0, q_dot0 = np.concatenate(kept_q0), np.concatenate(kept_q_dot0)
     result = _integrate(setup, q0, q_dot0, horizon_s, step)
     verdicts = _verdicts(setup, families, result)
     candidates = [b for b, (what, _) in enumerate(verdicts) if what is not None]
@@ -565,7 +594,7 @@ def falsify(
         for b, (what, _) in zip(candidates, fine_verdicts, strict=True):
             if what is None:
                 continue
-            original = np.flatnonzero(placed)[b]
+            original = b
             confirmed.append({
                 "family": families[b],
                 "index": int(b),
@@ -584,7 +613,7 @@ def falsify(
         "counterexample" if b in confirmed_starts else ("ok" if judged_run else "not judged")
         for b, (_, judged_run) in enumerate(verdicts)
     ]
-    kept = np.flatnonzero(placed)
+    kept = np.arange(len(families))
     if rac:
         angular = []
         for b, original in enumerate(kept):
@@ -621,7 +650,7 @@ def falsify(
         runs=len(families),
         requested=requested,
         placed={k: sum(1 for f in families if f == k) for k in counts},
-        unplaced=int(np.sum(~placed)),
+        unplaced=unplaced,
         judged=judged,
         unjudged=unjudged,
         counterexamples=confirmed,
