@@ -200,14 +200,23 @@ class _Starts:
 
 
 def _envelope_starts(envelope: Envelope, count: int, dof: int, task: str, rng) -> _Starts:
+    """Full-size errors (every other start) or 0.9–1 of full size, in random directions; the
+    first 36 turn about ±x, ±y, ±z of the base frame with the position error along each of
+    ±x, ±y, ±z, where the worst cases of an arm's geometry tend to lie."""
     scale = np.where(np.arange(count) % 2 == 0, 1.0, rng.uniform(0.9, 1.0, count))
     position = envelope.position_m if task != "orientation" else 0.0
     angle = min(envelope.orientation_rad, 2 * math.pi - 1e-3) if task != "position" else 0.0
+    axes = _unit(rng, count, 3)
+    directions = _unit(rng, count, 3)
+    signed = np.concatenate([np.eye(3), -np.eye(3)])
+    for k in range(min(count, 36)):
+        axes[k], directions[k] = signed[k % 6], signed[(k // 6) % 6]
+        scale[k] = 1.0
     return _Starts(
         ["envelope"] * count,
-        position * scale[:, None] * _unit(rng, count, 3),
+        position * scale[:, None] * directions,
         angle * scale,
-        _unit(rng, count, 3),
+        axes,
         envelope.velocity * scale[:, None] * _unit(rng, count, dof),
         None,
     )
@@ -340,7 +349,11 @@ def _place(setup: _Setup, starts: _Starts, compiled):
     _, g1, g2, *_ = gain_pack(setup.gains, chain.dof, setup.task)
     code = 0 if setup.controller == "rmrc" else 1
     nominal = nominal_velocity_batch(code, q0, desired0, g1, g2, r0, r1, *compiled.arrays)
-    velocity_err = starts.joint_velocity_err.copy()
+    count = len(starts.family)
+    velocity_err = (
+        np.full((count, chain.dof), np.nan) if starts.joint_velocity_err is None
+        else starts.joint_velocity_err.copy()
+    )
     for b in np.flatnonzero(np.isnan(velocity_err[:, 0])):
         # A task-space velocity error [p~_dot; w~] = J_t δq_dot, so δq_dot = J_t^+ [..].
         _, _, jac = compiled.jacobian(q0[b])
@@ -645,7 +658,11 @@ def falsify(
     rise = result.v_rise / np.maximum(np.abs(result.v0), 1e-300)
     clean = np.array([j and what is None for what, j in verdicts])
     monitored = clean & np.array([f != "near_2pi" for f in families]) & np.isfinite(rise)
-    excess = np.where(clean & np.isfinite(result.decay_excess), result.decay_excess, np.nan)
+    # The certified rate holds below its V_0 (the envelope's worst V): envelope starts only.
+    applies = np.array([f == "envelope" for f in families]) & np.isfinite(result.decay_excess)
+    if setup.decay_level is not None:
+        applies &= result.decay_v0 <= setup.decay_level * (1 + 1e-9)
+    excess = np.where(clean & applies, result.decay_excess, np.nan)
     return FalsificationResult(
         runs=len(families),
         requested=requested,

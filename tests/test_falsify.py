@@ -158,3 +158,18 @@ def test_the_step_puts_segment_boundaries_on_the_grid(puma):
     times = [t for extent in config.trajectory.segment_extents() for t in extent[:2]]
     assert all(math.isclose(t / step, round(t / step), abs_tol=1e-6) for t in times)
     assert step * 40.0 <= 1.0  # λ_max h <= 1 with Kv = 40
+
+
+@pytest.mark.parametrize("name", ["puma560_rac.yaml", "panda_rac.yaml", "rrr_position.yaml"])
+def test_rac_and_position_tasks_run_and_hold_their_certificates(name):
+    """Every family is placed and judged for the RAC (its certified set is in task-space
+    velocity) and for a position task; the certified decay holds on the clean runs."""
+    config, certificate, gains = _proved(name)
+    result = _falsify(config, certificate, gains, runs=120)
+    check = result.check()
+    assert check.status is Status.PASS, check.reason
+    assert result.runs == 120
+    if config.controller == "rac":
+        assert result.placed["certified_set"] > 0
+    if np.isfinite(result.max_decay_excess):
+        assert result.max_decay_excess <= 1e-6
