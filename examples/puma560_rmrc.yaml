@@ -20,9 +20,10 @@ trajectory:
       delta_orientation: {axis_angle_deg: [1, 0, 0, -20]}
       duration: 1.5
 requirements:
-  # 30°: at 45° some starts of the envelope drive the wrist through its singularity
-  # (see puma560_rmrc_wrist_singularity.yaml).
-  initial_error: {position_m: 0.05, orientation_deg: 30, velocity: 0.5}
+  # The falsification check sizes this envelope: from 30° on, some starts near the wrist
+  # singularity command more than joint 6's torque limit, at 0.5 rad/s joint 1's; at 45° the
+  # wrist runs through its singularity (puma560_rmrc_wrist_singularity.yaml).
+  initial_error: {position_m: 0.05, orientation_deg: 20, velocity: 0.2}
   min_singularity_margin: 0.02
   control_rate_hz: 1000
   settle_time_s: 4.5

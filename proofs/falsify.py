@@ -8,8 +8,10 @@ Each run integrates the closed loop of the *actual arm* (``q`` evolves; the pose
 * ``envelope``: on the boundary of the requested envelope (every error at full size, as the
   Drake runs start) and just inside it (0.9–1 of full size). Each must stay within the joint
   limits, keep the certified Lyapunov function from rising (the sublevel set is invariant),
-  respect the certified decay ``V(t) <= V(0) e^{-γ t}`` (:mod:`qverify.proofs.decay`), and be
-  within tolerance at the end of the horizon (the settle time plus 1 s, as the Drake runs).
+  respect the certified decay ``V(t) <= V(0) e^{-γ t}`` (:mod:`qverify.proofs.decay`), keep
+  the torque the inverse dynamics commands within the effort limits (compiled RNEA,
+  :mod:`qverify.kernels.dynamics`), and be within tolerance at the end of the horizon (the
+  settle time plus 1 s, as the Drake runs).
 * ``certified_set``: 0.95–0.999 of the certified level (``{V < 4α}``, or ``{V_o < 4}`` of the
   RAC), far beyond the envelope where the level allows. ``V`` must not rise while the arm is
   within the joint box where the Jacobian bounds are proved; a run that leaves the box first,
@@ -68,6 +70,7 @@ class FalsificationResult:
     unwound: int  # near_2pi runs with the continuous lift that crossed to E1's side
     notes: list[str] = field(default_factory=list)
     untested: int = 0  # candidates beyond MAX_CONFIRMATIONS, not re-run
+    peak_torque_ratio: float = math.nan  # max |tau_i| / limit_i over the judged envelope runs
     samples: dict = field(default_factory=dict)  # per start: theta_rad, position_m, velocity,
     #                                              family, outcome (for the report's ROA plot)
 
@@ -93,6 +96,7 @@ class FalsificationResult:
             "runs_per_s": self.runs_per_s,
             "max_relative_V_rise": self.max_relative_rise,
             "max_decay_excess": self.max_decay_excess,
+            "peak_torque_ratio": self.peak_torque_ratio,
             "near_2pi_unwound": self.unwound,
             "notes": self.notes,
             "kind": "evidence (compiled full-arm runs, ideal inverse dynamics)",
@@ -130,6 +134,9 @@ class FalsificationResult:
                 details,
             )
         extra = list(self.notes)
+        if np.isfinite(self.peak_torque_ratio):
+            extra.insert(0, f"peak commanded torque {100 * self.peak_torque_ratio:.0f}% of the "
+                         "effort limits over the envelope runs")
         if self.unjudged:
             extra.append(
                 "not judged: " + ", ".join(f"{n} {why}" for why, n in self.unjudged.items())
@@ -372,7 +379,7 @@ def _integrate(setup: _Setup, q0, q_dot0, horizon, step, lift_signs=None):
         setup.chain, setup.controller, setup.gains, setup.trajectory, q0, q_dot0, horizon, step,
         task=setup.task, lift_signs=lift_signs, hysteresis=setup.hysteresis,
         lyapunov=setup.monitor, max_joint_speed=guard, monitor_sigma=True,
-        sigma_exact_below=max(setup.min_singularity_margin, NEAR_SINGULAR),
+        sigma_exact_below=max(setup.min_singularity_margin, NEAR_SINGULAR), monitor_torque=True,
     )  # fmt: skip
 
 
@@ -450,6 +457,15 @@ def _verdicts(setup: _Setup, families: list[str], result, judged_mask=None):
             out.append((
                 f"left the joint limits at t = {limit_at[b]:.3g} s (by "
                 f"{result.joint_limit_violation[b]:.3g})",
+                True,
+            ))
+            continue
+        if result.torque_ratio[b] > 1.0 + 1e-9:
+            joint = int(result.torque_joint[b])
+            out.append((
+                f"the commanded torque of joint {joint + 1} reaches "
+                f"{100 * result.torque_ratio[b]:.0f}% of its effort limit (first above it at "
+                f"t = {result.torque_exceeded_at[b]:.3g} s)",
                 True,
             ))
             continue
@@ -653,6 +669,8 @@ def falsify(
                    "region first")
             unjudged[why] = unjudged.get(why, 0) + 1
     judged = sum(1 for _, j in verdicts if j)
+    judged_mask = np.array([j and f == "envelope" for f, (_, j) in zip(families, verdicts,
+                                                                      strict=True)])
     near = np.array([f == "near_2pi" for f in families])
     unwound = int(np.sum(near & (result.lift_sign * result.eta_err > 0))) if near.any() else 0
     rise = result.v_rise / np.maximum(np.abs(result.v0), 1e-300)
@@ -681,4 +699,6 @@ def falsify(
         unwound=unwound,
         notes=notes,
         samples=samples,
+        peak_torque_ratio=float(np.nanmax(np.where(judged_mask, result.torque_ratio, np.nan)))
+        if np.any(judged_mask & np.isfinite(result.torque_ratio)) else math.nan,
     )

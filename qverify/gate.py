@@ -438,6 +438,7 @@ def _falsification_check(
     """``falsification``: compiled full-arm runs that try to break the pass
     (:mod:`qverify.proofs.falsify`); sampled evidence, a fail only on a confirmed
     counterexample."""
+    from qverify.errors import QverifyError
     from qverify.gains import build_gains
     from qverify.proofs.falsify import DEFAULT_RUNS, STEP_BUDGET, falsify
 
@@ -463,7 +464,7 @@ def _falsification_check(
             # The compute budget grows with a request beyond the default (--falsify N).
             step_budget=STEP_BUDGET * max(1.0, (runs or DEFAULT_RUNS) / DEFAULT_RUNS),
         )  # fmt: skip
-    except Exception as exc:  # noqa: BLE001 — evidence that could not be gathered
+    except (QverifyError, np.linalg.LinAlgError) as exc:  # evidence that could not be gathered
         return CheckResult(
             "falsification", Status.INCONCLUSIVE,
             f"the falsification runs could not be made: {type(exc).__name__}: {exc}",

@@ -25,6 +25,7 @@ CORE_MODULES = [
     "qverify.proofs.model_error",
     "qverify.kernels.placement",
     "qverify.kernels.error_dynamics",
+    "qverify.kernels.dynamics",
     "qverify.proofs.roa",
     "qverify.cli",
 ]

@@ -15,6 +15,9 @@ lives elsewhere in qverify, and ``tests/test_kernels.py`` holds every kernel to 
   under ideal inverse dynamics (``q_ddot`` is the commanded acceleration), parallel over
   initial states, with per-run monitors (joint limits, ``sigma_min``, the Lyapunov functions
   of Section 5 and the certified decay); reference: scipy's DOP853 on the numpy laws, and Drake.
+* :mod:`qverify.kernels.dynamics` — recursive Newton–Euler inverse dynamics (38) with the
+  reflected rotor inertia, for the torque monitor; reference Drake's ``CalcInverseDynamics``
+  and Pinocchio's ``rnea``.
 * :mod:`qverify.kernels.placement` — batched continuation IK placing initial task errors on
   the continuous lift (for the falsification); reference
   :func:`qverify.systems.simulation.initial_state_from_error`.

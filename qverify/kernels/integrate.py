@@ -36,6 +36,7 @@ from numba import njit, prange
 from qverify.errors import ModelError, ShapeError
 from qverify.gains import RacGains, RmrcGains
 from qverify.kernels.control import RMRC, _acceleration_into, _scratch, gain_pack, task_range
+from qverify.kernels.dynamics import dynamics_pack, inverse_dynamics_into
 from qverify.kernels.kinematics import CompiledChain, compiled_chain
 from qverify.kinematics import SerialChain
 from qverify.trajectory import Trajectory
@@ -45,7 +46,8 @@ __all__ = ["BatchResult", "LyapunovMonitor", "desired_grid", "rk4_batch", "simul
 # Columns of the kernel's ``monitors`` output.
 _LIMIT, _SIGMA, _P_ERR, _ETA_ERR, _EPS_ERR, _VEL_ERR, _P_ERR_DOT, _DIVERGED_AT = range(8)
 _V0, _V_RISE, _V_RISE_AT, _DECAY0, _DECAY_EXCESS, _DECAY_AT, _LIMIT_AT = range(8, 15)
-_MONITORS = 15
+_TORQUE, _TORQUE_JOINT, _TORQUE_AT = range(15, 18)
+_MONITORS = 18
 
 # Entries of the ``lyapunov`` parameter vector of :func:`rk4_batch` (0 turns a monitor off).
 LYAPUNOV_SIZE = 7  # [invariance on, its α/β, decay on, its α/β, decay rate γ, position on,
@@ -149,8 +151,8 @@ def _sigma_lower_bound(jac, r0, r1, gram, lu):
 def _run(
     b, controller, g1, g2, g3, gn, kv, null_damping, r0, r1, op, oq, axes, revolute, tp, tq,
     desired, step, q0, q_dot0, lift_signs, hysteresis, lower, upper, max_joint_speed,
-    monitor_sigma, sigma_exact_below, lyapunov, kpo_inverse, trace, q_out, q_dot_out, h_out,
-    monitors,
+    monitor_sigma, sigma_exact_below, lyapunov, kpo_inverse, monitor_torque, mass, com,
+    inertia, reflected, gravity, effort, trace, q_out, q_dot_out, h_out, monitors,
 ):  # fmt: skip
     """Run ``b`` of :func:`rk4_batch`, writing row ``b`` of the outputs."""
     n = q0.shape[1]
@@ -182,6 +184,11 @@ def _run(
     orientation_on = lyapunov[6] != 0.0
     v0 = rise = rise_at = np.nan
     decay0 = excess = excess_at = np.nan
+    links = np.empty((5, n, 3))
+    tau = np.empty(n)
+    torque = 0.0 if monitor_torque else np.nan
+    torque_joint = -1.0
+    torque_at = np.nan
     for k in range(steps + 1):
         # Monitors at the grid point t_k.
         for i in range(n):
@@ -216,6 +223,19 @@ def _run(
                 null_damping, r0, r1, h, op, oq, axes, revolute, tp, tq, frames, pose,
                 jac, jac_dot, mats, vecs, slopes[0], errors,
             )  # fmt: skip
+        if monitor_torque:
+            # The torque the inverse dynamics commands for a(t_k, x_k), (38) with (52)/(60).
+            inverse_dynamics_into(
+                x[:n], x[n:], slopes[0], op, oq, axes, revolute, mass, com, inertia,
+                reflected, gravity, links, tau,
+            )  # fmt: skip
+            for i in range(n):
+                if effort[i] > 0.0 and np.isfinite(effort[i]):
+                    ratio = abs(tau[i]) / effort[i]
+                    if ratio > torque:
+                        torque, torque_joint = ratio, float(i)
+                    if ratio > 1.0 and np.isnan(torque_at):
+                        torque_at = k * step
         if monitor_sigma:
             bound = _sigma_lower_bound(jac, r0, r1, mats[0], mats[1])
             if bound < sigma_exact_below:
@@ -276,6 +296,8 @@ def _run(
     monitors[b, _V0], monitors[b, _V_RISE], monitors[b, _V_RISE_AT] = v0, rise, rise_at
     monitors[b, _DECAY0], monitors[b, _DECAY_EXCESS] = decay0, excess
     monitors[b, _DECAY_AT], monitors[b, _LIMIT_AT] = excess_at, limit_at
+    monitors[b, _TORQUE], monitors[b, _TORQUE_JOINT] = torque, torque_joint
+    monitors[b, _TORQUE_AT] = torque_at
     if np.isnan(diverged_at):
         if controller == RMRC:
             p_norm = np.sqrt(errors[0] ** 2 + errors[1] ** 2 + errors[2] ** 2)
@@ -304,7 +326,8 @@ def _run(
 def rk4_batch(
     controller, g1, g2, g3, gn, kv, null_damping, r0, r1, op, oq, axes, revolute, tp, tq,
     desired, step, q0, q_dot0, lift_signs, hysteresis, lower, upper, max_joint_speed,
-    monitor_sigma, sigma_exact_below, lyapunov, kpo_inverse, trace, threads,
+    monitor_sigma, sigma_exact_below, lyapunov, kpo_inverse, monitor_torque, mass, com,
+    inertia, reflected, gravity, effort, trace, threads,
 ):  # fmt: skip
     """Integrate ``q_ddot = a(t, q, q_dot)`` by RK4 from each of ``B`` initial states.
 
@@ -319,11 +342,14 @@ def rk4_batch(
     kernel can be cached).
 
     Returns ``(q, q_dot, lift_signs, monitors)``: final states (B, n), final ``h`` (B,), and
-    (B, 15) monitors ``[max joint-limit violation, min sigma_min (nan if not monitored),
+    (B, 18) monitors ``[max joint-limit violation, min sigma_min (nan if not monitored),
     |p~|, eta~, |eps~|, |v~| (RMRC) or |w~| (RAC), |p~_dot| (RAC; nan for RMRC),
     time of divergence (nan if none), V(0), max rise of V, its time, V_c(0), max decay
-    excess, its time, first time beyond a joint limit]`` (the errors at the final state; the
-    Lyapunov entries nan when off).
+    excess, its time, first time beyond a joint limit, max |tau_i| / effort_i, its joint, first
+    time above 1]`` (the errors at the final state; the Lyapunov entries nan when off). With
+    ``monitor_torque`` the inverse dynamics (:mod:`qverify.kernels.dynamics`, the arrays of
+    :func:`~qverify.kernels.dynamics.dynamics_pack`) give the torque the law commands at every
+    grid point, against ``effort`` (n; inf or 0 where a joint has no limit).
     """
     batch, n = q0.shape
     q_out = np.empty((batch, n))
@@ -345,12 +371,15 @@ def rk4_batch(
         )
         desired_c, lower_c, upper_c = desired.copy(), lower.copy(), upper.copy()
         lyapunov_c, kpo_inverse_c = lyapunov.copy(), kpo_inverse.copy()
+        mass_c, com_c, inertia_c = mass.copy(), com.copy(), inertia.copy()
+        reflected_c, gravity_c, effort_c = reflected.copy(), gravity.copy(), effort.copy()
         for b in range(c, batch, chunks):
             _run(
                 b, controller, g1c, g2c, g3c, gnc, kv, null_damping, r0, r1, opc, oqc, axc,
                 rvc, tpc, tqc, desired_c, step, q0, q_dot0, lift_signs, hysteresis, lower_c,
                 upper_c, max_joint_speed, monitor_sigma, sigma_exact_below, lyapunov_c,
-                kpo_inverse_c, trace, q_out, q_dot_out, h_out, monitors,
+                kpo_inverse_c, monitor_torque, mass_c, com_c, inertia_c, reflected_c,
+                gravity_c, effort_c, trace, q_out, q_dot_out, h_out, monitors,
             )  # fmt: skip
     return q_out, q_dot_out, h_out, monitors
 
@@ -447,6 +476,9 @@ class BatchResult:
     decay_v0: np.ndarray | None = None  # (B,) V_c(0) of the decay monitor (nan if off)
     decay_excess: np.ndarray | None = None  # (B,) max_t V_c(t) e^{γ t} / V_c(0) - 1
     decay_excess_at: np.ndarray | None = None  # (B,) when
+    torque_ratio: np.ndarray | None = None  # (B,) max_t max_i |tau_i| / effort_i (nan if off)
+    torque_joint: np.ndarray | None = None  # (B,) the joint of that maximum (-1: none)
+    torque_exceeded_at: np.ndarray | None = None  # (B,) first time above 1; nan if never
 
     @property
     def diverged(self) -> np.ndarray:
@@ -471,6 +503,7 @@ def simulate_batch(
     max_joint_speed: float = 100.0,
     monitor_sigma: bool = False,
     sigma_exact_below: float = np.inf,
+    monitor_torque: bool = False,
     record: bool = False,
     lyapunov: LyapunovMonitor | None = None,
 ) -> BatchResult:
@@ -480,9 +513,11 @@ def simulate_batch(
     ``hysteresis`` (in (0, 1)) turns on the hybrid lift. The joint limits default to the
     chain's. The desired trajectory is sampled at ``t = k step / 2`` from ``t = 0``, as the
     Drake simulation's trajectory source is. ``lyapunov`` turns on the Lyapunov monitors.
-    With ``monitor_sigma``, ``sigma_min`` is exact wherever a cheap lower bound
-    (:func:`_sigma_lower_bound`) is below ``sigma_exact_below`` (default: everywhere), and
-    that lower bound elsewhere: so it is exact whenever it is below ``sigma_exact_below``.
+    ``monitor_torque`` computes the commanded torque at every grid point (the arm's effort
+    limits; ``torque_ratio``). With ``monitor_sigma``, ``sigma_min`` is exact wherever a cheap
+    lower bound (:func:`_sigma_lower_bound`) is below ``sigma_exact_below`` (default:
+    everywhere), and that lower bound elsewhere: so it is exact whenever it is below
+    ``sigma_exact_below``.
     """
     compiled = chain if isinstance(chain, CompiledChain) else compiled_chain(chain)
     source = compiled.source
@@ -512,11 +547,14 @@ def simulate_batch(
     steps = (desired.shape[0] - 1) // 2
     trace = np.empty((batch, steps + 1 if record else 0, 2 * n))
     lyapunov_vector, kpo_inverse = _NO_LYAPUNOV if lyapunov is None else lyapunov.packed()
+    mass, com, inertia, reflected, gravity = dynamics_pack(source)
+    effort = np.ascontiguousarray(source.effort_limits, dtype=float)
     q, q_dot, h, monitors = rk4_batch(
         code, g1, g2, g3, gn, kv, null, start, stop, *compiled.arrays, desired, float(step),
         q0, q_dot0, signs, float(hysteresis or 0.0), np.ascontiguousarray(lower, dtype=float),
         np.ascontiguousarray(upper, dtype=float), float(max_joint_speed), bool(monitor_sigma),
-        float(sigma_exact_below), lyapunov_vector, kpo_inverse, trace, numba.get_num_threads(),
+        float(sigma_exact_below), lyapunov_vector, kpo_inverse, bool(monitor_torque), mass, com,
+        inertia, reflected, gravity, effort, trace, numba.get_num_threads(),
     )  # fmt: skip
     return BatchResult(
         q=q,
@@ -539,4 +577,7 @@ def simulate_batch(
         decay_v0=monitors[:, _DECAY0],
         decay_excess=monitors[:, _DECAY_EXCESS],
         decay_excess_at=monitors[:, _DECAY_AT],
+        torque_ratio=monitors[:, _TORQUE],
+        torque_joint=monitors[:, _TORQUE_JOINT],
+        torque_exceeded_at=monitors[:, _TORQUE_AT],
     )
