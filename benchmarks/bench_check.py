@@ -3,7 +3,8 @@
 Run:  .venv/bin/python benchmarks/bench_check.py [--repeat 3]
 
 Each command is run as a fresh process, ``--repeat`` times, interleaved; the best time of
-each is reported, and the ratio of each check to the import. The real arms (UR5e, the 7-joint
+each is reported, and its ratio to ``import pydrake.all`` and to importing the proofs'
+dependencies (``import cvxpy, control, numpy, scipy, yaml``, issue 13's reference). The real arms (UR5e, the 7-joint
 Panda, a 3-joint position-only arm) are measured beside the PUMA 560.
 """
 
@@ -21,8 +22,10 @@ EXAMPLE = "examples/puma560_rmrc.yaml"
 
 REAL_ARMS = ["examples/ur5e_rmrc.yaml", "examples/panda_rac.yaml", "examples/rrr_position.yaml"]
 
+IMPORTS = "import cvxpy, control, numpy, scipy, yaml"
 COMMANDS = {
     "python -c 'import pydrake.all'": [sys.executable, "-c", "import pydrake.all"],
+    f"python -c '{IMPORTS}'": [sys.executable, "-c", IMPORTS],
     f"qverify check {EXAMPLE} --no-sim": [QVERIFY, "check", EXAMPLE, "--no-sim"],
     f"qverify check {EXAMPLE} (with simulation)": [QVERIFY, "check", EXAMPLE],
 }
@@ -42,11 +45,12 @@ def main() -> None:
             subprocess.run(command, cwd=ROOT, capture_output=True, check=False)
             best[name] = min(best[name], time.perf_counter() - started)
     print(f"# qverify check, best of {args.repeat} (fresh processes)\n")
-    print("| command | wall (s) | ratio to `import pydrake.all` |")
-    print("|---|---|---|")
+    print("| command | wall (s) | × `import pydrake.all` | × the proofs' imports |")
+    print("|---|---|---|---|")
     reference = best["python -c 'import pydrake.all'"]
+    imports = best[f"python -c '{IMPORTS}'"]
     for name, wall in best.items():
-        print(f"| `{name}` | {wall:.2f} | {wall / reference:.2f} |")
+        print(f"| `{name}` | {wall:.2f} | {wall / reference:.2f} | {wall / imports:.2f} |")
 
 
 if __name__ == "__main__":
