@@ -4,8 +4,8 @@ Run:  .venv/bin/python benchmarks/bench_check.py [--repeat 3]
 
 Each command is run as a fresh process, ``--repeat`` times, interleaved; the best time of
 each is reported, and its ratio to ``import pydrake.all`` and to importing the proofs'
-dependencies (``import cvxpy, control, numpy, scipy, yaml``, issue 13's reference). The real arms (UR5e, the 7-joint
-Panda, a 3-joint position-only arm) are measured beside the PUMA 560.
+dependencies (``import cvxpy, control, numpy, scipy, yaml``, issue 13's reference). The real
+arms (UR5e, the 7-joint Panda, a 3-joint position-only arm) are measured beside the PUMA 560.
 """
 
 from __future__ import annotations

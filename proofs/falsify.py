@@ -113,7 +113,7 @@ class FalsificationResult:
                 Status.FAIL,
                 f"counterexample ({first['family']} start {first['index']}): {first['what']}"
                 + (f" (and {more} more)" if more else "")
-                + f"; confirmed at a {self.step_s / 4:g} s step",
+                + f"; confirmed at {self.step_s / 4:g} s and {self.step_s / 16:g} s steps",
                 details,
             )
         if self.untested:
@@ -125,13 +125,18 @@ class FalsificationResult:
                 "were not re-run within the budget",
                 details,
             )
-        if self.judged == 0:
+        if self.runs == 0 and self.unplaced:
             return CheckResult(
                 "falsification",
                 Status.INCONCLUSIVE,
-                "no falsification run could be judged"
-                + (f" ({self.unplaced} starts could not be placed)" if self.unplaced else ""),
+                f"no start could be placed ({self.unplaced} tried: the joint limits, the arm's "
+                "reach or a singularity block them), so nothing was tested",
                 details,
+            )
+        if self.judged == 0:
+            why = "; ".join(self.notes) or "only evidence runs (near 2π, continuous lift)"
+            return CheckResult(
+                "falsification", Status.SKIPPED, f"nothing to falsify: {why}", details
             )
         extra = list(self.notes)
         if np.isfinite(self.peak_torque_ratio):
@@ -145,8 +150,8 @@ class FalsificationResult:
             extra.append(f"{self.unconfirmed} candidate(s) not confirmed at a finer step")
         if self.unplaced:
             extra.append(
-                f"{self.unplaced} drawn starts could not be placed (beyond the joint limits or "
-                "the arm's reach) and were redrawn"
+                f"{self.unplaced} drawn starts could not be placed (the joint limits, the arm's "
+                "reach or a singularity) and were redrawn"
                 + ("" if self.runs >= self.requested else
                    f"; {self.runs} of {self.requested} placed after {PLACEMENT_ROUNDS} draws")
             )
@@ -177,17 +182,16 @@ def _fastest_rate(gains) -> float:
 def choose_step(gains, trajectory, horizon: float) -> float:
     """The largest RK4 step in {10, 5, 2, 1, 0.5, 0.2, 0.1} ms with ``λ_max h <= 1`` (inside
     RK4's stability interval, 2.78; its error per step, ~ (λh)^5/120 of the fastest mode, is
-    on a mode that decays by e^-1 per step; every candidate is re-run at a quarter step) that
-    puts every segment boundary of the trajectory (where the time law's jerk jumps) and the
-    horizon on the grid."""
+    on a mode that decays by e^-1 per step; every candidate is re-run at finer steps) that
+    puts every segment boundary of the trajectory (where the time law's jerk jumps) on the
+    grid; if none does, the largest stable one. The caller rounds ``horizon`` up to the grid."""
     fastest = _fastest_rate(gains)
-    times = [horizon] + [t for extent in trajectory.segment_extents() for t in extent[:2]]
-    for step in (1e-2, 5e-3, 2e-3, 1e-3, 5e-4, 2e-4, 1e-4):
-        if fastest * step > 1.0:
-            continue
+    times = [t for extent in trajectory.segment_extents() for t in extent[:2]]
+    stable = [h for h in (1e-2, 5e-3, 2e-3, 1e-3, 5e-4, 2e-4, 1e-4) if fastest * h <= 1.0]
+    for step in stable:
         if all(abs(t / step - round(t / step)) < 1e-6 for t in times):
             return step
-    return 1e-4
+    return stable[0] if stable else 1e-4
 
 
 # ----------------------------------------------------------------------------- starts
@@ -355,7 +359,9 @@ def _place(setup: _Setup, starts: _Starts, compiled):
     )  # fmt: skip
     _, g1, g2, *_ = gain_pack(setup.gains, chain.dof, setup.task)
     code = 0 if setup.controller == "rmrc" else 1
-    nominal = nominal_velocity_batch(code, q0, desired0, g1, g2, r0, r1, *compiled.arrays)
+    nominal = nominal_velocity_batch(
+        code, q0, desired0, g1, g2, r0, r1, *compiled.arrays, _initial_lift(setup, starts)
+    )
     count = len(starts.family)
     velocity_err = (
         np.full((count, chain.dof), np.nan) if starts.joint_velocity_err is None
@@ -368,6 +374,13 @@ def _place(setup: _Setup, starts: _Starts, compiled):
         velocity_err[b] = np.linalg.lstsq(jac[rows], starts.task_velocity_err[b, rows],
                                           rcond=None)[0]
     return q0, nominal - velocity_err, residual
+
+
+def _initial_lift(setup: _Setup, starts: _Starts) -> np.ndarray:
+    """``h(0)`` of each run: with the hybrid lift a start near 2π begins on the sheet the
+    switch would choose at once (``h = -1``), so its ``v~(0)`` is the one asked for."""
+    hybrid = setup.hysteresis is not None
+    return np.array([-1.0 if hybrid and f == "near_2pi" else 1.0 for f in starts.family])
 
 
 def _integrate(setup: _Setup, q0, q_dot0, horizon, step, lift_signs=None):
@@ -408,6 +421,18 @@ def _verdicts(setup: _Setup, families: list[str], result, judged_mask=None):
     for b, family in enumerate(families):
         if family == "near_2pi" and not hybrid:
             out.append((None, False))  # evidence of unwinding, not a claim
+            continue
+        if family == "near_2pi":
+            # The hybrid lift claims convergence the short way; a start placed a near-full turn
+            # along the lift sits a turn away in the joints, so the limits are not its claim.
+            if result.diverged[b]:
+                out.append((f"diverged at t = {result.diverged_at[b]:.3g} s", True))
+            elif not settled[b]:
+                out.append((f"did not settle the short way from near 2π (the hybrid lift's "
+                            f"claim): {math.degrees(_final_angle(result)[b]):.3g}° at the end",
+                            True))
+            else:
+                out.append((None, True))
             continue
         if family == "certified_set" and singular[b]:
             # Beyond the envelope the full-rank assumption may fail, and near a singularity
@@ -539,6 +564,7 @@ def falsify(
     if total == 0:
         notes.append("no envelope, no finite certified level and no orientation task")
     step = choose_step(gains, trajectory, horizon_s)
+    horizon_s = math.ceil(horizon_s / step - 1e-9) * step  # on the grid
     affordable = int(min(step_budget, 1e15) // max(1.0, horizon_s / step))
     if affordable < runs:
         notes.append(
@@ -547,6 +573,8 @@ def falsify(
         )
         runs = max(affordable, 10)
     counts = {k: int(round(runs * v / total)) if total else 0 for k, v in shares.items()}
+    if total and sum(counts.values()) == 0:
+        counts[max(shares, key=shares.get)] = 1
     def draw(family: str, count: int) -> _Starts:
         if family == "envelope":
             return _envelope_starts(envelope, count, dof, task, rng)
@@ -603,6 +631,9 @@ def falsify(
             need -= ok.size
         if counts[family]:
             shortfall = max(need, 0)
+            if family == "near_2pi" and need == counts[family] and hysteresis is not None:
+                notes.append("no start near 2π could be placed (the joint limits block a "
+                             "near-full turn): the hybrid lift's claim there is untested")
     if not kept_parts:
         empty.unplaced = unplaced
         empty.wall_s = time.perf_counter() - started
@@ -610,16 +641,27 @@ def falsify(
     starts = _concatenate(kept_parts, dof)
     families = starts.family
     q0, q_dot0 = np.concatenate(kept_q0), np.concatenate(kept_q_dot0)
-    result = _integrate(setup, q0, q_dot0, horizon_s, step)
+    signs = _initial_lift(setup, starts)
+    result = _integrate(setup, q0, q_dot0, horizon_s, step, signs)
     verdicts = _verdicts(setup, families, result)
     candidates = [b for b, (what, _) in enumerate(verdicts) if what is not None]
     confirmed: list[dict] = []
     untested = max(0, len(candidates) - MAX_CONFIRMATIONS)
     candidates = candidates[:MAX_CONFIRMATIONS]
+    fine_verdicts: list = []
     if candidates:
-        # A finer step must reproduce the violation before it counts.
-        fine = _integrate(setup, q0[candidates], q_dot0[candidates], horizon_s, step / 4)
+        # Two finer steps (h/4, then h/16 for what h/4 keeps) must both reproduce a
+        # violation before it counts: a fast transient a step cannot resolve fools one.
+        fine = _integrate(setup, q0[candidates], q_dot0[candidates], horizon_s, step / 4,
+                          signs[candidates])
         fine_verdicts = _verdicts(setup, [families[b] for b in candidates], fine)
+        kept = [b for b, (what, _) in zip(candidates, fine_verdicts, strict=True) if what]
+        if kept:
+            finer = _integrate(setup, q0[kept], q_dot0[kept], horizon_s, step / 16,
+                               signs[kept])
+            finest = dict(zip(kept, _verdicts(setup, [families[b] for b in kept], finer),
+                              strict=True))
+            fine_verdicts = [finest.get(b, (None, True)) for b in candidates]
         for b, (what, _) in zip(candidates, fine_verdicts, strict=True):
             if what is None:
                 continue
@@ -672,7 +714,10 @@ def falsify(
     judged_mask = np.array([j and f == "envelope" for f, (_, j) in zip(families, verdicts,
                                                                       strict=True)])
     near = np.array([f == "near_2pi" for f in families])
-    unwound = int(np.sum(near & (result.lift_sign * result.eta_err > 0))) if near.any() else 0
+    unwound = (
+        int(np.sum(near & (result.lift_sign * result.eta_err > 0)))
+        if near.any() and setup.hysteresis is None else 0
+    )
     rise = result.v_rise / np.maximum(np.abs(result.v0), 1e-300)
     clean = np.array([j and what is None for what, j in verdicts])
     monitored = clean & np.array([f != "near_2pi" for f in families]) & np.isfinite(rise)

@@ -109,11 +109,18 @@ class GateResult:
                           detail="the motion stays within the joint limits, where the kJ "
                           "bounds are proved (desired path and runs: sampled)"))
         model = by_id.get("model_error")
+        scale = config.payload_scale if config else 1.0
         if model is not None and model.status is Status.PASS and model.details.get("proved") \
-                and not model.details.get("sampled"):
-            items.append(dict(name="exact_model", state="proved", by="model_error",
-                              status="pass", detail="the payload factor lies within the "
-                              "proved robustness margin (docs/model_error.md)"))
+                and not model.details.get("sampled") and scale != 1.0:
+            items.append(dict(name="exact_model", state="covered", by="model_error",
+                              status="pass", detail=f"a payload mismatch of {scale:g}x is "
+                              "within the proved robustness margin (docs/model_error.md); "
+                              "other model errors (inertias, friction) are assumed absent"))
+        elif scale == 1.0:
+            items.append(dict(name="exact_model", state="assumed", by="model_error",
+                              status=status("model_error"),
+                              detail="no mismatch stated: the controller's model is taken to be "
+                              "the plant; model_error reports the proved payload margin"))
         else:
             items.append(dict(name="exact_model", state="covered" if status("model_error") in
                               ("pass", "fail", "inconclusive") else "assumed", by="model_error",
@@ -301,18 +308,23 @@ def _simulation_checks(config: GateConfig, envelope: Envelope | None, say: Progr
     judge_position = task != "orientation"
     judge_orientation = task != "position"
     runs, failures, labels = [], [], []
+    attempted = 0
     for index, error in enumerate(errors):
-        if len(runs) + len(failures) >= wanted:
+        if attempted >= wanted:
             break
         say(f"simulation {len(runs) + 1}/{wanted}: Drake closed loop from the envelope's corner")
         try:
             result = simulate(spec, error, duration)
         except SimulationError as exc:
-            if str(exc).startswith("initial_error:"):
+            # Only a corner the joint limits block cannot happen on the arm; a target out of
+            # reach or behind a singularity is a finding about the envelope, and fails.
+            if str(exc).startswith("initial_error:") and "at their limits" in str(exc):
                 unreachable.append(f"corner {index + 1}: {exc}")
             else:
+                attempted += 1
                 failures.append(f"run {index + 1}: {exc}")
             continue
+        attempted += 1
         runs.append(result)
         labels.append(_corner_label(index, error, task))
         if result.terminated_early:
@@ -529,7 +541,8 @@ def _model_error_check(
         return CheckResult(
             "model_error", Status.SKIPPED,
             "no model error requested (the controller's model is the plant; set "
-            "controller_model.payload_scale to check a mismatch); " + check.reason,
+            "controller_model.payload_scale to check a mismatch); "
+            + check.reason.removeprefix("no mismatch requested; "),
             check.details,
         )  # fmt: skip
     if check.status is Status.PASS:

@@ -173,3 +173,58 @@ def test_rac_and_position_tasks_run_and_hold_their_certificates(name):
         assert result.placed["certified_set"] > 0
     if np.isfinite(result.max_decay_excess):
         assert result.max_decay_excess <= 1e-6
+
+
+def _variant(name: str, edit) -> tuple:
+    """A bundled example with its YAML text edited, proved as :func:`_proved` does."""
+    from qverify.config import parse_config
+
+    path = EXAMPLES / name
+    config = parse_config(edit(path.read_text()), str(path), path.parent)
+    req = config.requirements
+    report = prove(
+        ProofInputs(
+            chain=config.chain, controller=config.controller, gains=config.gains,
+            trajectory=config.trajectory, start_q=config.start_q, task=config.task,
+            envelope=envelope_of(config), settle_time_s=req.settle_time_s,
+            tolerance_position_m=req.tolerance_position_m,
+            tolerance_orientation_deg=req.tolerance_orientation_deg, empirical_samples=0,
+        )
+    )  # fmt: skip
+    gains = build_gains(config.controller, config.task, config.gains, config.chain.dof)
+    return config, report.certificate, gains
+
+
+def test_hybrid_lift_starts_near_2pi_settle_the_short_way_without_a_false_fail():
+    """With the hybrid lift a start a near-full turn along the lift begins on the sheet the
+    switch picks (h = -1); it is judged on settling, not on joints a turn away (review)."""
+    def hybrid(text: str) -> str:
+        return text.replace("arm: ur5e", "arm: ur5e\norientation_lift: hybrid", 1)
+
+    config, certificate, gains = _variant("ur5e_rmrc.yaml", hybrid)
+    assert config.lift == "hybrid"
+    result = _falsify(config, certificate, gains, runs=100,
+                      hysteresis=config.hysteresis)
+    check = result.check()
+    assert check.status is Status.PASS, check.reason
+    assert result.placed["near_2pi"] > 0 and result.unwound == 0
+
+
+def test_nothing_to_falsify_is_skipped_and_one_run_is_one_run(puma):
+    config, certificate, gains = puma
+    position_only = dict(certificate, roa_level=math.inf)
+    result = falsify(
+        config.chain, config.controller, gains, "position", config.trajectory, config.start_q,
+        position_only, None, runs=10, horizon_s=4.0,
+    )  # fmt: skip
+    assert result.check().status is Status.SKIPPED
+    one = _falsify(config, certificate, gains, runs=1)
+    assert one.runs == 1
+
+
+def test_a_horizon_off_the_step_grid_is_rounded_up(puma):
+    config, certificate, gains = puma
+    result = _falsify(config, certificate, gains, runs=20, horizon_s=5.51234)
+    assert result.runs == 20 and result.step_s == 0.01
+    assert result.horizon_s == pytest.approx(5.52)
+    assert result.check().status is Status.PASS

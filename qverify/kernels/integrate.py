@@ -186,7 +186,11 @@ def _run(
     decay0 = excess = excess_at = np.nan
     links = np.empty((5, n, 3))
     tau = np.empty(n)
-    torque = 0.0 if monitor_torque else np.nan
+    limited = False
+    for i in range(n):
+        if effort[i] > 0.0 and np.isfinite(effort[i]):
+            limited = True
+    torque = 0.0 if monitor_torque and limited else np.nan
     torque_joint = -1.0
     torque_at = np.nan
     for k in range(steps + 1):

@@ -116,10 +116,11 @@ def place_batch(
 
 @njit(cache=True, parallel=True, error_model="numpy")
 def nominal_velocity_batch(
-    controller, q0, desired, g1, g2, r0, r1, op, oq, axes, revolute, tp, tq,
+    controller, q0, desired, g1, g2, r0, r1, op, oq, axes, revolute, tp, tq, lift_signs,
 ):  # fmt: skip
     """The zero-velocity-error joint velocity at each ``q0`` (B, n): ``v_d = J^+ u`` (50)
-    for the RMRC (``g1 = Kp``, ``g2 = Ko``), ``J_t^+ x_d_dot`` for the RAC."""
+    for the RMRC (``g1 = Kp``, ``g2 = Ko``; ``u`` with the run's initial lift sign
+    ``lift_signs`` (B,)), ``J_t^+ x_d_dot`` for the RAC."""
     batch, n = q0.shape
     out = np.empty((batch, n))
     for b in prange(batch):
@@ -138,8 +139,8 @@ def nominal_velocity_batch(
             acc = np.empty(n)
             errors = np.empty(7 + n)
             _rmrc_into(
-                pose, jac, jac_dot, zero, desired, g1, g2, np.eye(n), r0, r1, 1.0, mats, vecs,
-                acc, errors,
+                pose, jac, jac_dot, zero, desired, g1, g2, np.eye(n), r0, r1, lift_signs[b],
+                mats, vecs, acc, errors,
             )  # fmt: skip
             for j in range(n):
                 out[b, j] = errors[7 + j]  # v~ = v_d - 0
