@@ -442,11 +442,11 @@ def _verdicts(setup: _Setup, families: list[str], result, judged_mask=None):
         if family == "certified_set" and left_box[b]:
             # Outside the joint box the Jacobian bounds are not proved; a rise of V before
             # the arm leaves it would still count.
-            rose = np.isfinite(rise[b]) and rise[b] > RISE_TOLERANCE
-            if rose and result.v_rise_at[b] < limit_at[b]:
+            first = result.v_first_rise_at[b]
+            if np.isfinite(first) and first < limit_at[b]:
                 out.append((
-                    f"V rose by {rise[b]:.3g} of V(0) at t = {result.v_rise_at[b]:.3g} s from "
-                    "inside the certified set, within the joint limits",
+                    f"V rose above V(0) at t = {first:.3g} s from inside the certified set, "
+                    f"within the joint limits (by {rise[b]:.3g} of V(0) at most)",
                     True,
                 ))
             else:
@@ -596,7 +596,7 @@ def falsify(
         controller, task,
         invariance_parameter=parameter if has_level else None,
         decay_parameter=decay_parameter, decay_rate=decay_rate,
-        kpo=gains.Kpo if rac else None,
+        kpo=gains.Kpo if rac else None, rise_tolerance=RISE_TOLERANCE,
     )  # fmt: skip
     setup = _Setup(
         chain, controller, gains, task, trajectory, np.asarray(start_q, dtype=float), hysteresis,

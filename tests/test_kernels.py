@@ -455,3 +455,29 @@ def test_sigma_monitor_is_exact_below_its_threshold():
     )  # fmt: skip
     assert above.sigma_min[0] == pytest.approx(value, rel=1e-12)
     assert 0.5 * value <= below.sigma_min[0] <= value * (1 + 1e-12)
+
+
+def test_lyapunov_monitor_reports_the_first_rise_before_the_largest():
+    """A start with only a velocity error under a huge α: the α ½|p~|² term grows from zero,
+    so V rises; the first time above the tolerance comes no later than the largest rise, and
+    V(0) is the closed form ½|v~(0)|²."""
+    from qverify.kernels.integrate import LyapunovMonitor
+
+    chain = load_arm("puma560")
+    q0 = chain.named_pose("qn")
+    trajectory = _waypoint_trajectory(chain, q0)
+    gains = RmrcGains.from_values(8, 8, 40, 6)
+    sample = chain.kinematics_at(q0, np.zeros(6))
+    desired = DesiredSample.from_vector(trajectory.sample(0.0))
+    v_d = rmrc_control(sample, np.zeros(6), desired, gains, task_rows("pose")).v_desired
+    velocity_error = np.array([0.0, 0.3, 0.0, 0.0, 0.0, 0.0])
+    monitor = LyapunovMonitor("rmrc", "pose", invariance_parameter=1e6)
+    run = simulate_batch(
+        chain, "rmrc", gains, trajectory, q0, v_d - velocity_error, 1.0, 0.01,
+        lyapunov=monitor,
+    )  # fmt: skip
+    p_err0, _ = chain.forward_kinematics(q0)
+    expected_v0 = 1e6 * 0.5 * float(np.sum((desired.p - p_err0) ** 2)) + 0.5 * 0.09
+    assert run.v0[0] == pytest.approx(expected_v0, rel=1e-6, abs=1e-9)
+    assert run.v_rise[0] > 0
+    assert 0 < run.v_first_rise_at[0] <= run.v_rise_at[0]

@@ -46,12 +46,12 @@ __all__ = ["BatchResult", "LyapunovMonitor", "desired_grid", "rk4_batch", "simul
 # Columns of the kernel's ``monitors`` output.
 _LIMIT, _SIGMA, _P_ERR, _ETA_ERR, _EPS_ERR, _VEL_ERR, _P_ERR_DOT, _DIVERGED_AT = range(8)
 _V0, _V_RISE, _V_RISE_AT, _DECAY0, _DECAY_EXCESS, _DECAY_AT, _LIMIT_AT = range(8, 15)
-_TORQUE, _TORQUE_JOINT, _TORQUE_AT = range(15, 18)
-_MONITORS = 18
+_TORQUE, _TORQUE_JOINT, _TORQUE_AT, _V_FIRST_RISE_AT = range(15, 19)
+_MONITORS = 19
 
 # Entries of the ``lyapunov`` parameter vector of :func:`rk4_batch` (0 turns a monitor off).
-LYAPUNOV_SIZE = 7  # [invariance on, its α/β, decay on, its α/β, decay rate γ, position on,
-#                    orientation on]
+LYAPUNOV_SIZE = 8  # [invariance on, its α/β, decay on, its α/β, decay rate γ, position on,
+#                    orientation on, relative rise of V that counts]
 
 
 @njit(cache=True, error_model="numpy")
@@ -182,7 +182,8 @@ def _run(
     rate = lyapunov[4]
     position_on = lyapunov[5] != 0.0
     orientation_on = lyapunov[6] != 0.0
-    v0 = rise = rise_at = np.nan
+    v0 = rise = rise_at = first_rise_at = np.nan
+    rise_tolerance = lyapunov[7]
     decay0 = excess = excess_at = np.nan
     links = np.empty((5, n, 3))
     tau = np.empty(n)
@@ -252,8 +253,11 @@ def _run(
             )
             if k == 0:
                 v0, rise, rise_at = value, -np.inf, 0.0
-            elif value - v0 > rise:
-                rise, rise_at = value - v0, k * step
+            else:
+                if value - v0 > rise:
+                    rise, rise_at = value - v0, k * step
+                if np.isnan(first_rise_at) and value - v0 > rise_tolerance * abs(v0):
+                    first_rise_at = k * step
         if decay_on:
             value = _lyapunov(
                 controller, errors, h, lyapunov[3], position_on, orientation_on, kpo_inverse
@@ -302,6 +306,7 @@ def _run(
     monitors[b, _DECAY_AT], monitors[b, _LIMIT_AT] = excess_at, limit_at
     monitors[b, _TORQUE], monitors[b, _TORQUE_JOINT] = torque, torque_joint
     monitors[b, _TORQUE_AT] = torque_at
+    monitors[b, _V_FIRST_RISE_AT] = first_rise_at
     if np.isnan(diverged_at):
         if controller == RMRC:
             p_norm = np.sqrt(errors[0] ** 2 + errors[1] ** 2 + errors[2] ** 2)
@@ -346,12 +351,13 @@ def rk4_batch(
     kernel can be cached).
 
     Returns ``(q, q_dot, lift_signs, monitors)``: final states (B, n), final ``h`` (B,), and
-    (B, 18) monitors ``[max joint-limit violation, min sigma_min (nan if not monitored),
+    (B, 19) monitors ``[max joint-limit violation, min sigma_min (nan if not monitored),
     |p~|, eta~, |eps~|, |v~| (RMRC) or |w~| (RAC), |p~_dot| (RAC; nan for RMRC),
     time of divergence (nan if none), V(0), max rise of V, its time, V_c(0), max decay
     excess, its time, first time beyond a joint limit, max |tau_i| / effort_i, its joint, first
-    time above 1]`` (the errors at the final state; the Lyapunov entries nan when off). With
-    ``monitor_torque`` the inverse dynamics (:mod:`qverify.kernels.dynamics`, the arrays of
+    time above 1, first time V rose by more than the tolerance]`` (the errors at the final
+    state; the Lyapunov entries nan when off). With ``monitor_torque`` the inverse dynamics
+    (:mod:`qverify.kernels.dynamics`, the arrays of
     :func:`~qverify.kernels.dynamics.dynamics_pack`) give the torque the law commands at every
     grid point, against ``effort`` (n; inf or 0 where a joint has no limit).
     """
@@ -432,6 +438,7 @@ class LyapunovMonitor:
     decay_parameter: float | None = None
     decay_rate: float = 0.0
     kpo: np.ndarray | None = None
+    rise_tolerance: float = 1e-7  # relative rise of V above V(0) whose first time is reported
 
     def packed(self) -> tuple[np.ndarray, np.ndarray]:
         vector = np.zeros(LYAPUNOV_SIZE)
@@ -442,6 +449,7 @@ class LyapunovMonitor:
             vector[4] = float(self.decay_rate)
         vector[5] = float(self.task != "orientation")
         vector[6] = float(self.task != "position")
+        vector[7] = float(self.rise_tolerance)
         kpo_inverse = np.eye(3)
         if self.controller == "rac":
             if self.task == "position":
@@ -477,6 +485,7 @@ class BatchResult:
     v0: np.ndarray | None = None  # (B,) V(0) of the invariance monitor (nan if off)
     v_rise: np.ndarray | None = None  # (B,) max_t V(t) - V(0)
     v_rise_at: np.ndarray | None = None  # (B,) when
+    v_first_rise_at: np.ndarray | None = None  # (B,) first time the rise exceeds its tolerance
     decay_v0: np.ndarray | None = None  # (B,) V_c(0) of the decay monitor (nan if off)
     decay_excess: np.ndarray | None = None  # (B,) max_t V_c(t) e^{γ t} / V_c(0) - 1
     decay_excess_at: np.ndarray | None = None  # (B,) when
@@ -578,6 +587,7 @@ def simulate_batch(
         v0=monitors[:, _V0],
         v_rise=monitors[:, _V_RISE],
         v_rise_at=monitors[:, _V_RISE_AT],
+        v_first_rise_at=monitors[:, _V_FIRST_RISE_AT],
         decay_v0=monitors[:, _DECAY0],
         decay_excess=monitors[:, _DECAY_EXCESS],
         decay_excess_at=monitors[:, _DECAY_AT],
