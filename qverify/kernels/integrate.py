@@ -82,16 +82,9 @@ def _lyapunov(controller, errors, h, parameter, position_on, orientation_on, kpo
 
 
 @njit(cache=True, error_model="numpy")
-def _sigma_min(jac, r0, r1, gram):
-    """``sigma_min(J_t) = sqrt(lambda_min(J_t J_t^T))`` of the task rows (m <= n)."""
-    m = r1 - r0
-    n = jac.shape[1]
-    for i in range(m):
-        for j in range(m):
-            total = 0.0
-            for k in range(n):
-                total += jac[r0 + i, k] * jac[r0 + j, k]
-            gram[i, j] = total
+def _sigma_min_of_gram(gram, m):
+    """``sigma_min(J_t) = sqrt(lambda_min(G))`` from ``G = J_t J_t^T`` (m × m, as
+    :func:`_sigma_lower_bound` leaves it)."""
     smallest = np.linalg.eigvalsh(gram[:m, :m].copy())[0]
     return np.sqrt(max(smallest, 0.0))
 
@@ -242,9 +235,9 @@ def _run(
                     if ratio > 1.0 and np.isnan(torque_at):
                         torque_at = k * step
         if monitor_sigma:
-            bound = _sigma_lower_bound(jac, r0, r1, mats[0], mats[1])
+            bound = _sigma_lower_bound(jac, r0, r1, mats[0], mats[1])  # also fills G
             if bound < sigma_exact_below:
-                sigma = min(sigma, _sigma_min(jac, r0, r1, mats[0]))
+                sigma = min(sigma, _sigma_min_of_gram(mats[0], r1 - r0))
             else:
                 sigma = min(sigma, bound)
         if invariance_on:
