@@ -402,7 +402,7 @@ def _final_angle(result) -> np.ndarray:
     return 2.0 * np.arccos(eta)
 
 
-def _verdicts(setup: _Setup, families: list[str], result, judged_mask=None):
+def _verdicts(setup: _Setup, families: list[str], result):
     """Per run: ``(what, judged)`` — ``what`` the first violated claim (None if none)."""
     count = len(families)
     limit_at = result.joint_limit_at
@@ -711,7 +711,7 @@ def falsify(
                    "region first")
             unjudged[why] = unjudged.get(why, 0) + 1
     judged = sum(1 for _, j in verdicts if j)
-    judged_mask = np.array([j and f == "envelope" for f, (_, j) in zip(families, verdicts,
+    envelope_judged = np.array([j and f == "envelope" for f, (_, j) in zip(families, verdicts,
                                                                       strict=True)])
     near = np.array([f == "near_2pi" for f in families])
     unwound = (
@@ -744,6 +744,6 @@ def falsify(
         unwound=unwound,
         notes=notes,
         samples=samples,
-        peak_torque_ratio=float(np.nanmax(np.where(judged_mask, result.torque_ratio, np.nan)))
-        if np.any(judged_mask & np.isfinite(result.torque_ratio)) else math.nan,
+        peak_torque_ratio=float(np.nanmax(np.where(envelope_judged, result.torque_ratio, np.nan)))
+        if np.any(envelope_judged & np.isfinite(result.torque_ratio)) else math.nan,
     )

@@ -25,25 +25,14 @@ from qverify.config import ConfigError, ConfigErrors, load_config, parse_config
 from qverify.gate import GateResult
 from qverify.output import LOG_WIDTH, MIN_WIDTH, CheckProgress, human_table, output_width
 from qverify.safe_io import OutputError, OutputPlan
+from tests.test_gate_cli import BASE
 
 ROOT = pathlib.Path(__file__).parents[1]
 EXAMPLES = ROOT / "examples"
 QUICK = ["--no-sim", "--samples", "0"]
 
-# The small file of tests/test_gate_cli.py, and single edits of it that are each invalid.
-BASE = """\
-arm: puma560
-controller: rmrc
-gains:
-  Kp: 8
-  Ko: [8, 8, 8]
-  Kv: 40
-trajectory:
-  start_q: qn
-  waypoints:
-    - delta_position: [0, 0.05, 0]
-      duration: 2.0
-"""
+# The small file of tests/test_gate_cli.py (BASE, imported), and single edits of it that are
+# each invalid.
 INDEPENDENT_EDITS = [
     ("Kp: 8", "Kp: eight"),
     ("Ko: [8, 8, 8]", "Ko: [8, 8]"),

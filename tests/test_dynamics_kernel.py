@@ -165,7 +165,11 @@ def _pinocchio_from_chain(pin, chain: SerialChain):
 def test_against_pinocchio_rnea():
     """Pinocchio reads the PUMA's URDF itself (rotors as its ``armature``); the prismatic
     RRPR arm is built in Pinocchio from the chain."""
-    pin = pytest.importorskip("pinocchio")
+    # Pinocchio (``pin``) is a benchmark-only extra that ``make`` does not install; Drake, the
+    # reference every other test here uses, runs on CI.
+    pin = pytest.importorskip(
+        "pinocchio", reason="pin is a benchmark-only extra (Drake is the CI reference)"
+    )
     rng = np.random.default_rng(560)
     chain = load_arm("puma560_urdf")
     dynamics = kd.compiled_dynamics(chain)

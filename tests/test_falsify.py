@@ -87,8 +87,7 @@ def test_placement_matches_the_reference_ik(puma):
 
 
 def test_a_pass_where_the_certificates_hold(puma):
-    """From 300 starts no run rises above its certified V(0) e^(-γ t); V(0) equals the
-    closed form α[2 - 2cos(θ/2) + |p~|²/2] + |v~|²/2 of the placed errors."""
+    """From 300 starts no run rises above its certified V(0) e^(-γ t)."""
     config, certificate, gains = puma
     result = _falsify(config, certificate, gains, runs=300)
     check = result.check()
@@ -97,6 +96,33 @@ def test_a_pass_where_the_certificates_hold(puma):
     assert result.max_relative_rise <= 1e-7
     assert result.max_decay_excess <= 1e-6
     assert "not a proof" in check.reason
+
+
+def test_the_monitored_v0_is_the_closed_form_of_the_placed_errors(puma):
+    """The kernel's V(0) at placed envelope starts equals
+    α [2 - 2cos(θ/2) + |p~|²/2] + |v~|²/2 of the errors asked for (placement and monitor
+    against the closed form of Section 5.2)."""
+    from qverify.kernels.integrate import LyapunovMonitor, simulate_batch
+
+    config, certificate, gains = puma
+    starts = _envelope_starts(envelope_of(config), 40, 6, "pose", np.random.default_rng(7))
+    setup = _Setup(
+        config.chain, "rmrc", gains, "pose", config.trajectory, config.start_q, None, None,
+        None, 1e-3, 1e-3,
+    )  # fmt: skip
+    q0, q_dot0, residual = _place(setup, starts, compiled_chain(config.chain))
+    alpha = certificate["roa_alpha"]
+    monitor = LyapunovMonitor("rmrc", "pose", invariance_parameter=alpha)
+    run = simulate_batch(
+        config.chain, "rmrc", gains, config.trajectory, q0, q_dot0, 0.01, 0.01,
+        lyapunov=monitor,
+    )  # fmt: skip
+    expected = alpha * (
+        2.0 - 2.0 * np.cos(starts.angle / 2.0) + 0.5 * np.sum(starts.p_err**2, axis=1)
+    ) + 0.5 * np.sum(starts.joint_velocity_err**2, axis=1)
+    placed = residual < 1e-9
+    assert placed.sum() >= 30
+    np.testing.assert_allclose(run.v0[placed], expected[placed], rtol=1e-8)
 
 
 def test_a_planted_false_decay_rate_is_found(puma):

@@ -131,6 +131,20 @@ def _task_solve(jac, r0, m, gram, rhs, lu, y, out):
 
 
 @njit(cache=True, error_model="numpy")
+def _twist(jac, q_dot):
+    """``J q_dot = [v; w]`` as six scalars (the tool's linear and angular velocity)."""
+    lin0 = lin1 = lin2 = w0 = w1 = w2 = 0.0
+    for j in range(jac.shape[1]):
+        lin0 += jac[0, j] * q_dot[j]
+        lin1 += jac[1, j] * q_dot[j]
+        lin2 += jac[2, j] * q_dot[j]
+        w0 += jac[3, j] * q_dot[j]
+        w1 += jac[4, j] * q_dot[j]
+        w2 += jac[5, j] * q_dot[j]
+    return lin0, lin1, lin2, w0, w1, w2
+
+
+@njit(cache=True, error_model="numpy")
 def _orientation_error(desired, pose):
     """``eta~, eps~`` of ``xi~ = xi_d ⊗ xi^*`` (46): ``eta~ = eta_d eta + eps_d^T eps``,
     ``eps~ = eta eps_d - eta_d eps - S(eps_d) eps``."""
@@ -163,14 +177,7 @@ def _rmrc_into(
     for k in range(3):
         p_err[k] = desired[k] - pose[k]
     # Task velocities J q_dot.
-    lin0 = lin1 = lin2 = w0 = w1 = w2 = 0.0
-    for j in range(n):
-        lin0 += jac[0, j] * q_dot[j]
-        lin1 += jac[1, j] * q_dot[j]
-        lin2 += jac[2, j] * q_dot[j]
-        w0 += jac[3, j] * q_dot[j]
-        w1 += jac[4, j] * q_dot[j]
-        w2 += jac[5, j] * q_dot[j]
+    lin0, lin1, lin2, w0, w1, w2 = _twist(jac, q_dot)
     # eps~' = 1/2 (eta~ I + S(eps~)) w~ - S(eps~) w_d (47), times h.
     we0, we1, we2 = desired[13] - w0, desired[14] - w1, desired[15] - w2
     wd0, wd1, wd2 = desired[13], desired[14], desired[15]
@@ -242,14 +249,7 @@ def _rac_into(
     gram, lu = mats[0], mats[1]
     task, rhs, y, damping, correction = vecs[0], vecs[1], vecs[2], vecs[3], vecs[4]
     eta_err, ex, ey, ez = _orientation_error(desired, pose)
-    lin0 = lin1 = lin2 = w0 = w1 = w2 = 0.0
-    for j in range(n):
-        lin0 += jac[0, j] * q_dot[j]
-        lin1 += jac[1, j] * q_dot[j]
-        lin2 += jac[2, j] * q_dot[j]
-        w0 += jac[3, j] * q_dot[j]
-        w1 += jac[4, j] * q_dot[j]
-        w2 += jac[5, j] * q_dot[j]
+    lin0, lin1, lin2, w0, w1, w2 = _twist(jac, q_dot)
     pe0, pe1, pe2 = desired[0] - pose[0], desired[1] - pose[1], desired[2] - pose[2]
     pd0, pd1, pd2 = desired[3] - lin0, desired[4] - lin1, desired[5] - lin2
     we0, we1, we2 = desired[13] - w0, desired[14] - w1, desired[15] - w2
