@@ -387,8 +387,321 @@ class SquadPath:
         # d/dt (E^T xi_dot) = E(xi_dot)^T xi_dot + E^T xi_ddot, and E(x)^T x = 0 for any x.
         return xi, _angular(xi, xi_dot), _angular(xi, xi_ddot)
 
+    def enclose(self, h_low: ArrayLike, h_high: ArrayLike) -> list[_Interval] | None:
+        """Proved boxes of ``xi``, ``xi'``, ``xi''`` over cells ``[h_low, h_high]``; see
+        :func:`squad_enclosure`."""
+        q, s = self.points
+        i = self.index
+        return squad_enclosure(q[i], q[i + 1], s[i], s[i + 1], h_low, h_high)
+
 
 def _angular(xi: Array, rate: Array) -> Array:
     """``2 E(xi)^T rate`` (Eq. (19)) without input checks."""
     eta, eps = xi[..., :1], xi[..., 1:]
     return 2.0 * (eta * rate[..., 1:] - rate[..., :1] * eps + np.cross(eps, rate[..., 1:]))
+
+
+# ------------------------------------------------------------- proved enclosures (squad)
+#
+# Interval arithmetic on numpy arrays: each quantity is a pair of arrays (lower, upper)
+# holding every value the exact function takes on a cell of the path parameter. Every
+# arithmetic result is moved outward by one ulp (np.nextafter), which covers the
+# round-to-nearest error of one IEEE operation; the transcendental pieces (sin, cos, the
+# asin(√u)/√u ratio) are widened by a relative 1e-13 plus 1e-15, far above the few-ulp error
+# of their float evaluation. Callers multiply their final bound by a further safety factor.
+
+
+def _down(x: Array) -> Array:
+    return np.nextafter(x, -np.inf)
+
+
+def _up(x: Array) -> Array:
+    return np.nextafter(x, np.inf)
+
+
+def _loose(lower: Array, upper: Array) -> _Interval:
+    """A float-evaluated range widened for transcendental-function error."""
+    lower = np.asarray(lower, dtype=float)
+    upper = np.asarray(upper, dtype=float)
+    return _Interval(
+        lower - 1e-13 * np.abs(lower) - 1e-15, upper + 1e-13 * np.abs(upper) + 1e-15
+    )
+
+
+class _Interval:
+    """Elementwise intervals ``[lo, hi]`` (numpy arrays, broadcasting like numpy)."""
+
+    __slots__ = ("lo", "hi")
+
+    def __init__(self, lo: ArrayLike, hi: ArrayLike | None = None) -> None:
+        self.lo = np.asarray(lo, dtype=float)
+        self.hi = self.lo if hi is None else np.asarray(hi, dtype=float)
+
+    def __getitem__(self, key) -> _Interval:
+        return _Interval(self.lo[key], self.hi[key])
+
+    def __add__(self, other) -> _Interval:
+        other = _as_interval(other)
+        return _Interval(_down(self.lo + other.lo), _up(self.hi + other.hi))
+
+    __radd__ = __add__
+
+    def __neg__(self) -> _Interval:
+        return _Interval(-self.hi, -self.lo)
+
+    def __sub__(self, other) -> _Interval:
+        return self + (-_as_interval(other))
+
+    def __rsub__(self, other) -> _Interval:
+        return _as_interval(other) + (-self)
+
+    def __mul__(self, other) -> _Interval:
+        other = _as_interval(other)
+        a, b = self.lo * other.lo, self.lo * other.hi
+        c, d = self.hi * other.lo, self.hi * other.hi
+        lower = np.minimum(np.minimum(a, b), np.minimum(c, d))
+        upper = np.maximum(np.maximum(a, b), np.maximum(c, d))
+        return _Interval(_down(lower), _up(upper))
+
+    __rmul__ = __mul__
+
+    def square(self) -> _Interval:
+        """``x²``, which is never negative (tighter than ``x * x``)."""
+        low2, high2 = self.lo * self.lo, self.hi * self.hi
+        straddles = (self.lo <= 0.0) & (self.hi >= 0.0)
+        lower = np.where(straddles, 0.0, np.minimum(low2, high2))
+        return _Interval(np.maximum(_down(lower), 0.0), _up(np.maximum(low2, high2)))
+
+    def sum(self) -> _Interval:
+        """Sum over the last axis, keeping it (size 1)."""
+        out = self[..., 0:1]
+        for k in range(1, self.lo.shape[-1]):
+            out = out + self[..., k : k + 1]
+        return out
+
+    def magnitude(self) -> Array:
+        """``max |x|`` over the interval."""
+        return np.maximum(np.abs(self.lo), np.abs(self.hi))
+
+
+def _as_interval(x) -> _Interval:
+    return x if isinstance(x, _Interval) else _Interval(x)
+
+
+def _istack(parts: list[_Interval], axis: int = -1) -> _Interval:
+    return _Interval(np.stack([p.lo for p in parts], axis), np.stack([p.hi for p in parts], axis))
+
+
+def _iconcat(parts: list[_Interval], axis: int = -1) -> _Interval:
+    return _Interval(
+        np.concatenate([p.lo for p in parts], axis), np.concatenate([p.hi for p in parts], axis)
+    )
+
+
+def _iproduct(a: _Interval, b: _Interval) -> _Interval:
+    """Quaternion product on intervals (the formula of :func:`qverify.quaternion._product`)."""
+    aw, ax, ay, az = (a[..., k] for k in range(4))
+    bw, bx, by, bz = (b[..., k] for k in range(4))
+    return _istack(
+        [
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + bw * ax + ay * bz - az * by,
+            aw * by + bw * ay + az * bx - ax * bz,
+            aw * bz + bw * az + ax * by - ay * bx,
+        ]
+    )
+
+
+def upper_norm(x: _Interval) -> Array:
+    """Proved ``max ||x||`` over a box ``x`` (..., k), rounded up."""
+    return _up(np.sqrt(_up(np.sum(x.magnitude() ** 2, axis=-1) * (1.0 + 1e-15))))
+
+
+def _icos_sin(angle: _Interval) -> tuple[_Interval, _Interval]:
+    """Ranges of ``cos`` and ``sin`` over each angle interval (exact extremes, then widened)."""
+    lo, hi = angle.lo, angle.hi
+
+    def contains(points_offset: float) -> Array:
+        # Is some point offset + 2πk inside [lo, hi]?
+        k = np.ceil((lo - points_offset) / (2.0 * np.pi))
+        return points_offset + 2.0 * np.pi * k <= hi
+
+    results = []
+    for function, top, bottom in ((np.cos, 0.0, np.pi), (np.sin, 0.5 * np.pi, 1.5 * np.pi)):
+        a, b = function(lo), function(hi)
+        lower, upper = np.minimum(a, b), np.maximum(a, b)
+        upper = np.where(contains(top), 1.0, upper)
+        lower = np.where(contains(bottom), -1.0, lower)
+        results.append(_loose(lower, upper))
+    return results[0], results[1]
+
+
+def _series_range(coefficients: Array, u: _Interval) -> _Interval:
+    """Range of ``Σ c_k u^k`` for ``u ≥ 0``: the positive and negative parts are each
+    increasing in ``u``, so the sum lies in ``[P(lo) - N(hi), P(hi) - N(lo)]``."""
+    positive = np.where(coefficients > 0.0, coefficients, 0.0)
+    negative = np.where(coefficients < 0.0, -coefficients, 0.0)
+
+    def horner(c: Array, x: Array) -> Array:
+        out = np.zeros_like(x)
+        for value in c[::-1]:
+            out = out * x + value
+        return out
+
+    lo = np.maximum(u.lo, 0.0)
+    hi = u.hi
+    # Horner's rounding error is below (number of terms) ulp of P + N; the dropped terms of
+    # the series below are under 1e-20 for u <= _SERIES_LIMIT.
+    slack = 4.0 * len(coefficients) * 2.3e-16 * (horner(positive, hi) + horner(negative, hi))
+    return _loose(
+        horner(positive, lo) - horner(negative, hi) - slack,
+        horner(positive, hi) - horner(negative, lo) + slack,
+    )
+
+
+_SERIES_TERMS = 24
+# sin(√u)/√u = Σ (-1)^k u^k / (2k+1)! and its u-derivatives; cos(√u) follows from them.
+_SINC = np.array([(-1.0) ** k / math.factorial(2 * k + 1) for k in range(_SERIES_TERMS + 2)])
+_SINC_1 = np.array([_SINC[k + 1] * (k + 1) for k in range(_SERIES_TERMS)])
+_SINC_2 = np.array([_SINC[k + 2] * (k + 2) * (k + 1) for k in range(_SERIES_TERMS)])
+_COS = np.array([(-1.0) ** k / math.factorial(2 * k) for k in range(_SERIES_TERMS)])
+# Past u = 9 the dropped terms could exceed 1e-20; the paths here have u = |g log| ² ≤ (π/2)².
+_SERIES_LIMIT = 9.0
+
+
+def _ijet_product(a: list[_Interval], b: list[_Interval]) -> list[_Interval]:
+    return [
+        _iproduct(a[0], b[0]),
+        _iproduct(a[1], b[0]) + _iproduct(a[0], b[1]),
+        _iproduct(a[2], b[0]) + 2.0 * _iproduct(a[1], b[1]) + _iproduct(a[0], b[2]),
+    ]
+
+
+def _ijet_scale(scalar: list[_Interval], vector: list[_Interval]) -> list[_Interval]:
+    return [
+        scalar[0] * vector[0],
+        scalar[1] * vector[0] + scalar[0] * vector[1],
+        scalar[2] * vector[0] + 2.0 * scalar[1] * vector[1] + scalar[0] * vector[2],
+    ]
+
+
+def _ijet_function(
+    value: _Interval, first: _Interval, second: _Interval, argument: list[_Interval]
+) -> list[_Interval]:
+    return [value, first * argument[1], second * argument[1].square() + first * argument[2]]
+
+
+def _igeodesic_jet(q: Array, log_step: Array, h: _Interval) -> list[_Interval]:
+    """Enclosure of the jet of ``q ⊗ exp(h v)`` over ``h`` (``q`` (n, 4), ``v`` (n, 3)):
+    ``exp(h v) = [cos hθ, sin hθ v/θ]`` with ``θ = |v|``, then the derivatives
+    ``X ⊗ [0, v]`` and ``X ⊗ [-θ², 0]``."""
+    theta = np.linalg.norm(log_step, axis=-1)
+    safe = np.where(theta > 0.0, theta, 1.0)[..., None]
+    theta_range = _Interval(_down(theta), _up(theta))
+    cosine, sine = _icos_sin(h * theta_range)
+    axis = _loose(log_step / safe, log_step / safe)  # zero when θ = 0 (then sin hθ = 0)
+    rotation = _iconcat([cosine[..., None], sine[..., None] * axis])
+    value = _iproduct(_Interval(q), rotation)
+    pure = _Interval(np.concatenate([np.zeros_like(theta)[..., None], log_step], axis=-1))
+    square = -np.sum(log_step * log_step, axis=-1, keepdims=True)
+    zeros = np.zeros_like(log_step)
+    square = _Interval(
+        np.concatenate([_down(square * (1.0 + 1e-15)), zeros], axis=-1),
+        np.concatenate([_up(square * (1.0 - 1e-15)), zeros], axis=-1),
+    )
+    return [value, _iproduct(value, pure), _iproduct(value, square)]
+
+
+def _ijet_log(c: list[_Interval]) -> list[_Interval] | None:
+    """Enclosure of the jet of ``log(c) = k(eta) eps``, ``k(eta) = a(1 - eta²)`` with
+    ``a(u) = asin(√u)/√u`` (valid for ``eta > 0``). ``a`` has a power series with positive
+    coefficients, so ``a``, ``a'``, ``a''`` are increasing in ``u`` and their ranges are their
+    values at the ends of the range of ``u``. None when ``eta`` may reach 0 (not enclosed)."""
+    eta = [part[..., :1] for part in c]
+    eps = [part[..., 1:] for part in c]
+    if np.any(eta[0].lo <= 1e-3):
+        return None
+    u = eps[0].square().sum()  # the float code's u = |eps|^2 as well
+    if np.any(u.hi >= 1.0 - 1e-6):
+        return None
+    a_low = _arcsin_ratio(u.lo)
+    a_high = _arcsin_ratio(u.hi)
+    a, a1, a2 = (_loose(low, high) for low, high in zip(a_low, a_high, strict=True))
+    k = a
+    k1 = -2.0 * eta[0] * a1
+    k2 = 4.0 * eta[0].square() * a2 - 2.0 * a1
+    return _ijet_scale(_ijet_function(k, k1, k2, eta), eps)
+
+
+def _ijet_exp(v: list[_Interval]) -> list[_Interval] | None:
+    """Enclosure of the jet of ``exp([0, v]) = [cos √u, sinc(√u) v]``, ``u = |v|²``."""
+    u = [
+        v[0].square().sum(),
+        2.0 * (v[0] * v[1]).sum(),
+        2.0 * ((v[1].square()).sum() + (v[0] * v[2]).sum()),
+    ]
+    if np.any(u[0].hi > _SERIES_LIMIT):
+        return None
+    sinc = _series_range(_SINC[:_SERIES_TERMS], u[0])
+    sinc1 = _series_range(_SINC_1, u[0])
+    sinc2 = _series_range(_SINC_2, u[0])
+    cosine_value = _series_range(_COS, u[0])
+    cosine = _ijet_function(cosine_value, -0.5 * sinc, -0.5 * sinc1, u)
+    scale = _ijet_function(sinc, sinc1, sinc2, u)
+    return [
+        _iconcat([c, s], axis=-1)
+        for c, s in zip(cosine, _ijet_scale(scale, v), strict=True)
+    ]
+
+
+def squad_enclosure(
+    q_i: ArrayLike,
+    q_next: ArrayLike,
+    s_i: ArrayLike,
+    s_next: ArrayLike,
+    h_low: ArrayLike,
+    h_high: ArrayLike,
+) -> list[_Interval] | None:
+    """Proved boxes holding ``xi(h)``, ``xi'(h)``, ``xi''(h)`` of :func:`squad` for every
+    ``h`` in each cell ``[h_low, h_high]`` (shape (n,)), each box (n, 4); the control
+    quaternions are (4,) or one per cell (n, 4). Interval arithmetic on the same jet
+    formulas, with the series of ``sin√u/√u`` and ``cos √u`` summed to 24 terms plus their
+    remainder. None when a cell leaves the range where the enclosure is valid (the relative
+    quaternion ``A^* ⊗ B`` reaching ``eta ≤ 10^-3``, or ``|g log(A^* B)|² > 9``)."""
+    h_low = np.asarray(h_low, dtype=float)
+    q_i, q_next, s_i, s_next = (
+        np.broadcast_to(np.asarray(x, dtype=float), h_low.shape + (4,))
+        for x in (q_i, q_next, s_i, s_next)
+    )
+    h = _Interval(_down(h_low), _up(np.asarray(h_high, dtype=float)))
+    outer = _igeodesic_jet(q_i, quaternion_log(_product(q_i * _CONJ, q_next)), h)
+    inner = _igeodesic_jet(s_i, quaternion_log(_product(s_i * _CONJ, s_next)), h)
+    # g = 2h(1-h) is a concave parabola with its top at h = 1/2; g' = 2 - 4h; g'' = -4.
+    g_ends = 2.0 * h.lo * (1.0 - h.lo), 2.0 * h.hi * (1.0 - h.hi)
+    g_top = np.where((h.lo <= 0.5) & (h.hi >= 0.5), 0.5, np.maximum(*g_ends))
+    g = _loose(np.minimum(*g_ends), g_top)
+    g1 = _loose(2.0 - 4.0 * h.hi, 2.0 - 4.0 * h.lo)
+    g2 = _Interval(np.full_like(h.lo, -4.0))
+    g_jet = [part[..., None] for part in (g, g1, g2)]
+    conjugate = _Interval(_CONJ)
+    relative = _ijet_product([conjugate * part for part in outer], inner)
+    log = _ijet_log(relative)
+    if log is None:
+        return None
+    exponential = _ijet_exp(_ijet_scale(g_jet, log))
+    if exponential is None:
+        return None
+    return _ijet_product(outer, exponential)
+
+
+def _icross(a: _Interval, b: _Interval) -> _Interval:
+    ax, ay, az = (a[..., k] for k in range(3))
+    bx, by, bz = (b[..., k] for k in range(3))
+    return _istack([ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx])
+
+
+def angular_enclosure(xi: _Interval, rate: _Interval) -> _Interval:
+    """Box holding ``2 E(xi)^T rate`` (Eq. (19)) for every ``xi``, ``rate`` in the boxes."""
+    eta, eps = xi[..., :1], xi[..., 1:]
+    vector = rate[..., 1:]
+    return 2.0 * (eta * vector - rate[..., :1] * eps + _icross(eps, vector))

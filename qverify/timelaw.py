@@ -40,6 +40,67 @@ class TimeLaw:
         """``max_t |s_ddot(t)|`` in closed form."""
         raise NotImplementedError
 
+    def _critical_times(self) -> Array:
+        """Times in ``[0, T]`` where ``s_dot`` or ``s_ddot`` may have an interior extremum or
+        ``s_ddot`` may jump; with the cell ends they hold every extremum on a cell."""
+        raise NotImplementedError
+
+    def enclose(self, t_low: ArrayLike, t_high: ArrayLike) -> tuple[Array, Array, Array]:
+        """Proved ranges of ``s``, ``s_dot`` and ``s_ddot`` over each cell ``[t_low, t_high]``.
+
+        Returns three arrays of shape (n, 2) (lower, upper). ``s`` is non-decreasing, so its
+        range is that of the cell ends. ``s_dot`` and ``s_ddot`` are polynomials on each
+        smooth piece (``s_ddot`` may jump between pieces, and both one-sided values are then
+        taken), so their extremes lie at the cell ends or at :meth:`_critical_times` inside
+        the cell. Each range is widened outward by ``4 ulp + 1e-15 x scale`` to cover the
+        round-to-nearest error of evaluating the polynomials in floats.
+        """
+        t_low = np.atleast_1d(np.asarray(t_low, dtype=float))
+        t_high = np.atleast_1d(np.asarray(t_high, dtype=float))
+        s_low = self.evaluate(t_low)[0]
+        s_high = self.evaluate(t_high)[0]
+        critical = self._critical_times()
+        # Both one-sided values at a jump: evaluate a hair before and after it as well.
+        gap = 1e-12 * self.duration
+        near = np.concatenate([critical, critical - gap, critical + gap])
+        near = np.clip(near, 0.0, self.duration)
+        _, dot_ends_low, ddot_ends_low = self.evaluate(t_low)
+        _, dot_ends_high, ddot_ends_high = self.evaluate(t_high)
+        _, dot_c, ddot_c = self.evaluate(near)
+        inside = (near[None, :] >= t_low[:, None]) & (near[None, :] <= t_high[:, None])
+        # A jump strictly inside the cell, or at a cell end shared with the next piece,
+        # shows through the ±gap samples; include them whenever the jump time is in the cell.
+        inside |= np.tile(
+            (critical[None, :] >= t_low[:, None]) & (critical[None, :] <= t_high[:, None]),
+            (1, 3),
+        )
+
+        def hull(ends_low: Array, ends_high: Array, interior: Array) -> Array:
+            lower = np.minimum(ends_low, ends_high)
+            upper = np.maximum(ends_low, ends_high)
+            lower = np.minimum(lower, np.min(np.where(inside, interior, np.inf), axis=1))
+            upper = np.maximum(upper, np.max(np.where(inside, interior, -np.inf), axis=1))
+            return np.stack([lower, upper], axis=-1)
+
+        s_range = np.stack([s_low, s_high], axis=-1)
+        dot_range = hull(dot_ends_low, dot_ends_high, dot_c[None, :])
+        ddot_range = hull(ddot_ends_low, ddot_ends_high, ddot_c[None, :])
+        scales = (1.0, self.peak_speed, self.peak_acceleration)
+        return tuple(
+            _widen(values, 1e-15 * scale)
+            for values, scale in zip((s_range, dot_range, ddot_range), scales, strict=True)
+        )
+
+
+def _widen(ranges: Array, absolute: float) -> Array:
+    """``[lower, upper]`` pairs (..., 2) moved outward by 4 ulp plus ``absolute``."""
+    lower = ranges[..., 0] - absolute
+    upper = ranges[..., 1] + absolute
+    for _ in range(4):
+        lower = np.nextafter(lower, -np.inf)
+        upper = np.nextafter(upper, np.inf)
+    return np.stack([lower, upper], axis=-1)
+
 
 def _check_duration(duration: float) -> float:
     duration = float(duration)
@@ -86,6 +147,11 @@ class QuinticTimeLaw(TimeLaw):
     @property
     def peak_acceleration(self) -> float:
         return 10.0 / (np.sqrt(3.0) * self.duration**2)
+
+    def _critical_times(self) -> Array:
+        # s_dot' = s_ddot vanishes at τ = 0, 1/2, 1; s_ddot' ∝ 1 - 6τ + 6τ² at τ = 1/2 ∓ √3/6.
+        root = np.sqrt(3.0) / 6.0
+        return self.duration * np.array([0.0, 0.5 - root, 0.5, 0.5 + root, 1.0])
 
 
 @dataclass(frozen=True)
@@ -135,6 +201,11 @@ class TrapezoidalTimeLaw(TimeLaw):
     @property
     def peak_acceleration(self) -> float:
         return self.peak_speed / (self.blend * self.duration)
+
+    def _critical_times(self) -> Array:
+        # s_dot is piecewise linear and s_ddot piecewise constant, jumping at the blends.
+        ta = self.blend * self.duration
+        return np.array([0.0, ta, self.duration - ta, self.duration])
 
 
 TIME_LAWS = ("quintic", "trapezoidal")

@@ -24,14 +24,28 @@ from scipy.optimize import minimize_scalar
 from qverify._scalar_kinematics import qmul
 from qverify._validation import check_unit_quaternions, check_vectors
 from qverify.errors import PlanningError
-from qverify.paths import GeodesicPath, SquadPath
+from qverify.paths import (
+    GeodesicPath,
+    SquadPath,
+    _Interval,
+    angular_enclosure,
+    squad_enclosure,
+    upper_norm,
+)
 from qverify.timelaw import TimeLaw, make_time_law
 
 Array = NDArray[np.float64]
 
 INTERPOLATIONS = ("slerp", "squad", "angle_axis")
 
-__all__ = ["INTERPOLATIONS", "DesiredState", "PeakAngularSpeed", "Trajectory", "Waypoint"]
+__all__ = [
+    "INTERPOLATIONS",
+    "DesiredState",
+    "PeakAngularAcceleration",
+    "PeakAngularSpeed",
+    "Trajectory",
+    "Waypoint",
+]
 
 
 @dataclass(frozen=True)
@@ -70,14 +84,38 @@ class DesiredState:
 class PeakAngularSpeed:
     """``||w_d||_M = sup_t ||w_d(t)||`` (rad/s), as used in condition (64).
 
-    ``exact`` is True when it comes from a closed form (geodesic segments: ``θ~`` times the
-    time law's peak speed). For squad it is a numerical maximum (dense grid then bounded
-    refinement), which is an estimate and is labelled so.
+    ``exact`` is True when ``value`` may be used in (64): a closed form (geodesic segments:
+    ``θ~`` times the time law's peak speed) or a proved upper bound (squad: interval
+    enclosures refined by bisection, see :meth:`Trajectory.peak_angular_speed`). It is False
+    only for the numerical estimate kept as a fallback. ``proved`` says the same for
+    readers who ask "is this a proof?"; ``sampled`` is the largest sampled value when
+    ``value`` is a bound rather than a closed form (so the gap can be reported), else None.
     """
 
     value: float
     exact: bool
     method: str
+    proved: bool = False
+    sampled: float | None = None
+
+
+@dataclass(frozen=True)
+class PeakAngularAcceleration(PeakAngularSpeed):
+    """``sup_t ||w_d_dot(t)||`` (rad/s²); the fields mean what they mean for
+    :class:`PeakAngularSpeed` (``exact``: closed form or proved upper bound)."""
+
+
+# Proved bounds are multiplied by this to cover float error beyond the outward rounding of
+# the interval arithmetic (which already moves every operation by one ulp).
+BOUND_SAFETY = 1.0 + 1e-9
+
+
+def _split_cells(low: Array, high: Array, parts: int) -> tuple[Array, Array]:
+    """Cut each cell ``[low, high]`` into ``parts`` equal cells that share their float ends
+    (so the pieces cover the cell exactly), flattened in order."""
+    edges = low[:, None] + (high - low)[:, None] * (np.arange(parts + 1) / parts)
+    edges[:, 0], edges[:, -1] = low, high
+    return edges[:, :-1].ravel(), edges[:, 1:].ravel()
 
 
 class Trajectory:
@@ -195,16 +233,157 @@ class Trajectory:
             out[9:13], out[13:16], out[16:19] = xi, w, w_dot
         return out
 
-    def peak_angular_speed(self) -> PeakAngularSpeed:
-        """``sup_t ||w_d(t)||`` for condition (64); see :class:`PeakAngularSpeed`."""
+    def peak_angular_speed(self, rtol: float = 1e-4) -> PeakAngularSpeed:
+        """``sup_t ||w_d(t)||`` for condition (64); see :class:`PeakAngularSpeed`.
+
+        Geodesic segments: ``θ~`` times the time law's peak speed, a closed form. Squad: a
+        proved upper bound by branch and bound over time cells of each segment. On a cell
+        ``C`` with midpoint ``t_m`` and width ``δ`` two bounds hold, and the smaller is kept:
+        the norm of an interval enclosure of ``w_d`` over ``C``, and the Lipschitz bound
+        ``||w_d(t_m)|| + L δ/2`` with ``L`` the norm of an enclosure of ``w_d_dot`` over
+        ``C`` (``||w_d(t_m)||`` itself enclosed). The enclosures are interval arithmetic on
+        the squad's derivative formulas (:func:`qverify.paths.squad_enclosure`) and the time
+        law's closed-form ranges. Cells whose bound exceeds ``(1 + rtol)`` times the largest
+        sampled speed are bisected until none does; the result is the largest cell bound
+        times :data:`BOUND_SAFETY`. If an enclosure is not available (a path outside its
+        validity range) the old numerical estimate is returned with ``exact=False``.
+        """
         if not self._paths:
-            return PeakAngularSpeed(0.0, True, "constant orientation")
+            return PeakAngularSpeed(0.0, True, "constant orientation", proved=True)
         if self.interpolation != "squad":
             value = max(
                 path.angle * law.peak_speed
                 for path, law in zip(self._paths, self._laws, strict=True)
             )
-            return PeakAngularSpeed(float(value), True, "closed form: angle x peak path speed")
+            return PeakAngularSpeed(
+                float(value), True, "closed form: angle x peak path speed", proved=True
+            )
+        proved = self._proved_peak("speed", rtol)
+        if proved is None:
+            return self._estimated_peak_speed()
+        bound, sampled, cells = proved
+        return PeakAngularSpeed(
+            bound,
+            True,
+            f"proved upper bound (interval enclosure and Lipschitz refinement over {cells} "
+            f"cells, x(1 + 1e-9) for rounding), sampled max {sampled:.6g}",
+            proved=True,
+            sampled=sampled,
+        )
+
+    def peak_angular_acceleration(self, rtol: float = 1e-3) -> PeakAngularAcceleration:
+        """``sup_t ||w_d_dot(t)||`` (rad/s²); see :class:`PeakAngularAcceleration`.
+
+        Geodesic segments: ``θ~`` times the time law's peak acceleration (``w_d_dot = θ~ u~
+        s_ddot``), a closed form. Squad: the branch and bound of :meth:`peak_angular_speed`
+        with the interval enclosure of ``w_d_dot`` on each cell (no Lipschitz form: that
+        would need the third derivative). A time law whose ``s_ddot`` jumps (trapezoidal)
+        gives the supremum of the one-sided values.
+        """
+        if not self._paths:
+            return PeakAngularAcceleration(0.0, True, "constant orientation", proved=True)
+        if self.interpolation != "squad":
+            value = max(
+                path.angle * law.peak_acceleration
+                for path, law in zip(self._paths, self._laws, strict=True)
+            )
+            return PeakAngularAcceleration(
+                float(value), True, "closed form: angle x peak path acceleration", proved=True
+            )
+        proved = self._proved_peak("acceleration", rtol)
+        if proved is None:
+            times = np.linspace(self.start_time, self.end_time, 20001)
+            value = float(np.max(np.linalg.norm(self.evaluate(times).w_dot, axis=-1)))
+            return PeakAngularAcceleration(value, False, "numerical maximum (grid of 20001)")
+        bound, sampled, cells = proved
+        return PeakAngularAcceleration(
+            bound,
+            True,
+            f"proved upper bound (interval enclosure refined over {cells} cells, "
+            f"x(1 + 1e-9) for rounding), sampled max {sampled:.6g}",
+            proved=True,
+            sampled=sampled,
+        )
+
+    def _enclose_rates(self, segment: Array, t_low: Array, t_high: Array):
+        """Boxes holding ``w_d`` and ``w_d_dot`` on cells ``[t_low, t_high]`` (times from the
+        start of each cell's squad segment ``segment``), or None without an enclosure."""
+        s_range = np.empty((t_low.size, 2))
+        s_dot, s_ddot = np.empty_like(s_range), np.empty_like(s_range)
+        for index in np.unique(segment):
+            mask = segment == index
+            s_range[mask], s_dot[mask], s_ddot[mask] = self._laws[index].enclose(
+                t_low[mask], t_high[mask]
+            )
+        q, s = self._paths[0].points
+        boxes = squad_enclosure(
+            q[segment], q[segment + 1], s[segment], s[segment + 1], s_range[:, 0], s_range[:, 1]
+        )
+        if boxes is None:
+            return None
+        xi, d1, d2 = boxes
+        h_dot = _Interval(s_dot[:, 0:1], s_dot[:, 1:2])
+        h_ddot = _Interval(s_ddot[:, 0:1], s_ddot[:, 1:2])
+        w = angular_enclosure(xi, d1 * h_dot)
+        w_dot = angular_enclosure(xi, d2 * h_dot.square() + d1 * h_ddot)
+        return w, w_dot
+
+    def _proved_peak(
+        self, quantity: str, rtol: float, max_levels: int = 10, split: int = 8
+    ) -> tuple[float, float, int] | None:
+        """Branch and bound for ``sup ||w_d||`` (``quantity="speed"``) or ``sup ||w_d_dot||``
+        over all squad segments: ``(bound, sampled max, cells used)`` or None. Each open
+        cell is cut into ``split`` equal cells per level; after ``max_levels`` levels the
+        bound is returned as it stands (still proved, possibly looser than ``rtol``)."""
+        if not rtol > 0.0:
+            raise PlanningError(f"rtol: expected a positive tolerance, found {rtol}")
+        speed = quantity == "speed"
+        initial = 64
+        segment = np.repeat(np.arange(len(self._laws)), initial)
+        ends = np.array([law.duration for law in self._laws])
+        t_low, t_high = _split_cells(np.zeros_like(ends), ends, initial)
+        settled = best = 0.0
+        count = 0
+        for level in range(max_levels + 1):
+            n = t_low.size
+            count += n
+            middle = 0.5 * (t_low + t_high)
+            # One call encloses the cells and (as zero-width cells) their midpoints.
+            both = self._enclose_rates(
+                np.concatenate([segment, segment]),
+                np.concatenate([t_low, middle]),
+                np.concatenate([t_high, middle]),
+            )
+            if both is None:
+                return None
+            cell_w, cell_w_dot = (box[:n] for box in both)
+            if speed:
+                # |t - t_m| on the cell, rounded up (t_m itself is a rounded midpoint).
+                reach = np.nextafter(np.maximum(middle - t_low, t_high - middle), np.inf)
+                lipschitz = upper_norm(both[0][n:]) + np.nextafter(
+                    upper_norm(cell_w_dot) * reach, np.inf
+                )
+                bound = np.minimum(upper_norm(cell_w), lipschitz)
+            else:
+                bound = upper_norm(cell_w_dot)
+            for index in np.unique(segment):
+                mask = segment == index
+                h, h_dot, h_ddot = self._laws[index].evaluate(middle[mask])
+                _, w, w_dot = self._paths[index].angular_velocity(h, h_dot, h_ddot)
+                sample = np.linalg.norm(w if speed else w_dot, axis=-1)
+                best = max(best, float(np.max(sample)))
+            open_cells = bound > (1.0 + rtol) * best
+            if level == max_levels:
+                open_cells[:] = False
+            settled = max(settled, float(np.max(bound[~open_cells], initial=0.0)))
+            if not np.any(open_cells):
+                break
+            segment = np.repeat(segment[open_cells], split)
+            t_low, t_high = _split_cells(t_low[open_cells], t_high[open_cells], split)
+        return settled * BOUND_SAFETY, best, count
+
+    def _estimated_peak_speed(self) -> PeakAngularSpeed:
+        """Numerical maximum of ``||w_d||`` (an estimate, never a proof)."""
         best = 0.0
         for index, law in enumerate(self._laws):
             begin = self.boundaries[index]
@@ -223,7 +402,9 @@ class Trajectory:
                 options={"xatol": 1e-10},
             )
             best = max(best, float(speeds[k]), -float(refined.fun))
-        return PeakAngularSpeed(best, False, "numerical maximum (grid of 2001 + refinement)")
+        return PeakAngularSpeed(
+            best, False, "numerical maximum (grid of 2001 + refinement), not a proved bound"
+        )
 
     def segment_extents(self) -> list[tuple[float, float, float, float | None, float]]:
         """Per segment ``(t_start, t_end, |Δp|, angle, peak ds/dt)``: the straight-line length
