@@ -83,9 +83,11 @@ class Ingredient:
     value: float
     proved: bool
     how: str
+    premise: bool = False  # neither proved nor estimated: a premise the gate's rule resolves
 
     def as_dict(self) -> dict[str, Any]:
-        return {"name": self.name, "value": self.value, "proved": self.proved, "how": self.how}
+        return {"name": self.name, "value": self.value, "proved": self.proved, "how": self.how,
+                "premise": self.premise}
 
 
 # ------------------------------------------------------------------------ dynamics (numpy)
@@ -174,7 +176,7 @@ class PayloadBounds:
 
     @property
     def proved(self) -> bool:
-        return all(i.proved for i in self.ingredients)
+        return all(i.proved or i.premise for i in self.ingredients)
 
     def as_dict(self) -> dict[str, Any]:
         return {i.name: i.value for i in self.ingredients} | {
@@ -237,9 +239,11 @@ def payload_bounds(chain: SerialChain, samples: int = _MASS_SAMPLES) -> PayloadB
     limits = chain.velocity_limits
     speed = _up(float(np.linalg.norm(limits))) if np.all(np.isfinite(limits)) else math.inf
     ingredients.append(Ingredient(
-        "joint_speed_bound", speed, bool(np.isfinite(speed)),
-        "|q̇| <= |velocity limits| (the joint_limits assumption, as for kJp and kJo)"
-        if np.isfinite(speed) else "no velocity limits: |q̇| is not bounded",
+        "joint_speed_bound", speed, False,
+        "|q̇| <= |velocity limits|: a premise (joint_speed), not proved here; the runs that "
+        "judge the velocity limits cover it" if np.isfinite(speed)
+        else "no velocity limits: |q̇| is not bounded",
+        premise=bool(np.isfinite(speed)),
     ))
     reflected = min(j.reflected_inertia for j in chain.joints)
     inertia_min = float(max(values[0], 0.0))
@@ -320,7 +324,12 @@ class ModelErrorMargin:
 
     @property
     def estimated(self) -> tuple[str, ...]:
-        return tuple(i.name for i in self.ingredients if not i.proved)
+        return tuple(i.name for i in self.ingredients if not i.proved and not i.premise)
+
+    @property
+    def premises(self) -> tuple[str, ...]:
+        """Ingredients that are premises (covered, or not, by the gate's other checks)."""
+        return tuple(i.name for i in self.ingredients if i.premise)
 
     @property
     def proved(self) -> bool:
@@ -368,13 +377,17 @@ class ModelErrorMargin:
                 "simulation check covers the mismatch (sampled)",
                 details,
             )
+        premised = (
+            f"; given the premise {', '.join(self.premises)}" if self.premises else ""
+        )
         rests = (
             f" (estimate: rests on {', '.join(self.estimated)} — see ingredients)"
-            if self.estimated else " (proved)"
+            if self.estimated else f" (certified from proved constants{premised})"
         )
         if self.payload_scale == 1.0:
             margin = (
-                f"tolerates payload factor in {self._range_text()}{rests}" if self.margin > 0
+                f"the certified set stays invariant for a payload factor in "
+                f"{self._range_text()}{rests}" if self.margin > 0
                 else "no robustness margin proved (no certified sublevel set contains the "
                 "envelope)"
             )
@@ -417,7 +430,8 @@ class ModelErrorMargin:
                          f"(tolerance {self.tolerance_orientation_deg:g}°)")
             within &= self.ultimate_orientation_deg <= self.tolerance_orientation_deg
         text = (
-            f"payload x{self.payload_scale:g} within the margin {self._range_text()}; ultimate "
+            f"payload x{self.payload_scale:g} within the invariance margin {self._range_text()}; "
+            "ultimate "
             f"bound {' and '.join(bound)}{rests}"
         )
         if within and self.settle_time_s is not None and math.isfinite(self.settle_time_s):

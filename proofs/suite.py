@@ -50,10 +50,9 @@ from qverify.gains import (
     build_gains,
     unused_gains,
 )
-from qverify.inverse_kinematics import IKError, solve_ik_continuation, track_trajectory
+from qverify.inverse_kinematics import IKError, track_trajectory
 from qverify.joint_limits import limit_report
 from qverify.kinematics import SerialChain, singularity_margin, task_rows
-from qverify.quaternion import quaternion_from_axis_angle, quaternion_product
 from qverify.trajectory import Trajectory
 
 __all__ = ["ProofInputs", "ProofReport", "prove", "validate_gains"]
@@ -146,31 +145,79 @@ def _not_applicable(check_id: str, why: str) -> CheckResult:
 GLOBAL_POSITION_REGION = object()
 
 
-def _placement_deviation(inputs, rows) -> float | None:
-    """Largest joint deviation from ``start_q`` of the states the gate simulates (initial
-    errors at the envelope's corners placed by continuation IK): an estimate, not a bound."""
-    envelope = inputs.envelope
-    chain = inputs.chain
-    q0 = chain.check_q(inputs.start_q, "start_q")
-    p_d, xi_d = chain.forward_kinematics(q0)
-    worst = None
-    for k in range(6):
-        position = np.eye(3)[k % 3] * (envelope.position_m if inputs.task != "orientation" else 0)
-        angle = envelope.orientation_rad if inputs.task != "position" else 0.0
-        error = quaternion_from_axis_angle(np.eye(3)[(k + 1) % 3], angle)
-        target = quaternion_product(error * np.array([1.0, -1.0, -1.0, -1.0]), xi_d)
-        try:
-            q = solve_ik_continuation(chain, q0, p_d - position, target, rows)
-        except IKError:
-            continue
-        deviation = float(np.linalg.norm(q - q0))
-        worst = deviation if worst is None else max(worst, deviation)
-    return worst
+def placement_deviation_bound(
+    sigma_start: float, lipschitz: float, position_m: float, orientation_rad: float
+) -> float:
+    """Proved ``|q(0) − start_q|`` for every start of the envelope on ``start_q``'s branch.
+
+    A start with task error ``(p~, θ)`` is reached from ``start_q`` by the least-norm
+    continuation ``q' = J_r^+ x'`` along the straight line and the geodesic
+    (``|x'| = D = sqrt(|p~|² + θ²)`` on the controlled rows). With ``ℓ(s)`` the joint path
+    length, ``σ_min(J_r) >= σ_0 − L ℓ`` (Weyl, ``L`` the proved Lipschitz constant of
+    ``J_r``), so ``ℓ' <= D / (σ_0 − L ℓ)``, i.e. ``σ_0 ℓ − L ℓ²/2 <= D s``: while
+    ``D < σ_0² / (2L)`` the length stays below ``(σ_0 − sqrt(σ_0² − 2 L D)) / L``, and the
+    continuation never meets a singularity. ``inf`` when the envelope is too large for that.
+    """
+    distance = math.hypot(position_m, orientation_rad)
+    if distance == 0.0:
+        return 0.0
+    if not (sigma_start > 0 and lipschitz > 0):
+        return math.inf
+    discriminant = sigma_start**2 - 2.0 * lipschitz * distance
+    if discriminant <= 0:
+        return math.inf
+    # Rationalised form (no cancellation for small D), rounded up by a relative 1e-12.
+    return 2.0 * distance / (sigma_start + math.sqrt(discriminant)) * (1 + 1e-12)
 
 
-def _full_rank(inputs, gains, certificate, path, times, rows, evidence) -> str:
-    """The full-rank assumption: the tube proof (:mod:`qverify.proofs.full_rank`) and how it
-    compares with the envelope's placements; returns a phrase for singularity_margin."""
+def _path_limit_clearance(chain, path, times, extents, sigma_path) -> float:
+    """Proved smallest distance of the desired joint path to a joint position limit: the
+    samples' distance less what the path can move between samples (``|q_d'| <= |x_d'| /
+    σ_path``). ``inf`` for an arm without position limits."""
+    lower, upper = chain.lower_limits, chain.upper_limits
+    if not (np.any(np.isfinite(lower)) or np.any(np.isfinite(upper))):
+        return math.inf
+    if extents is None or not sigma_path > 0:
+        return -math.inf
+    clearance = np.minimum(path - lower, upper - path)  # inf where a joint is unlimited
+    per_sample = np.min(clearance, axis=1)
+    travel = 0.0
+    for k in range(len(times) - 1):
+        speed = max((peak for a, b, _, peak in extents if a < times[k + 1] and b > times[k]),
+                    default=0.0)
+        travel = max(travel, speed * 0.5 * (times[k + 1] - times[k]) / sigma_path)
+    return float(np.min(per_sample) - travel)
+
+
+def proved_path_sigma(chain, trajectory, task, rows, times, path):
+    """Proved lower bound of ``σ_min(J_r)`` along the whole desired path
+    (:func:`qverify.proofs.full_rank.path_sigma_lower_bound` on a refined sampling), with the
+    refined samples; ``(0, reason)`` when no bound can be proved."""
+    from qverify.proofs.full_rank import (
+        _task_extents,
+        jacobian_lipschitz,
+        path_sigma_lower_bound,
+        refine_path,
+    )
+
+    lipschitz = jacobian_lipschitz(chain, rows)
+    extents = _task_extents(trajectory, task)
+    if extents is None:
+        return 0.0, "squad has no closed-form path speed", lipschitz, extents
+    try:
+        t, q = refine_path(chain, trajectory, rows, times, path, lipschitz, extents)
+    except IKError as exc:
+        return 0.0, str(exc), lipschitz, extents
+    sigmas = singularity_margin(chain.jacobian(q)[:, rows, :])
+    bound = path_sigma_lower_bound(t, sigmas, extents, lipschitz)
+    return bound, f"Lipschitz bound L = {lipschitz:.3g} over {len(t)} samples", lipschitz, extents
+
+
+def _full_rank(inputs, gains, certificate, path, times, rows, evidence, path_proof) -> str:
+    """The full-rank and joint-box premises: the tube proof (:mod:`qverify.proofs.full_rank`),
+    the proved distance of the envelope's starts from ``start_q``
+    (:func:`placement_deviation_bound`) and the path's clearance of the joint limits; returns
+    a phrase for singularity_margin."""
     envelope = inputs.envelope
     if envelope is None:
         return "full rank along the motion: no envelope, the motion is the desired path"
@@ -182,25 +229,47 @@ def _full_rank(inputs, gains, certificate, path, times, rows, evidence) -> str:
         inputs.chain, inputs.task, rows, times, path, inputs.trajectory, inputs.controller,
         gains, decay, envelope.velocity,
     )
-    placement = _placement_deviation(inputs, rows)
-    covered = tube.proved and placement is not None and placement <= tube.max_initial_deviation
-    record = {**tube.as_dict(), "placement_joint_deviation_estimate": placement,
-              "envelope_covered": covered}
+    sigma_path, _, lipschitz, extents = path_proof
+    position = envelope.position_m if inputs.task != "orientation" else 0.0
+    angle = envelope.orientation_rad if inputs.task != "position" else 0.0
+    sigma_start = float(singularity_margin(inputs.chain.jacobian(path[0])[rows]))
+    placement = placement_deviation_bound(sigma_start, lipschitz, position, angle)
+    covered = bool(tube.proved and placement <= tube.max_initial_deviation)
+    clearance = _path_limit_clearance(inputs.chain, path, times, extents, sigma_path)
+    box_covered = bool(covered and clearance >= tube.radius)
+    tube_record = tube.as_dict()
+    tube_record["tube_reason"] = tube_record.pop("reason")  # not the check's own reason
+    record = {**tube_record, "placement_joint_deviation_bound": placement,
+              "envelope_covered": covered, "path_limit_clearance": clearance,
+              "joint_box_covered": box_covered}
+    if tube.proved and not covered:
+        # The envelope scale whose placements fit the tube (the tube itself also shrinks
+        # with the envelope: a lower bound on the scale that closes).
+        record["placement_fits_up_to_scale"] = _closing_scale(
+            sigma_start, lipschitz, position, angle, tube.max_initial_deviation
+        )
     evidence["full_rank"] = record
     certificate["full_rank"] = record
     if not tube.proved:
-        return f"full rank along the motion not proved ({tube.reason}): the runs cover it"
+        return f"full rank along the motion not proved ({tube.reason})"
     text = (
         f"J proved full rank (σ_min ≥ {tube.sigma_tube:.3g}) on a tube of radius "
         f"{tube.radius:.3g} rad for starts within {tube.max_initial_deviation:.3g} rad of "
-        "start_q"
+        f"start_q; the envelope's starts on start_q's branch lie within {placement:.3g} rad "
+        "(proved): " + ("covered" if covered else "not covered")
     )
-    if placement is None:
-        return text
-    return text + (
-        f"; the envelope's placements start {placement:.3g} rad away (estimate): "
-        + ("covered" if covered else "not covered, the runs cover it")
-    )
+    return text
+
+
+def _closing_scale(sigma_start, lipschitz, position, angle, allowed) -> float:
+    """Largest factor ``s`` on the envelope's errors with a placement bound ``<= allowed``."""
+    low, high = 0.0, 1.0
+    for _ in range(60):
+        middle = 0.5 * (low + high)
+        bound = placement_deviation_bound(sigma_start, lipschitz, middle * position,
+                                          middle * angle)
+        low, high = (middle, high) if bound <= allowed else (low, middle)
+    return low
 
 
 def _decay(inputs, gains, certificate, kjp, kjo, w_d_max, for_tube: bool = False):
@@ -250,8 +319,8 @@ def _settle_time(inputs, gains, certificate, kjp, kjo, w_d_max) -> CheckResult:
     details = decay.as_dict()
     proved = (
         f"V decays at least as e^(-{decay.rate:.4g} t) from every state of the envelope, so the "
-        f"error is within tolerance from t = {decay.settle_time_s:.3g} s on (proved, ideal "
-        "model, continuous time)"
+        f"error is within tolerance from t = {decay.settle_time_s:.3g} s on (certificate of the "
+        "reduced error dynamics: ideal model, continuous time)"
     )
     required = inputs.settle_time_s
     if required is None:
@@ -330,6 +399,63 @@ def _path_joint_limits(chain, evidence, trajectory, rows) -> CheckResult:
         + worst.describe(),
         details,
     )
+
+
+def _singularity_check(inputs, gains, certificate, evidence, q0, times, rows) -> CheckResult:
+    """``singularity_margin``: the proved ``σ_min(J_r)`` along the desired path against
+    ``min_singularity_margin``; a singular start or path fails, naming the configuration."""
+    chain = inputs.chain
+    required = inputs.min_singularity_margin
+    sigma_start = float(singularity_margin(chain.jacobian(q0)[rows]))
+    if not sigma_start > max(required, 0.0):
+        return CheckResult(
+            "singularity_margin", Status.FAIL,
+            f"the start configuration q = {np.array2string(q0, precision=4)} has "
+            f"σ_min(J) = {sigma_start:.4g}" + (f" < required {required:g}" if required > 0
+                                              else ": J is singular there"),
+            {"min_sigma_min": sigma_start, "configuration": q0.tolist()},
+        )  # fmt: skip
+    try:
+        path = track_trajectory(chain, q0, inputs.trajectory, times, rows)
+    except (IKError, QverifyError) as exc:
+        return CheckResult("singularity_margin", Status.FAIL, str(exc))
+    margins = singularity_margin(chain.jacobian(path)[:, rows, :])
+    worst = int(np.argmin(margins))
+    sampled = float(margins[worst])
+    certificate["min_singularity_margin_sampled"] = sampled
+    evidence["path_q"] = path
+    evidence["path_t"] = times
+    evidence["path_sigma_min"] = margins
+    if sampled < required or not sampled > 0:
+        certificate["min_singularity_margin"] = sampled
+        return CheckResult(
+            "singularity_margin", Status.FAIL,
+            f"σ_min(J) along the desired path falls to {sampled:.4g} < required {required:g} "
+            f"at t = {times[worst]:.3g} s, q = {np.array2string(path[worst], precision=4)}",
+            {"min_sigma_min": sampled, "t": float(times[worst]),
+             "configuration": path[worst].tolist(), "evidence_kind": "sampled"},
+        )  # fmt: skip
+    path_proof = proved_path_sigma(chain, inputs.trajectory, inputs.task, rows, times, path)
+    proved, how = path_proof[0], path_proof[1]
+    certificate["min_singularity_margin"] = proved
+    certificate["sigma_path_proved"] = proved
+    tube = _full_rank(inputs, gains, certificate, path, times, rows, evidence, path_proof)
+    details = {"min_sigma_min": proved, "min_sigma_min_sampled": sampled,
+               **evidence.get("full_rank", {})}
+    if proved > 0 and proved >= required:
+        return CheckResult(
+            "singularity_margin", Status.PASS,
+            f"σ_min(J) ≥ {proved:.4g} along the whole desired path (proved: {how}; sampled "
+            f"minimum {sampled:.4g}; required {required:g}); {tube}",
+            details,
+        )  # fmt: skip
+    return CheckResult(
+        "singularity_margin", Status.INCONCLUSIVE,
+        f"the sampled σ_min along the desired path is {sampled:.4g} (required {required:g}) "
+        f"but the proved lower bound is only {proved:.4g} ({how}); closes it: a path with a "
+        f"closed-form speed (slerp, angle_axis) or a smaller required margin; {tube}",
+        details,
+    )  # fmt: skip
 
 
 def prove(inputs: ProofInputs) -> ProofReport:
@@ -516,8 +642,10 @@ def prove(inputs: ProofInputs) -> ProofReport:
                 CheckResult(
                     "roa_envelope",
                     Status.PASS,
-                    f"max V over the envelope is {worst:.4g} < {region.level:.4g} = V(E2); "
-                    f"certified up to {scale:.3g}x the requested envelope",
+                    f"max V over the envelope is {worst:.4g} < {region.level:.4g} = V(E2); the "
+                    f"reduced error dynamics' certified set reaches {scale:.3g}x the requested "
+                    "envelope (the arm's joint limits and full rank are premises, not part of "
+                    "that figure)",
                     details,
                 )
             )
@@ -553,39 +681,9 @@ def prove(inputs: ProofInputs) -> ProofReport:
 
     checks.append(_settle_time(inputs, gains, certificate, kjp, kjo, peak.value))
 
-    # Singularity margin along the desired path.
+    # Singularity margin along the desired path: judged on the proved lower bound of σ_min.
     times = np.linspace(inputs.trajectory.start_time, inputs.trajectory.end_time, 201)
-    try:
-        path = track_trajectory(chain, q0, inputs.trajectory, times, rows)
-        margins = singularity_margin(chain.jacobian(path)[:, rows, :])
-        worst_margin = float(np.min(margins))
-        certificate["min_singularity_margin"] = worst_margin
-        evidence["path_q"] = path
-        evidence["path_t"] = times
-        evidence["path_sigma_min"] = margins
-        tube = _full_rank(inputs, gains, certificate, path, times, rows, evidence)
-        if worst_margin >= inputs.min_singularity_margin and worst_margin > 0:
-            checks.append(
-                CheckResult(
-                    "singularity_margin",
-                    Status.PASS,
-                    f"min sigma_min(J) along the desired path is {worst_margin:.4g} "
-                    f"(required {inputs.min_singularity_margin:g}); {tube}",
-                    {"min_sigma_min": worst_margin, **evidence.get("full_rank", {})},
-                )
-            )
-        else:
-            checks.append(
-                CheckResult(
-                    "singularity_margin",
-                    Status.FAIL,
-                    f"min sigma_min(J) along the desired path is {worst_margin:.4g} < required "
-                    f"{inputs.min_singularity_margin:g}",
-                    {"min_sigma_min": worst_margin},
-                )
-            )
-    except (IKError, QverifyError) as exc:
-        checks.append(CheckResult("singularity_margin", Status.FAIL, str(exc)))
+    checks.append(_singularity_check(inputs, gains, certificate, evidence, q0, times, rows))
 
     checks.append(_path_joint_limits(chain, evidence, inputs.trajectory, rows))
     sampled = check_sampled_data(gains, jacobian0, rows, inputs.control_rate_hz, task)

@@ -250,7 +250,15 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="PATH",
         help="write a self-contained HTML report (several files: PATH-<name>.html each)",
     )
-    check.add_argument("--no-sim", action="store_true", help="skip the Drake simulations")
+    check.add_argument(
+        "--no-sim", action="store_true",
+        help="skip the Drake simulations (the compiled falsification still runs)",
+    )
+    check.add_argument(
+        "--no-falsify", action="store_true",
+        help="skip the compiled falsification runs: the passes resting on what they cover "
+        "(joint limits, full rank, torques along the motion) become inconclusive",
+    )
     check.add_argument(
         "--samples",
         type=int,
@@ -270,6 +278,7 @@ def build_parser() -> argparse.ArgumentParser:
     report.add_argument("file", metavar="FILE")
     report.add_argument("-o", "--output", required=True, metavar="PATH", help="HTML file to write")
     report.add_argument("--no-sim", action="store_true", help="skip the Drake simulations")
+    report.add_argument("--no-falsify", action="store_true", help="skip the falsification runs")
     report.add_argument("--samples", type=int, default=10_000, help="empirical ROA samples")
 
     def add_sweep_options(command, simulate_default: bool) -> None:
@@ -586,6 +595,7 @@ def _run_check(
     samples: int,
     falsify_runs: int | None = None,
     report_option: str = "--report",
+    falsify: bool = True,
 ) -> int:
     from qverify.config import ConfigError
 
@@ -618,6 +628,7 @@ def _run_check(
                 progress=lambda message, index=index: progress.step(index, message),
                 empirical_samples=samples,
                 falsify_runs=falsify_runs,
+                falsify=falsify,
             )
             progress.done(index)
             results.append(result)
@@ -663,6 +674,7 @@ def _dispatch(args, debug: bool) -> int:
             no_sim=args.no_sim,
             samples=args.samples,
             falsify_runs=args.falsify,
+            falsify=not args.no_falsify,
         )
     if args.command == "schema":
         from qverify.config import schema_path
@@ -681,6 +693,7 @@ def _dispatch(args, debug: bool) -> int:
             no_sim=args.no_sim,
             samples=args.samples,
             report_option="-o/--output",
+            falsify=not args.no_falsify,
         )
     raise UsageError(f"unknown command {args.command!r}")
 

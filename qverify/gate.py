@@ -26,6 +26,7 @@ from qverify.config import GateConfig
 from qverify.proofs.roa import Envelope
 from qverify.proofs.status import CheckResult, Status, combine
 from qverify.proofs.suite import ProofInputs, prove
+from qverify.proofs.verdict import Premise, apply_rule
 
 __all__ = [
     "GateResult",
@@ -70,68 +71,120 @@ class GateResult:
         }
 
     def assumptions(self) -> list[dict[str, str]]:
-        """What every proved pass rests on, and what covers each assumption: ``proved``, a
-        named check (``covered``, with its status), or nothing (``assumed``)."""
-        by_id = {c.id: c for c in self.checks}
+        """Every premise a check rests on, once, with its state in this run (``proved``,
+        ``covered`` by a named check of a stated kind, ``declared`` by the configuration,
+        ``violated`` or ``open``) and the checks that rest on it
+        (:mod:`qverify.proofs.verdict`)."""
+        merged: dict[str, dict] = {}
+        for check in self.checks:
+            for record in check.details.get("rests_on", ()):
+                item = merged.setdefault(record["name"], {**record, "checks": []})
+                item["checks"].append(check.id)
+        return [{**item, "checks": ", ".join(item["checks"])} for item in merged.values()]
 
-        def status(check_id: str) -> str:
-            check = by_id.get(check_id)
-            return check.status.value if check is not None else "absent"
 
-        config = self.config
-        items = []
-        full_rank = self.certificate.get("full_rank") or {}
-        if full_rank.get("envelope_covered"):
-            items.append(dict(name="full_rank", state="proved", by="singularity_margin",
-                              detail="J full rank on a tube around the desired path"))
-        else:
-            items.append(dict(name="full_rank", state="covered",
-                              by="singularity_margin, simulation",
-                              status=f"{status('singularity_margin')}, {status('simulation')}",
-                              detail="sigma_min along the desired path; the runs (sampled)"))
-        items.append(dict(name="jacobian_bounds", state="proved", by="jacobian_bounds",
-                          detail="kJp, kJo proved over the joint box (q within the joint "
-                          "limits), so every certificate also rests on joint_limits"))
-        rate = config.requirements.control_rate_hz if config else None
-        items.append(
-            dict(name="continuous_time", state="covered" if rate else "assumed",
-                 by="sampled_data, simulation" if rate else "",
-                 status=status("sampled_data") if rate else "",
-                 detail="the certificates are continuous-time; the sampled loop is checked "
-                 "linearised at E1 and simulated with a zero-order hold"
-                 if rate else "no control_rate_hz: a continuous-time controller")
+def premises_of(
+    config: GateConfig, certificate: dict, checks: list[CheckResult]
+) -> dict[str, list[Premise]]:
+    """What each check's pass rests on (:mod:`qverify.proofs.verdict`): the certificates of
+    Section 5 hold for the reduced error dynamics, so on the arm they need the motion to stay
+    in the joint box (where kJp and kJo are proved) and away from singularities, the torques
+    unsaturated, the model exact and the law continuous (or its sampling checked)."""
+    full_rank = certificate.get("full_rank") or {}
+    by_id = {c.id: c for c in checks}
+    simulated = by_id.get("simulation") is not None and by_id["simulation"].status.counts
+    tube = (
+        f"full-rank tube of radius {full_rank.get('tube_radius', 0):.3g} rad around the desired "
+        f"path, every start within {full_rank.get('placement_joint_deviation_bound', 0):.3g} rad "
+        "of start_q on its branch"
+    )
+    runs = "run the falsification (drop --no-falsify)"
+    if config.payload_scale != 1.0:
+        runs = "the compiled falsification assumes the ideal model; shrink the envelope"
+    within_box = Premise(
+        "within_joint_box",
+        "the motion from every start stays within the joint position limits, where kJp and "
+        "kJo are proved",
+        proof=tube + ", clear of the joint limits" if full_rank.get("joint_box_covered") else "",
+        covered_by=("falsification",) + (("joint_limits",) if simulated else ()),
+        closes=f"{runs}, or shrink the envelope until the full-rank tube closes within the "
+        "joint limits",
+    )
+    rank = Premise(
+        "full_rank",
+        "J stays full rank along the motion from every start of the envelope",
+        proof=tube if full_rank.get("envelope_covered") else "",
+        covered_by=("falsification",) + (("simulation",) if _runs_keep_rank(certificate, config)
+                                         else ()),
+        closes=f"{runs}, or shrink the envelope until the full-rank tube closes"
+        + (f" (the placements fit the tube up to {full_rank['placement_fits_up_to_scale']:.3g}x "
+           "the envelope)" if full_rank.get("placement_fits_up_to_scale") is not None else ""),
+    )
+    limited = bool(np.any(np.isfinite(config.chain.effort_limits)))
+    saturation = Premise(
+        "no_saturation",
+        "the commanded torques stay within the effort limits",
+        declared=not limited,
+        covered_by=("falsification", "torque_limits"),
+        closes=f"{runs} or the Drake runs (drop --no-sim), which judge the commanded torque",
+    )
+    exact = config.payload_scale == 1.0
+    model = Premise(
+        "exact_model",
+        "the controller's model is the plant (ideal inverse dynamics)" if exact else
+        f"a payload mismatch of {config.payload_scale:g}x keeps the certificates' conclusions",
+        declared=exact,
+        covered_by=("model_error",),
+        closes="a payload mismatch within the proved margin of model_error",
+    )
+    rate = config.requirements.control_rate_hz
+    timing = Premise(
+        "continuous_time",
+        "the certificates are continuous-time" + (
+            f"; the loop sampled at {rate:g} Hz is checked linearised at E1" if rate else
+            ": the controller is continuous (no control_rate_hz)"),
+        declared=not rate,
+        covered_by=("sampled_data",),
+        closes="a control rate that sampled_data proves stable",
+    )
+    jacobian = Premise(
+        "jacobian_bounds", "kJp and kJo bound J over the joint box",
+        covered_by=("jacobian_bounds",), closes="(always proved when the gains are valid)",
+    )
+    on_arm = [jacobian, within_box, rank, saturation, model, timing]
+    if config.controller == "rac" and config.task != "position":
+        exact_w = certificate.get("w_d_max_exact")
+        w_d = Premise(
+            "w_d_max", "sup ||w_d|| used in (64) bounds the desired angular velocity",
+            proof="closed form or proved bound" if exact_w else "",
+            closes="a trajectory whose peak angular speed is proved (slerp, angle_axis)",
         )
-        items.append(dict(name="no_saturation", state="covered", by="torque_limits",
-                          status=status("torque_limits"),
-                          detail="the certificates assume unsaturated torques"))
-        items.append(dict(name="joint_limits", state="covered", by="joint_limits",
-                          status=status("joint_limits"),
-                          detail="the motion stays within the joint limits, where the kJ "
-                          "bounds are proved (desired path and runs: sampled)"))
-        model = by_id.get("model_error")
-        scale = config.payload_scale if config else 1.0
-        if model is not None and model.status is Status.PASS and model.details.get("proved") \
-                and not model.details.get("sampled") and scale != 1.0:
-            items.append(dict(name="exact_model", state="covered", by="model_error",
-                              status="pass", detail=f"a payload mismatch of {scale:g}x is "
-                              "within the proved robustness margin (docs/model_error.md); "
-                              "other model errors (inertias, friction) are assumed absent"))
-        elif scale == 1.0:
-            items.append(dict(name="exact_model", state="assumed", by="model_error",
-                              status=status("model_error"),
-                              detail="no mismatch stated: the controller's model is taken to be "
-                              "the plant; model_error reports the proved payload margin"))
-        else:
-            items.append(dict(name="exact_model", state="covered" if status("model_error") in
-                              ("pass", "fail", "inconclusive") else "assumed", by="model_error",
-                              status=status("model_error"),
-                              detail="the certificates assume exact inverse dynamics"))
-        w_exact = self.certificate.get("w_d_max_exact")
-        items.append(dict(name="w_d_max", state="proved" if w_exact else "estimated",
-                          by="condition_64" if self.controller == "rac" else "",
-                          detail="sup ||w_d|| in closed form" if w_exact
-                          else "sup ||w_d|| is a numerical estimate (squad)"))
-        return items
+        on_arm.append(w_d)
+    region = Premise(
+        "certified_region", "the envelope lies in the certified region of attraction",
+        covered_by=("roa_envelope",), closes="gains or an envelope that roa_envelope certifies",
+    )
+    speed = Premise(
+        "joint_speed", "|q̇| stays within the joint velocity limits (the speed bound the "
+        "disturbance bound uses)",
+        covered_by=("falsification",) + (("joint_limits",) if simulated else ()),
+        closes=f"{runs}, which judges the joint velocity limits",
+    )
+    premises = {
+        "roa_envelope": on_arm,
+        "settle_time": [region, *on_arm],
+        "model_error": [speed, within_box, rank],
+    }
+    if config.controller == "rac" and config.task != "position":
+        premises["condition_64"] = [on_arm[-1]]
+    return premises
+
+
+def _runs_keep_rank(certificate: dict, config: GateConfig) -> bool:
+    """Whether every Drake run kept ``σ_min(J)`` above the required margin (at least 1e-3)."""
+    sigma = certificate.get("min_singularity_margin_sim")
+    floor = max(config.requirements.min_singularity_margin, 1e-3)
+    return sigma is not None and bool(np.isfinite(sigma)) and sigma >= floor
 
 
 def _jsonable(value: Any) -> Any:
@@ -169,11 +222,15 @@ def run_gate(
     progress: Progress | None = None,
     empirical_samples: int = 10_000,
     falsify_runs: int | None = None,
+    falsify: bool = True,
 ) -> GateResult:
     """Run every check for ``config``; never raises for a failed proof or run.
 
-    ``falsify_runs``: how many full-arm falsification runs the ``falsification`` check makes
-    (``None``: its default).
+    ``simulate``: make the Drake runs (``simulation``, ``torque_limits``, the runs of
+    ``joint_limits``). ``falsify``: make the compiled full-arm runs (``falsification``), in
+    every mode. ``falsify_runs``: how many (``None``: its default). Whatever is not run leaves
+    the premises it would cover open, so the passes resting on them are inconclusive
+    (:mod:`qverify.proofs.verdict`).
     """
     say = progress or (lambda message: None)
     started = time.perf_counter()
@@ -202,49 +259,55 @@ def run_gate(
     certificate = dict(report.certificate)
     timing = {"proofs_s": report.timing["total_s"], "sdp_s": report.timing["sdp_s"]}
     gains_ok = checks[0].status is Status.PASS
-    if not simulate:
+    if not gains_ok:
         checks += [
-            CheckResult("torque_limits", Status.SKIPPED, "simulation disabled (--no-sim)"),
-            CheckResult("simulation", Status.SKIPPED, "simulation disabled (--no-sim)"),
-            _timed(timing, "model_error_s", _model_error_check, config, None,
-                   report.certificate, report.evidence),
-            CheckResult("falsification", Status.SKIPPED, "simulation disabled (--no-sim)"),
-        ]
-    elif not gains_ok:
-        checks += [
-            CheckResult("torque_limits", Status.SKIPPED, "gains are invalid"),
-            CheckResult("simulation", Status.SKIPPED, "gains are invalid"),
-            CheckResult("model_error", Status.SKIPPED, "gains are invalid"),
-            CheckResult("falsification", Status.SKIPPED, "gains are invalid"),
+            CheckResult(check_id, Status.SKIPPED, "gains are invalid")
+            for check_id in ("torque_limits", "simulation", "model_error", "falsification")
         ]
     else:
-        sim_started = time.perf_counter()
-        sim_checks, sim_evidence = _simulation_checks(config, envelope, say)
-        for sim_check in sim_checks:
-            if sim_check.id == "joint_limits":
-                position = next(i for i, c in enumerate(checks) if c.id == "joint_limits")
-                checks[position] = merge_joint_limits(checks[position], sim_check)
-            else:
-                checks.append(sim_check)
-        timing["simulation_s"] = time.perf_counter() - sim_started
+        simulation = None
+        if simulate:
+            sim_started = time.perf_counter()
+            sim_checks, sim_evidence = _simulation_checks(config, envelope, say)
+            for sim_check in sim_checks:
+                sim_check.details["evidence_kind"] = "sampled"
+                if sim_check.id == "joint_limits":
+                    position = next(i for i, c in enumerate(checks) if c.id == "joint_limits")
+                    checks[position] = merge_joint_limits(checks[position], sim_check)
+                else:
+                    checks.append(sim_check)
+            timing["simulation_s"] = time.perf_counter() - sim_started
+            simulation = next(c for c in sim_checks if c.id == "simulation")
+            evidence.update(sim_evidence)
+            certificate["peak_torque_ratio"] = sim_evidence.get("peak_torque_ratio")
+            certificate["min_singularity_margin_sim"] = sim_evidence.get("min_sigma_min")
+        else:
+            checks += [
+                CheckResult("torque_limits", Status.SKIPPED, "simulation disabled (--no-sim)"),
+                CheckResult("simulation", Status.SKIPPED, "simulation disabled (--no-sim)"),
+            ]
         checks.append(
-            _timed(
-                timing, "model_error_s", _model_error_check, config,
-                next(c for c in sim_checks if c.id == "simulation"),
-                report.certificate, report.evidence,
-            )  # fmt: skip
-        )
-        say("falsification: compiled full-arm runs from the envelope and the certified set")
-        falsification, samples = _timed(
-            timing, "falsification_s", _falsification_check, config, envelope, certificate,
-            falsify_runs,
+            _timed(timing, "model_error_s", _model_error_check, config, simulation,
+                   report.certificate, report.evidence)
         )  # fmt: skip
+        if falsify:
+            say("falsification: compiled full-arm runs from the envelope and the certified set")
+            falsification, samples = _timed(
+                timing, "falsification_s", _falsification_check, config, envelope,
+                certificate, falsify_runs,
+            )  # fmt: skip
+            if samples:
+                evidence["falsification_samples"] = samples
+        else:
+            falsification = CheckResult(
+                "falsification", Status.SKIPPED, "falsification disabled (--no-falsify)"
+            )
+        falsification.details["evidence_kind"] = "sampled"
         checks.append(falsification)
-        evidence.update(sim_evidence)
-        if samples:
-            evidence["falsification_samples"] = samples
-        certificate["peak_torque_ratio"] = sim_evidence.get("peak_torque_ratio")
-        certificate["min_singularity_margin_sim"] = sim_evidence.get("min_sigma_min")
+    for check in checks:
+        if check.id == "joint_limits":
+            check.details["evidence_kind"] = "sampled"
+    apply_rule(checks, premises_of(config, certificate, checks))
     timing["total_s"] = time.perf_counter() - started
     return GateResult(
         config.file,
@@ -534,10 +597,7 @@ def _model_error_check(
         check = margin.check()
     except (QverifyError, np.linalg.LinAlgError, ValueError) as exc:
         check = CheckResult("model_error", Status.INCONCLUSIVE, f"no margin proved: {exc}")
-    proved = bool(check.details.get("proved")) and check.status is Status.PASS
-    if scale == 1.0:
-        if proved:
-            return check
+    if scale == 1.0:  # nothing to judge: the margin is information, not a pass
         return CheckResult(
             "model_error", Status.SKIPPED,
             "no model error requested (the controller's model is the plant; set "

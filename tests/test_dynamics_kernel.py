@@ -165,11 +165,8 @@ def _pinocchio_from_chain(pin, chain: SerialChain):
 def test_against_pinocchio_rnea():
     """Pinocchio reads the PUMA's URDF itself (rotors as its ``armature``); the prismatic
     RRPR arm is built in Pinocchio from the chain."""
-    # Pinocchio (``pin``) is a benchmark-only extra that ``make`` does not install; Drake, the
-    # reference every other test here uses, runs on CI.
-    pin = pytest.importorskip(
-        "pinocchio", reason="pin is a benchmark-only extra (Drake is the CI reference)"
-    )
+    # Pinocchio (``pin``) is a dev dependency: ``make test`` (and so CI) installs it.
+    import pinocchio as pin
     rng = np.random.default_rng(560)
     chain = load_arm("puma560_urdf")
     dynamics = kd.compiled_dynamics(chain)

@@ -7,12 +7,14 @@ traceback reaches the user, that work is bounded and that no input file changes.
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import hashlib
 import os
 import pathlib
 import shutil
 import socket
+import subprocess
 import time
 
 import numpy as np
@@ -175,20 +177,35 @@ def test_unwritable_output_is_found_before_any_check(
     _assert_refused(code, out, err, option)
 
 
-@pytest.mark.skipif(os.geteuid() == 0, reason="root may write anywhere")
+@contextlib.contextmanager
+def _unwritable_folder(path: pathlib.Path):
+    """A folder nobody may create files in, root included: mode 0500 for a user, the
+    immutable attribute (``chattr +i``, ext4 and most local file systems) for root."""
+    path.mkdir()
+    if os.geteuid() != 0:
+        path.chmod(0o500)
+        try:
+            yield path
+        finally:
+            path.chmod(0o700)
+        return
+    made = subprocess.run(["chattr", "+i", str(path)], capture_output=True, text=True)
+    if made.returncode != 0:
+        pytest.skip(f"root writes anywhere and chattr +i is refused here: {made.stderr.strip()}")
+    try:
+        yield path
+    finally:
+        subprocess.run(["chattr", "-i", str(path)], check=True)
+
+
 def test_output_in_a_read_only_folder_is_found_before_any_check(
     tmp_path, capsys, no_checks_may_run
 ):
     gains = _gains(tmp_path, BASE)
-    locked = tmp_path / "locked"
-    locked.mkdir()
-    locked.chmod(0o500)
-    try:
+    with _unwritable_folder(tmp_path / "locked") as locked:
         _assert_refused(
             *_run(capsys, "check", gains, *QUICK, "--junit", locked / "j.xml"), "cannot create"
         )
-    finally:
-        locked.chmod(0o700)
 
 
 def test_sweep_on_a_missing_file_is_invalid_input(tmp_path, capsys):
