@@ -46,7 +46,7 @@ from typing import Any
 
 import cvxpy as cp
 import numpy as np
-from qverify.proofs.sdp import SolveOutcome, solve
+from qverify.proofs.sdp import SolveOutcome, largest_affine_lmi
 from qverify.proofs.status import CheckResult, Status
 
 from qverify.gains import RacGains, RmrcGains, smallest_eigenvalue
@@ -106,12 +106,10 @@ def exact_positive_definite(matrix: Sequence[Sequence[Rational]] | np.ndarray) -
     if any(len(row) != size for row in rows):
         lengths = [len(row) for row in rows]
         raise ValueError(f"matrix: expected a square matrix, found rows of lengths {lengths}")
-    symmetric = [[(rows[i][j] + rows[j][i]) / 2 for j in range(size)] for i in range(size)]
-    denominator = 1
-    for row in symmetric:
-        for value in row:
-            denominator = math.lcm(denominator, value.denominator)
-    a = [[int(value * denominator) for value in row] for row in symmetric]
+    if any(rows[i][j] != rows[j][i] for i in range(size) for j in range(i)):
+        rows = [[(rows[i][j] + rows[j][i]) / 2 for j in range(size)] for i in range(size)]
+    denominator = math.lcm(*(value.denominator for row in rows for value in row))
+    a = [[value.numerator * (denominator // value.denominator) for value in row] for row in rows]
     previous = 1
     for k in range(size):
         pivot = a[k][k]
@@ -194,6 +192,8 @@ class _ExactProblem:
     disproof: str | None = None
     upper_bound: Fraction | None = None
     bounds: dict[str, Any] = field(default_factory=dict)
+    # A second, independent exact test of the final certificate (``None``: none needed).
+    confirm: Callable[[tuple], bool] | None = None
 
 
 @dataclass
@@ -272,6 +272,8 @@ def _decide_exactly(
     else:
         chosen, certificate = inner, inner_certificate
         details["exact_shrink"] = None
+    if problem.confirm is not None and not problem.confirm(certificate):
+        return None
     return _ExactDecision(
         Status.PASS, "", chosen, certificate, (inner, outer), details
     )
@@ -490,15 +492,12 @@ def _largest_parameter(matrices, scalings, unit: float, margin: float, solver: s
     """
     at_zero = [np.asarray(m, dtype=float) for m in matrices(0.0)]
     at_unit = [np.asarray(m, dtype=float) for m in matrices(unit)]
-    a = cp.Variable()
-    constraints = [a >= 0]
-    for m0, m1, d in zip(at_zero, at_unit, scalings, strict=True):
-        constant = d @ (0.5 * (m0 + m0.T)) @ d
-        slope = d @ (0.5 * ((m1 - m0) + (m1 - m0).T)) @ d
-        constraints.append(constant + a * slope - margin * np.eye(len(d)) >> 0)
-    problem = cp.Problem(cp.Maximize(a), constraints)
-    outcome = solve(problem, solver)
-    value = None if a.value is None else unit * float(a.value)
+    blocks = [
+        (d @ (0.5 * (m0 + m0.T)) @ d, [d @ (0.5 * ((m1 - m0) + (m1 - m0).T)) @ d])
+        for m0, m1, d in zip(at_zero, at_unit, scalings, strict=True)
+    ]
+    outcome, y = largest_affine_lmi(blocks, margin, solver)
+    value = None if y is None else unit * float(y[0])
     return outcome, value
 
 
@@ -759,18 +758,34 @@ def _exact_full(gains: RmrcGains, kjp: float, kjo: float) -> _ExactProblem | Non
         mu_o = t * 4 * alpha * lm_ko / kjo**2 if kjo > 0 else alpha**2 / slack
         return mu_p, mu_o
 
-    def certify_values(alpha: float, mu_p: float, mu_o: float):
-        lmi = _robust_n_lmi_exact(
-            exact_gains, kjp_exact, kjo_exact, Fraction(alpha), Fraction(mu_p), Fraction(mu_o)
+    def schur_values(alpha: float, mu_p: float, mu_o: float):
+        """The LMI ≻ 0 ⇔ ``μp, μo > 0`` and the Schur complement of the multiplier blocks,
+        ``blkdiag(α Kp - μp kJp^2/4 I, α Ko - μo kJo^2/4 I, Kv - α^2 (1/μp + 1/μo) I) ≻ 0``."""
+        a, m_p, m_o = Fraction(alpha), Fraction(mu_p), Fraction(mu_o)
+        if a <= 0 or m_p <= 0 or m_o <= 0:
+            return None
+        kp, ko, kv = exact_gains
+        blocks = (
+            _shifted([[a * x for x in row] for row in kp], m_p * kjp_exact**2 / 4),
+            _shifted([[a * x for x in row] for row in ko], m_o * kjo_exact**2 / 4),
+            _shifted(kv, a * a * (1 / m_p + 1 / m_o)),
         )
-        return (alpha, mu_p, mu_o) if exact_positive_definite(lmi) else None
+        return (alpha, mu_p, mu_o) if all(map(exact_positive_definite, blocks)) else None
 
     def certify(alpha: Fraction):
         values = multipliers(float(alpha))
-        return None if values is None else certify_values(float(alpha), *values)
+        return None if values is None else schur_values(float(alpha), *values)
 
-    problem = _ExactProblem(certify, lambda _: False, upper_bound=upper_bound, bounds=listed)
-    problem.certify_values = certify_values  # the SDP's own multipliers, checked exactly
+    def confirm(certificate) -> bool:
+        """The whole ``(6 + 3n)``-square LMI at the final certificate, exactly."""
+        alpha, mu_p, mu_o = (Fraction(v) for v in certificate)
+        lmi = _robust_n_lmi_exact(exact_gains, kjp_exact, kjo_exact, alpha, mu_p, mu_o)
+        return exact_positive_definite(lmi)
+
+    problem = _ExactProblem(
+        certify, lambda _: False, upper_bound=upper_bound, bounds=listed, confirm=confirm
+    )
+    problem.certify_values = schur_values  # the SDP's own multipliers, checked exactly
     return problem
 
 
@@ -806,23 +821,18 @@ def check_full_matrix_rmrc(
                 np.full(n, 1 / np.sqrt(s_o)),
             ]
         )
-        scaling = np.diag(d)
+        # The LMI is affine in (a, μ~p, μ~o): D M(a, μ~) D = C + a A + μ~p P + μ~o O.
+        def scaled(a, mu_p, mu_o):
+            lmi = _robust_n_lmi(gains, kjp, kjo, closed * a, s_p * mu_p, s_o * mu_o, True)
+            return (d[:, None] * lmi) * d[None, :]
+
+        constant = scaled(0.0, 0.0, 0.0)
+        slopes = [scaled(*unit) - constant for unit in np.eye(3)]
         results = {}
         for delta in (0.0, margin):
-            a, mu_p, mu_o = cp.Variable(), cp.Variable(), cp.Variable()
-            lmi = _robust_n_lmi(gains, kjp, kjo, closed * a, s_p * mu_p, s_o * mu_o)
-            scaled = scaling @ (0.5 * (lmi + lmi.T)) @ scaling
-            problem = cp.Problem(
-                cp.Maximize(a),
-                # δ in scaled coordinates: M ⪰ δ D^-2, a margin relative to each block's size.
-                [scaled - delta * np.eye(len(d)) >> 0, mu_p >= 0, mu_o >= 0],
-            )
-            solved = solve(problem)
-            found = (
-                None
-                if a.value is None
-                else (closed * float(a.value), s_p * float(mu_p.value), s_o * float(mu_o.value))
-            )
+            # δ in scaled coordinates: M ⪰ δ D^-2, a margin relative to each block's size.
+            solved, y = largest_affine_lmi([(constant, slopes)], delta)
+            found = None if y is None else (closed * y[0], s_p * y[1], s_o * y[2])
             results[delta] = (solved, found)
         (outcome_zero, values_zero), (outcome, values) = results[0.0], results[margin]
     sdp_zero = None if values_zero is None else values_zero[0]
