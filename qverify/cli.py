@@ -620,7 +620,9 @@ def _run_check(
         plan.add(path, report_option)
 
     results = []
-    with CheckProgress(configs, simulate=not no_sim, enabled=not as_json) as progress:
+    with CheckProgress(
+        configs, simulate=not no_sim, enabled=not as_json, falsify=falsify
+    ) as progress:
         for index, config in enumerate(configs):
             result = run_gate(
                 config,

@@ -129,7 +129,8 @@ def junit_xml(results: list[GateResult]) -> str:
         )
         for check in result.checks:
             case = ET.SubElement(
-                suite, "testcase", classname=f"qverify.{result.controller}", name=check.id
+                suite, "testcase", classname=f"qverify.{result.controller}", name=check.id,
+                file=str(result.file),
             )
             if check.status is Status.FAIL:
                 ET.SubElement(
@@ -165,11 +166,15 @@ class CheckProgress:
     ``simulate``) and corrected as the gate announces them.
     """
 
-    def __init__(self, configs, *, simulate: bool, enabled: bool = True, stream=None):
+    def __init__(
+        self, configs, *, simulate: bool, enabled: bool = True, stream=None, falsify: bool = True
+    ):
         self.stream = stream if stream is not None else sys.stderr
         self.enabled = enabled
         self.labels = [str(c.file) for c in configs]
-        self.expected = [1 + (_expected_runs(c) if simulate else 0) for c in configs]
+        self.expected = [
+            1 + (_expected_runs(c) if simulate else 0) + bool(falsify) for c in configs
+        ]
         self.announced = [0] * len(configs)
         self.completed = [0] * len(configs)
         self.started = time.perf_counter()
@@ -256,11 +261,11 @@ class CheckProgress:
 
 
 def _expected_runs(config) -> int:
-    """The steps the gate announces after its proofs when it simulates ``config``: one Drake
-    run per envelope corner (or one), the E2 unwinding run when the task controls
-    orientation, and the falsification runs (one step)."""
+    """The Drake runs the gate announces after its proofs when it simulates ``config``: one
+    per envelope corner (or one), and the E2 unwinding run when the task controls
+    orientation (the falsification, one step, is counted apart: it runs in every mode)."""
     corners = config.simulation_runs if config.requirements.has_initial_error else 1
-    return corners + (config.task != "position") + 1
+    return corners + (config.task != "position")
 
 
 def _interval(seconds: float) -> str:
