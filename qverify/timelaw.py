@@ -40,55 +40,58 @@ class TimeLaw:
         """``max_t |s_ddot(t)|`` in closed form."""
         raise NotImplementedError
 
-    def _critical_times(self) -> Array:
-        """Times in ``[0, T]`` where ``s_dot`` or ``s_ddot`` may have an interior extremum or
-        ``s_ddot`` may jump; with the cell ends they hold every extremum on a cell."""
+    @property
+    def breakpoints(self) -> Array:
+        """Ends of the smooth pieces of ``s`` on ``[0, T]``: ``s_ddot`` may jump only there."""
+        raise NotImplementedError
+
+    def _piece(self, index: int, t: Array) -> tuple[Array, Array, Array]:
+        """``s``, ``s_dot``, ``s_ddot`` by piece ``index``'s polynomial (one-sided at its ends)."""
+        raise NotImplementedError
+
+    def _interior_extrema(self, index: int) -> Array:
+        """Times inside piece ``index`` where ``s_dot`` or ``s_ddot`` may have an extremum."""
         raise NotImplementedError
 
     def enclose(self, t_low: ArrayLike, t_high: ArrayLike) -> tuple[Array, Array, Array]:
         """Proved ranges of ``s``, ``s_dot`` and ``s_ddot`` over each cell ``[t_low, t_high]``.
 
-        Returns three arrays of shape (n, 2) (lower, upper). ``s`` is non-decreasing, so its
-        range is that of the cell ends. ``s_dot`` and ``s_ddot`` are polynomials on each
-        smooth piece (``s_ddot`` may jump between pieces, and both one-sided values are then
-        taken), so their extremes lie at the cell ends or at :meth:`_critical_times` inside
-        the cell. Each range is widened outward by ``4 ulp + 1e-15 x scale`` to cover the
-        round-to-nearest error of evaluating the polynomials in floats.
+        Returns three arrays of shape (n, 2) (lower, upper). On each smooth piece the three
+        are polynomials, so their extremes on the part of the cell inside the piece lie at
+        its ends or at the piece's interior critical times; the piece's own polynomial is
+        used at its ends, so where ``s_ddot`` jumps both one-sided values count (the range
+        holds the supremum over one-sided limits). Outside ``[0, T]`` the law rests. Each
+        range is widened outward by ``4 ulp + 1e-15 x scale`` to cover the round-to-nearest
+        error of evaluating the polynomials in floats.
         """
         t_low = np.atleast_1d(np.asarray(t_low, dtype=float))
         t_high = np.atleast_1d(np.asarray(t_high, dtype=float))
-        s_low = self.evaluate(t_low)[0]
-        s_high = self.evaluate(t_high)[0]
-        critical = self._critical_times()
-        # Both one-sided values at a jump: evaluate a hair before and after it as well.
-        gap = 1e-12 * self.duration
-        near = np.concatenate([critical, critical - gap, critical + gap])
-        near = np.clip(near, 0.0, self.duration)
-        _, dot_ends_low, ddot_ends_low = self.evaluate(t_low)
-        _, dot_ends_high, ddot_ends_high = self.evaluate(t_high)
-        _, dot_c, ddot_c = self.evaluate(near)
-        inside = (near[None, :] >= t_low[:, None]) & (near[None, :] <= t_high[:, None])
-        # A jump strictly inside the cell, or at a cell end shared with the next piece,
-        # shows through the ±gap samples; include them whenever the jump time is in the cell.
-        inside |= np.tile(
-            (critical[None, :] >= t_low[:, None]) & (critical[None, :] <= t_high[:, None]),
-            (1, 3),
-        )
+        lower = np.full((3, t_low.size), np.inf)
+        upper = np.full((3, t_low.size), -np.inf)
 
-        def hull(ends_low: Array, ends_high: Array, interior: Array) -> Array:
-            lower = np.minimum(ends_low, ends_high)
-            upper = np.maximum(ends_low, ends_high)
-            lower = np.minimum(lower, np.min(np.where(inside, interior, np.inf), axis=1))
-            upper = np.maximum(upper, np.max(np.where(inside, interior, -np.inf), axis=1))
-            return np.stack([lower, upper], axis=-1)
+        def include(values, mask) -> None:
+            for k, value in enumerate(values):
+                value = np.broadcast_to(value, mask.shape)
+                lower[k] = np.where(mask, np.minimum(lower[k], value), lower[k])
+                upper[k] = np.where(mask, np.maximum(upper[k], value), upper[k])
 
-        s_range = np.stack([s_low, s_high], axis=-1)
-        dot_range = hull(dot_ends_low, dot_ends_high, dot_c[None, :])
-        ddot_range = hull(ddot_ends_low, ddot_ends_high, ddot_c[None, :])
+        include((0.0, 0.0, 0.0), t_low < 0.0)
+        include((1.0, 0.0, 0.0), t_high > self.duration)
+        edges = self.breakpoints
+        for index in range(edges.size - 1):
+            low = np.maximum(t_low, edges[index])
+            high = np.minimum(t_high, edges[index + 1])
+            # A cell that only touches the piece at one end does not use its values (they
+            # are that end's other one-sided limit), unless the cell is that single point.
+            present = (low < high) | ((low == high) & (t_low == t_high))
+            include(self._piece(index, low), present)
+            include(self._piece(index, high), present)
+            for time in self._interior_extrema(index):
+                include(self._piece(index, np.full_like(low, time)), present & (low <= time)
+                        & (time <= high))
         scales = (1.0, self.peak_speed, self.peak_acceleration)
         return tuple(
-            _widen(values, 1e-15 * scale)
-            for values, scale in zip((s_range, dot_range, ddot_range), scales, strict=True)
+            _widen(np.stack([lower[k], upper[k]], axis=-1), 1e-15 * scales[k]) for k in range(3)
         )
 
 
@@ -148,10 +151,17 @@ class QuinticTimeLaw(TimeLaw):
     def peak_acceleration(self) -> float:
         return 10.0 / (np.sqrt(3.0) * self.duration**2)
 
-    def _critical_times(self) -> Array:
-        # s_dot' = s_ddot vanishes at τ = 0, 1/2, 1; s_ddot' ∝ 1 - 6τ + 6τ² at τ = 1/2 ∓ √3/6.
+    @property
+    def breakpoints(self) -> Array:
+        return np.array([0.0, self.duration])
+
+    def _piece(self, index: int, t: Array) -> tuple[Array, Array, Array]:
+        return self.evaluate(t)
+
+    def _interior_extrema(self, index: int) -> Array:
+        # s_dot' = s_ddot vanishes at τ = 1/2; s_ddot' ∝ 1 - 6τ + 6τ² at τ = 1/2 ∓ √3/6.
         root = np.sqrt(3.0) / 6.0
-        return self.duration * np.array([0.0, 0.5 - root, 0.5, 0.5 + root, 1.0])
+        return self.duration * np.array([0.5 - root, 0.5, 0.5 + root])
 
 
 @dataclass(frozen=True)
@@ -202,10 +212,26 @@ class TrapezoidalTimeLaw(TimeLaw):
     def peak_acceleration(self) -> float:
         return self.peak_speed / (self.blend * self.duration)
 
-    def _critical_times(self) -> Array:
-        # s_dot is piecewise linear and s_ddot piecewise constant, jumping at the blends.
+    @property
+    def breakpoints(self) -> Array:
         ta = self.blend * self.duration
         return np.array([0.0, ta, self.duration - ta, self.duration])
+
+    def _piece(self, index: int, t: Array) -> tuple[Array, Array, Array]:
+        # Accelerate, cruise, decelerate: s_dot is linear and s_ddot constant on each.
+        big_t = self.duration
+        ta = self.blend * big_t
+        v = 1.0 / (big_t - ta)
+        a = v / ta
+        t = np.asarray(t, dtype=float)
+        if index == 0:
+            return 0.5 * a * t**2, a * t, np.full_like(t, a)
+        if index == 1:
+            return v * (t - 0.5 * ta), np.full_like(t, v), np.zeros_like(t)
+        return 1.0 - 0.5 * a * (big_t - t) ** 2, a * (big_t - t), np.full_like(t, -a)
+
+    def _interior_extrema(self, index: int) -> Array:
+        return np.zeros(0)
 
 
 TIME_LAWS = ("quintic", "trapezoidal")

@@ -338,10 +338,18 @@ class Trajectory:
         if not rtol > 0.0:
             raise PlanningError(f"rtol: expected a positive tolerance, found {rtol}")
         speed = quantity == "speed"
-        initial = 64
-        segment = np.repeat(np.arange(len(self._laws)), initial)
-        ends = np.array([law.duration for law in self._laws])
-        t_low, t_high = _split_cells(np.zeros_like(ends), ends, initial)
+        # 64 cells per segment, cut at the time law's breakpoints (where s_ddot may jump).
+        segment, t_low, t_high = [], [], []
+        for index, law in enumerate(self._laws):
+            edges = law.breakpoints
+            parts = np.maximum(1, np.round(64 * np.diff(edges) / law.duration)).astype(int)
+            for begin, end, count in zip(edges[:-1], edges[1:], parts, strict=True):
+                low, high = _split_cells(np.array([begin]), np.array([end]), int(count))
+                segment.append(np.full(low.size, index))
+                t_low.append(low)
+                t_high.append(high)
+        segment = np.concatenate(segment)
+        t_low, t_high = np.concatenate(t_low), np.concatenate(t_high)
         settled = best = 0.0
         count = 0
         for level in range(max_levels + 1):
