@@ -9,6 +9,17 @@ Local coordinates on S^3 near ``eta~ = s = ±1`` are ``eps~`` (``eta~ = s sqrt(1
 * RAC orientation (62), state ``x = (eps~, w~)``: ``A = [[S(w_d), s/2 I], [-Kpo, -kv I]]``.
   At E2 with ``w_d = 0``: ``λ^2 + kv λ - λ(Kpo)/2 = 0``, a saddle.
 
+**Reduced tasks.** A task controls only its rows of ``J`` (Section 3.2): an orientation task
+has no position loop, so ``p~`` is not a state of its closed loop and ``Kp`` (validated but
+never read by the law) must not enter the check; the RMRC state is then ``(eps~, v~)`` and the
+E1 real parts are ``-λ(Ko)/2`` and ``-λ(Kv)``. The ``task`` keyword selects those states (the
+blocks of ``A`` are uncoupled, so this is the exact restriction, not an approximation). A
+position task has no orientation loop and so no E2: ``not_applicable``.
+
+**Singular configurations.** (57) and (62) rest on ``J J^+ = I`` for the controlled rows. Where
+those rows lose rank the law (50)/(60) is not defined, so neither is its linearisation: the
+check is ``inconclusive`` and names ``sigma_min``; it never raises.
+
 A Chetaev function ``W(x) = x^T P x`` with ``A^T P + P A ≻ 0`` and ``P`` having a positive
 eigenvalue proves instability (Lyapunov's instability theorem via the linearisation, whose
 remainder is of second order). ``P`` is found by an SDP (cvxpy + Clarabel) and, as a second
@@ -29,10 +40,12 @@ from qverify.proofs.sdp import solve
 from qverify.proofs.status import CheckResult, Status
 
 from qverify.gains import RacGains, RmrcGains
+from qverify.kinematics import task_rows
 from qverify.quaternion import skew
 
 __all__ = [
     "rmrc_linearization",
+    "rmrc_task_states",
     "rac_linearization",
     "Linearization",
     "chetaev_certificate",
@@ -41,8 +54,19 @@ __all__ = [
 ]
 
 
-def rmrc_linearization(gains: RmrcGains, j_p, j_o, w_d, sign: float) -> np.ndarray:
-    """Tangent-space ``A`` of (57) at ``eta~ = sign`` (E1: +1, E2: -1)."""
+def rmrc_task_states(task: str, dof: int) -> np.ndarray:
+    """Indices into the pose-task RMRC state ``(p~, eps~, v~)`` (``6 + dof``) that a task's
+    closed loop (57) has: ``(p~, v~)`` for a position task, ``(eps~, v~)`` for an orientation
+    task, all for a pose task."""
+    rows = task_rows(task)  # ModelError naming ``task`` for an unknown task
+    return np.concatenate([np.arange(6)[rows], np.arange(6, 6 + dof)])
+
+
+def rmrc_linearization(
+    gains: RmrcGains, j_p, j_o, w_d, sign: float, task: str = "pose"
+) -> np.ndarray:
+    """Tangent-space ``A`` of (57) at ``eta~ = sign`` (E1: +1, E2: -1), Eq. (57) of Campa &
+    Camarillo (2008), on the states :func:`rmrc_task_states` of ``task`` (pose: ``6 + n``)."""
     n = gains.dof
     a = np.zeros((6 + n, 6 + n))
     a[0:3, 0:3] = -gains.Kp
@@ -50,7 +74,11 @@ def rmrc_linearization(gains: RmrcGains, j_p, j_o, w_d, sign: float) -> np.ndarr
     a[3:6, 3:6] = -0.5 * sign * gains.Ko + skew(np.asarray(w_d, dtype=float))
     a[3:6, 6:] = 0.5 * sign * j_o
     a[6:, 6:] = -gains.Kv
-    return a
+    if task == "pose":
+        return a
+    keep = rmrc_task_states(task, n)
+    # p~ and eps~ do not feed each other or v~, so dropping the uncontrolled block is exact.
+    return a[np.ix_(keep, keep)]
 
 
 def rac_linearization(gains: RacGains, w_d, sign: float) -> np.ndarray:
@@ -149,7 +177,51 @@ def chetaev_certificate(
     return check, sdp_certificate, lyap_certificate
 
 
-def _e2_check(a_e1: np.ndarray, a_e2: np.ndarray, expected_min_real: float, label: str):
+def _singular_rows(jacobian, task: str) -> tuple[bool, float]:
+    """Whether the rows ``task`` controls have lost rank numerically (the smallest of their
+    ``min(m, n)`` singular values at most ``max(m, n) eps sigma_max``, NumPy's rank
+    tolerance), and that ``sigma_min``."""
+    j = np.asarray(jacobian, dtype=float)[task_rows(task)]
+    if not np.all(np.isfinite(j)):
+        return True, float("nan")
+    sigma = np.linalg.svd(j, compute_uv=False)
+    sigma_min = float(sigma[-1])
+    return sigma_min <= max(j.shape) * np.finfo(float).eps * float(sigma[0]), sigma_min
+
+
+def _not_defined_at_singularity(task: str, sigma_min: float, label: str, equation: str):
+    return CheckResult(
+        "e2_unstable",
+        Status.INCONCLUSIVE,
+        f"the {task} rows of J are singular at this configuration (sigma_min = "
+        f"{sigma_min:.3g}): the {label} closed loop {equation} needs J J^+ = I there, so its "
+        "linearisation at E2 is not defined; nothing is claimed about E2",
+        {"sigma_min": sigma_min, "task": task},
+    )
+
+
+def _position_task_has_no_e2() -> CheckResult:
+    return CheckResult(
+        "e2_unstable",
+        Status.NOT_APPLICABLE,
+        "a position task does not control orientation, so it has no E2 equilibrium",
+        {"task": "position"},
+    )
+
+
+def _e2_check(
+    a_e1: np.ndarray,
+    a_e2: np.ndarray,
+    expected_min_real: float | None,
+    expected_unstable: int,
+    label: str,
+):
+    """Verdict on E2 from its linearisation ``a_e2`` (E1's ``a_e1`` is reported).
+
+    ``pass`` needs an eigenvalue with positive real part, agreement with the closed form
+    (``expected_unstable`` unstable eigenvalues, the smallest real part among them at least
+    ``expected_min_real`` up to round-off; ``None``: no closed form applies) and a Chetaev
+    certificate that re-checks."""
     at_e1, at_e2 = poles(a_e1), poles(a_e2)
     chetaev, sdp_certificate, lyap_certificate = chetaev_certificate(a_e2)
     unstable = at_e2.unstable
@@ -158,6 +230,7 @@ def _e2_check(a_e1: np.ndarray, a_e2: np.ndarray, expected_min_real: float, labe
         "e2_unstable_eigenvalues": [complex(x) for x in unstable],
         "e1_max_real_eigenvalue": at_e1.max_real,
         "e2_expected_min_real": expected_min_real,
+        "states": int(a_e2.shape[0]),
         "chetaev": chetaev.as_dict(),
     }
     if unstable.size == 0:
@@ -167,6 +240,19 @@ def _e2_check(a_e1: np.ndarray, a_e2: np.ndarray, expected_min_real: float, labe
             f"no eigenvalue of the {label} linearisation at E2 has a positive real part",
             details,
         ), sdp_certificate
+    if expected_min_real is not None:
+        scale = max(1.0, float(np.max(np.abs(at_e2.poles))))
+        slack = 1e-9 * scale
+        smallest = float(np.min(unstable.real))
+        if unstable.size != expected_unstable or smallest < expected_min_real - slack:
+            return CheckResult(
+                "e2_unstable",
+                Status.INCONCLUSIVE,
+                f"the {label} linearisation at E2 disagrees with its closed form: "
+                f"{unstable.size} unstable eigenvalue(s), smallest real part {smallest:.6g}; "
+                f"expected {expected_unstable} with real parts ≥ {expected_min_real:.6g}",
+                details,
+            ), None
     if chetaev.status is not Status.PASS:
         return CheckResult(
             "e2_unstable",
@@ -174,31 +260,65 @@ def _e2_check(a_e1: np.ndarray, a_e2: np.ndarray, expected_min_real: float, labe
             f"E2 has unstable eigenvalues but {chetaev.reason}",
             details,
         ), None
+    expected = "" if expected_min_real is None else f" (expected ≥ {expected_min_real:.4g})"
     reason = (
-        f"{unstable.size} unstable eigenvalue(s) at E2, max real part {at_e2.max_real:.4g} "
-        f"(expected ≥ {expected_min_real:.4g}); Chetaev certificate re-checks; "
-        f"E1 max real part {at_e1.max_real:.4g}"
+        f"{unstable.size} unstable eigenvalue(s) at E2, max real part {at_e2.max_real:.4g}"
+        f"{expected}; Chetaev certificate re-checks; E1 max real part {at_e1.max_real:.4g}"
     )
     return CheckResult("e2_unstable", Status.PASS, reason, details), sdp_certificate or (
         lyap_certificate
     )
 
 
-def check_e2_unstable_rmrc(gains: RmrcGains, j_p, j_o, w_d) -> tuple[CheckResult, object]:
-    """RMRC: E2's ``eps~`` block ``1/2 Ko + S(w_d)`` has real parts ``>= 1/2 λm(Ko)``."""
+def check_e2_unstable_rmrc(
+    gains: RmrcGains, j_p, j_o, w_d, *, task: str = "pose"
+) -> tuple[CheckResult, object]:
+    """RMRC, Eq. (57) of Campa & Camarillo (2008): E2's ``eps~`` block ``1/2 Ko + S(w_d)`` has
+    real parts ``>= 1/2 λm(Ko)``.
+
+    ``task`` restricts the loop to the controlled states (module docstring): for an
+    orientation task ``Kp`` is not read. A position task is ``not_applicable``; singular
+    controlled rows of ``J = [j_p; j_o]`` give ``inconclusive``."""
+    task_rows(task)
+    if task == "position":
+        return _position_task_has_no_e2(), None
+    singular, sigma_min = _singular_rows(np.vstack([j_p, j_o]), task)
+    if singular:
+        return _not_defined_at_singularity(task, sigma_min, "RMRC", "(57)"), None
     return _e2_check(
-        rmrc_linearization(gains, j_p, j_o, w_d, +1.0),
-        rmrc_linearization(gains, j_p, j_o, w_d, -1.0),
+        rmrc_linearization(gains, j_p, j_o, w_d, +1.0, task),
+        rmrc_linearization(gains, j_p, j_o, w_d, -1.0, task),
         0.5 * float(np.linalg.eigvalsh(gains.Ko)[0]),
+        3,
         "RMRC",
     )
 
 
-def check_e2_unstable_rac(gains: RacGains, w_d) -> tuple[CheckResult, object]:
-    """RAC: a saddle at E2; with ``w_d = 0`` the unstable root solves
-    ``λ^2 + kv λ - λm(Kpo)/2 = 0`` for the smallest eigenvalue of ``Kpo``."""
-    lm = float(np.linalg.eigvalsh(gains.Kpo)[0])
-    expected = (-gains.kv + np.sqrt(gains.kv**2 + 2.0 * lm)) / 2.0
+def check_e2_unstable_rac(
+    gains: RacGains, w_d, *, task: str = "pose", jacobian=None
+) -> tuple[CheckResult, object]:
+    """RAC, Eqs. (61)-(62) of Campa & Camarillo (2008): a saddle at E2; with ``w_d = 0`` the
+    unstable roots solve ``λ^2 + kv λ - λ(Kpo)/2 = 0``, the smallest for ``λm(Kpo)``.
+
+    The orientation loop (62) reads only ``Kpo`` and ``kv`` for a pose or an orientation task;
+    a position task is ``not_applicable``. ``jacobian`` (6 × n, optional): the configuration
+    the loop is linearised at; singular controlled rows give ``inconclusive``."""
+    task_rows(task)
+    if task == "position":
+        return _position_task_has_no_e2(), None
+    if jacobian is not None:
+        singular, sigma_min = _singular_rows(jacobian, task)
+        if singular:
+            return _not_defined_at_singularity(task, sigma_min, "RAC", "(61)-(62)"), None
+    w_d = np.asarray(w_d, dtype=float)
+    expected = None
+    if not np.any(w_d):
+        lm = float(np.linalg.eigvalsh(gains.Kpo)[0])
+        expected = (-gains.kv + np.sqrt(gains.kv**2 + 2.0 * lm)) / 2.0
     return _e2_check(
-        rac_linearization(gains, w_d, +1.0), rac_linearization(gains, w_d, -1.0), expected, "RAC"
+        rac_linearization(gains, w_d, +1.0),
+        rac_linearization(gains, w_d, -1.0),
+        expected,
+        3,
+        "RAC",
     )

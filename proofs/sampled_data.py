@@ -22,7 +22,17 @@ therefore made in the coordinates it is about: the task-relevant position ``a = 
 and every joint velocity, ``x = [a, δq']`` (``m + n`` states), where ``K_P V_n = 0`` holds
 by construction, not by round-off. The ``n - m`` self-motion position modes are reported,
 not judged. A pole within round-off of the unit circle (a tolerance from the eigenvector
-conditioning) is ``inconclusive``, never decided by ``1 ± 1e-15``.
+conditioning and from the conditioning of ``J_r``, through which ``K_P`` and ``K_D`` are
+formed) is ``inconclusive``, never decided by ``1 ± 1e-15``.
+
+**Reduced tasks.** Only the controlled rows enter: an orientation task reads ``Ko`` (and
+``Kv``), never ``Kp``; a position task ``Kp``, never ``Ko`` (``rows`` must be the task's).
+
+**Singular configurations.** Where ``J_r`` has lost rank (``sigma_min`` at most NumPy's rank
+tolerance) the law's ``J_r^+`` does not exist. With the Moore–Penrose pseudoinverse in its
+place, a joint motion along ``ker J_r`` that the full-rank task would see is no longer
+corrected: the linearised loop has a lost direction, a pole at ``z = 1`` at every rate. The
+check then fails and names ``sigma_min``; it never raises.
 """
 
 from __future__ import annotations
@@ -34,7 +44,9 @@ import numpy as np
 from qverify.proofs.status import CheckResult, Status
 
 from qverify.control_laws import task_pseudoinverse
+from qverify.errors import ModelError
 from qverify.gains import RmrcGains
+from qverify.kinematics import task_rows
 
 __all__ = [
     "joint_space_feedback",
@@ -47,10 +59,17 @@ __all__ = [
 ]
 
 
-def joint_space_feedback(gains, jacobian: np.ndarray, rows: slice, task: str = "pose"):
-    """``(K_P, K_D)`` of the controller linearised at E1 (see the module docstring)."""
+def joint_space_feedback(
+    gains, jacobian: np.ndarray, rows: slice, task: str = "pose", pseudoinverse=None
+):
+    """``(K_P, K_D)`` of the controller linearised at E1 (see the module docstring): the
+    linearisation of Eqs. (50)-(54) (RMRC) or (60) (RAC) of Campa & Camarillo (2008).
+
+    Only the gains of the controlled ``rows`` are read. ``pseudoinverse`` (default: the law's
+    :func:`~qverify.control_laws.task_pseudoinverse`, which raises at a singular ``J_r``)
+    replaces ``J_r^+``, e.g. by ``np.linalg.pinv`` to inspect a singular configuration."""
     j = jacobian[rows]
-    pinv = task_pseudoinverse(j)
+    pinv = (task_pseudoinverse if pseudoinverse is None else pseudoinverse)(j)
     if isinstance(gains, RmrcGains):
         k_task = np.zeros((6, 6))
         k_task[:3, :3] = gains.Kp
@@ -97,14 +116,18 @@ def sampled_poles(
     return np.linalg.eigvals(_sampled_closed_loop(k_p, k_d, period, v_r))
 
 
-def _round_off_tolerance(closed: np.ndarray) -> float:
-    """How far round-off can move an eigenvalue of ``closed``: ``eps ‖A‖ κ(V)`` (Bauer–Fike),
-    with a safety factor of 1000 and a floor of 1e-12."""
+def _round_off_tolerance(closed: np.ndarray, feedback_error: float = 0.0) -> float:
+    """How far round-off can move an eigenvalue of ``closed``: ``κ(V) (eps ‖A‖ + δ)``
+    (Bauer–Fike), with ``δ`` the error of forming the feedback (``feedback_error``, as a
+    multiple of ``eps``), a safety factor of 1000 and a floor of 1e-12."""
+    if not np.all(np.isfinite(closed)):
+        return np.inf
     _, vectors = np.linalg.eig(closed)
     kappa = float(np.linalg.cond(vectors))
     if not np.isfinite(kappa):
         return np.inf
-    return max(1e-12, 1e3 * np.finfo(float).eps * float(np.linalg.norm(closed, 2)) * kappa)
+    scale = float(np.linalg.norm(closed, 2)) + feedback_error
+    return max(1e-12, 1e3 * np.finfo(float).eps * scale * kappa)
 
 
 def velocity_loop_poles(kv: np.ndarray, period: float) -> np.ndarray:
@@ -150,11 +173,67 @@ def lowest_stable_rate(
     return float(high)
 
 
+def _singular(task_jacobian: np.ndarray) -> tuple[bool, float, float]:
+    """``(lost rank, sigma_min, kappa)`` of ``J_r``: rank lost when the smallest of its
+    ``min(m, n)`` singular values is at most ``max(m, n) eps sigma_max`` (NumPy's rank
+    tolerance); ``kappa = sigma_max / sigma_min``."""
+    if not np.all(np.isfinite(task_jacobian)):
+        return True, float("nan"), np.inf
+    sigma = np.linalg.svd(task_jacobian, compute_uv=False)
+    sigma_min, sigma_max = float(sigma[-1]), float(sigma[0])
+    lost = sigma_min <= max(task_jacobian.shape) * np.finfo(float).eps * sigma_max
+    return lost, sigma_min, (np.inf if lost else sigma_max / sigma_min)
+
+
+def _lost_direction(gains, jacobian, rows, rate_hz, task, sigma_min) -> SampledDataResult:
+    """The verdict at a singular ``J_r``: a lost direction, never an exception."""
+    details = {
+        "control_rate_hz": rate_hz,
+        "sigma_min": sigma_min,
+        "lowest_stable_rate_hz": np.inf,
+        "self_motion_modes": None,
+    }
+    z = np.array([])
+    if np.isfinite(sigma_min):
+        # Evidence: the law with the Moore–Penrose pseudoinverse in place of J_r^+.
+        k_p, k_d = joint_space_feedback(gains, jacobian, rows, task, np.linalg.pinv)
+        period = 1.0 / rate_hz if rate_hz is not None else 1e-3
+        z = sampled_poles(k_p, k_d, period)
+        details["pseudoinverse_spectral_radius"] = float(np.max(np.abs(z)))
+    reason = (
+        f"J's {task} rows are singular at this configuration (sigma_min = {sigma_min:.3g}): "
+        "J^+ of the law does not exist, and with the Moore–Penrose pseudoinverse the "
+        "linearised loop has a lost direction (a pole at z = 1) at every rate"
+    )
+    if rate_hz is None:
+        check = CheckResult(
+            "sampled_data", Status.SKIPPED, f"no control_rate_hz given; {reason}", details
+        )
+        return SampledDataResult(check, np.nan, np.inf, np.array([]))
+    check = CheckResult("sampled_data", Status.FAIL, reason, details)
+    radius = details.get("pseudoinverse_spectral_radius", np.nan)
+    return SampledDataResult(check, radius, np.inf, z)
+
+
 def check_sampled_data(
     gains, jacobian: np.ndarray, rows: slice, rate_hz: float | None, task: str = "pose"
 ):
-    """Sampled-data check at ``rate_hz`` (skipped for a continuous-time controller)."""
-    k_p, k_d = joint_space_feedback(gains, jacobian, rows, task)
+    """Sampled-data check at ``rate_hz`` (skipped for a continuous-time controller).
+
+    ``rows`` must be ``task``'s rows of ``J`` (only their gains enter). A singular ``J_r``
+    fails with its ``sigma_min`` (module docstring); no input raises past the checks of
+    ``rows`` and ``task``."""
+    expected_rows = task_rows(task)  # ModelError naming ``task``
+    if rows != expected_rows:
+        raise ModelError(f"rows: expected {expected_rows} for the {task!r} task, found {rows}")
+    jacobian = np.asarray(jacobian, dtype=float)
+    lost, sigma_min, kappa = _singular(jacobian[rows])
+    if lost:
+        return _lost_direction(gains, jacobian, rows, rate_hz, task, sigma_min)
+    try:
+        k_p, k_d = joint_space_feedback(gains, jacobian, rows, task)
+    except np.linalg.LinAlgError:  # rank lost below the SVD's reach
+        return _lost_direction(gains, jacobian, rows, rate_hz, task, sigma_min)
     v_r, v_n = task_basis(jacobian[rows])
     self_motion = v_n.shape[1]
     lowest = lowest_stable_rate(k_p, k_d, v_r=v_r)
@@ -177,12 +256,27 @@ def check_sampled_data(
             np.array([]),
         )
     closed = _sampled_closed_loop(k_p, k_d, 1.0 / rate_hz, v_r)
+    if not np.all(np.isfinite(closed)):
+        check = CheckResult(
+            "sampled_data",
+            Status.INCONCLUSIVE,
+            f"the sampled loop at {rate_hz:g} Hz has non-finite entries (sigma_min(J) = "
+            f"{sigma_min:.3g}); no pole is judged",
+            {"control_rate_hz": rate_hz, "sigma_min": sigma_min},
+        )
+        return SampledDataResult(check, np.nan, lowest, np.array([]))
     z = np.linalg.eigvals(closed)
     radius = float(np.max(np.abs(z)))
-    tolerance = _round_off_tolerance(closed)
+    # K_P, K_D are J_r^+ K J_r: the computed J_r^+ is off by about κ(J_r) eps relative, so
+    # the feedback by up to κ(J_r)^2 eps of its size.
+    period = 1.0 / rate_hz
+    feedback = closed - _sampled_closed_loop(np.zeros_like(k_p), np.zeros_like(k_d), period, v_r)
+    tolerance = _round_off_tolerance(closed, kappa**2 * float(np.linalg.norm(feedback, 2)))
     kv = gains.Kv if isinstance(gains, RmrcGains) else None
     details = {
         "control_rate_hz": rate_hz,
+        "sigma_min": sigma_min,
+        "jacobian_condition": kappa,
         "spectral_radius": radius,
         "stability_margin": 1.0 - radius,
         "round_off_tolerance": tolerance,
