@@ -56,7 +56,7 @@ import hashlib
 import math
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -83,13 +83,17 @@ __all__ = [
 ]
 
 #: Version of the method; part of the cache key.
-METHOD_VERSION = "multiaffine-bnb-1"
+METHOD_VERSION = "multiaffine-bnb-2-interval"
 #: Default relative tolerance of the branch and bound: it stops when every box bound is within
 #: this fraction of the best configuration evaluated.
 DEFAULT_TOLERANCE = 0.012
 #: Default budget of vertex evaluations per norm (about 0.4 µs each). When it runs out the
 #: bound stays proved (the largest box bound left), only looser, and ``converged`` is False.
 DEFAULT_MAX_EVALUATIONS = 40_000_000
+#: Vertex tuples the interval confirmation evaluates at most per norm (about 5 µs each):
+#: the boxes with the largest float bounds go first, and a norm whose boxes do not all fit
+#: is reported unconfirmed, with the relative slack of the largest box left.
+DEFAULT_INTERVAL_BUDGET = 60_000
 _RELATIVE_MARGIN = 1e-9
 _ABSOLUTE_MARGIN = 1e-10
 #: While a norm's search has cost fewer vertex evaluations than this, its tolerance is halved
@@ -126,6 +130,16 @@ class ProvedNorm:
     evaluations: int
     converged: bool
     seconds: float
+    #: Whether outward-rounded interval arithmetic confirmed ``bound`` (on every final box of
+    #: the branch and bound, or by recomputing the fallback); when it did not, ``bound`` was
+    #: raised to what the intervals prove.
+    interval_confirmed: bool = False
+    interval_leaves: int = 0
+    interval_seconds: float = 0.0
+    #: Final boxes in all, and ``1 - sqrt(largest float box value not evaluated in intervals)
+    #: / bound`` (1 when every box was): how far round-off would have to go to matter there.
+    interval_leaves_total: int = 0
+    interval_slack: float = 1.0
 
     @property
     def ratio(self) -> float:
@@ -144,6 +158,11 @@ class ProvedNorm:
             "evaluations": self.evaluations,
             "converged": self.converged,
             "seconds": self.seconds,
+            "interval_confirmed": self.interval_confirmed,
+            "interval_leaves": self.interval_leaves,
+            "interval_s": self.interval_seconds,
+            "interval_leaves_total": self.interval_leaves_total,
+            "interval_slack": self.interval_slack,
         }
 
 
@@ -176,6 +195,11 @@ class JacobianBounds:
     kJo_lower: float = 0.0
     method: str = ""
     seconds: float = 0.0
+    #: Both bounds confirmed in outward-rounded interval arithmetic (every final box of each
+    #: branch and bound, or the recomputed fallback); boxes so evaluated; seconds it took.
+    interval_confirmed: bool = False
+    interval_leaves: int = 0
+    interval_seconds: float = 0.0
 
     @property
     def kJp_gap(self) -> float:
@@ -199,6 +223,9 @@ class JacobianBounds:
             "kJo_lower": self.kJo_lower,
             "jacobian_bounds_method": self.method,
             "jacobian_bounds_s": self.seconds,
+            "interval_confirmed": self.interval_confirmed,
+            "interval_leaves": self.interval_leaves,
+            "interval_s": self.interval_seconds,
         }
 
 
@@ -271,6 +298,12 @@ class _Problem:
     margin: float
     scale: float
     names: tuple[str, ...]
+    #: Joint-origin quaternions (wxyz) of the joints kept, for the interval confirmation.
+    quaternions: Array = field(default_factory=lambda: np.zeros((0, 4)))
+    #: Per peeled joint ``(axis, origin quaternion, origin position, point, projection in the
+    #: parent frame)``, and the revolute count the charge is multiplied by (its square root).
+    peeled: tuple[tuple[Array, Array, Array, Array, Array], ...] = ()
+    charge_count: int = 0
 
     @property
     def size(self) -> int:
@@ -295,6 +328,8 @@ def _position_problem(chain: SerialChain, within_limits: bool = True) -> _Proble
     scale = _arm_scale(chain)
     # Peel trailing revolute joints whose axis passes through the tool point.
     m, point, distance = chain.dof, np.array(chain.tool_position, dtype=float), 0.0
+    quaternions = np.stack([j.origin_quaternion for j in chain.joints])
+    peeled = []
     while m > 0 and revolute[m - 1]:
         axis = axes[m - 1]
         along = float(point @ axis)
@@ -303,7 +338,9 @@ def _position_problem(chain: SerialChain, within_limits: bool = True) -> _Proble
             break
         distance += off
         # The projection on the axis does not move with q_m; express it in L_{m-1}.
-        point = positions[m - 1] + rotations[m - 1] @ (along * axis)
+        projected = positions[m - 1] + rotations[m - 1] @ (along * axis)
+        peeled.append((axis, quaternions[m - 1], positions[m - 1], point, projected))
+        point = projected
         m -= 1
     margin = math.sqrt(int(np.count_nonzero(revolute))) * distance
     variable = np.zeros(m, dtype=bool)
@@ -341,6 +378,9 @@ def _position_problem(chain: SerialChain, within_limits: bool = True) -> _Proble
         margin,
         scale,
         tuple(j.name for j in chain.joints[:m]),
+        quaternions=quaternions[:m],
+        peeled=tuple(peeled),
+        charge_count=int(np.count_nonzero(revolute)),
     )
 
 
@@ -370,6 +410,9 @@ def _orientation_problem(chain: SerialChain, within_limits: bool = True) -> _Pro
         0.0,
         math.sqrt(max(len(revolute_indices), 1)),
         tuple(j.name for j in chain.joints[:m]),
+        quaternions=np.stack([j.origin_quaternion for j in chain.joints])[:m]
+        if chain.dof
+        else np.zeros((0, 4)),
     )
 
 
@@ -729,6 +772,10 @@ class _Search:
     evaluations: int
     converged: bool
     ceiling_reached: bool = False
+    #: The boxes whose bounds make up ``bound_squared`` (a partition of the box), (N, d) each.
+    leaves_lower: Array | None = None
+    leaves_upper: Array | None = None
+    leaves_values: Array | None = None  # each box's (float) vertex bound of ||J||^2
 
 
 def _branch_and_bound(
@@ -767,6 +814,15 @@ def _branch_and_bound(
     values = _vertex_values(problem, lower_box, upper_box)
     search.evaluations = values.size
     finished = 0.0
+    closed_lower: list[Array] = []
+    closed_upper: list[Array] = []
+    closed_values: list[Array] = []
+
+    def leaves(search: _Search, remaining: Array) -> _Search:
+        search.leaves_lower = np.concatenate([*closed_lower, lower_box])
+        search.leaves_upper = np.concatenate([*closed_upper, upper_box])
+        search.leaves_values = np.concatenate([*closed_values, remaining])
+        return search
     while True:
         target = best * (1.0 + tolerance) ** 2
         search.lower_squared = best
@@ -778,6 +834,9 @@ def _branch_and_bound(
         done = bounds <= target
         if np.any(done):
             finished = max(finished, float(np.max(bounds[done])))
+            closed_lower.append(lower_box[done])
+            closed_upper.append(upper_box[done])
+            closed_values.append(bounds[done])
         keep = ~done
         lower_box, upper_box, values = lower_box[keep], upper_box[keep], values[keep]
         bounds, gains = bounds[keep], gains[keep]
@@ -785,10 +844,10 @@ def _branch_and_bound(
             # All done, or prismatic variables only (the vertex bound is then the maximum).
             search.bound_squared = max(finished, float(np.max(bounds, initial=0.0)))
             search.converged = True
-            return search
+            return leaves(search, bounds)
         if search.evaluations + values.size > max_evaluations:
             search.bound_squared = max(finished, float(np.max(bounds)))
-            return search
+            return leaves(search, bounds)
         half = 0.5 * (upper_box - lower_box)
         score = np.where(revolute_dims, weights * (1.0 / np.cos(half) - 1.0), -1.0)
         apex_matters = gains.max(axis=1, keepdims=True) > 0
@@ -819,58 +878,99 @@ def _outward(value: float, problem: _Problem) -> float:
 
 
 def _prove_norm(
-    problem: _Problem, tolerance: float, max_evaluations: int, fallback: tuple[float, str]
+    problem: _Problem,
+    tolerance: float,
+    max_evaluations: int,
+    fallback: tuple[float, str, float],
+    interval_budget: int = DEFAULT_INTERVAL_BUDGET,
 ) -> ProvedNorm:
-    """The proved bound of one norm: branch and bound, or ``fallback = (bound, method)``
-    (another proved bound) when that is smaller or the budget ran out."""
+    """The proved bound of one norm: branch and bound, or ``fallback = (bound, method,
+    interval bound)`` (another proved bound, and the same bound recomputed in interval
+    arithmetic) when that is smaller or the budget ran out. The result is then confirmed in
+    outward-rounded interval arithmetic (:func:`_confirm_boxes` on the final boxes), and
+    raised to what the intervals prove if they disagree."""
     started = time.perf_counter()
     names = tuple(problem.names[i] for i in problem.variables)
     has_columns = problem.size > 0 and (problem.columns == "p" or bool(problem.revolute.any()))
+    empty = np.zeros((1, 0))
+    leaves: tuple[Array, Array] = (empty, empty)
+    leaf_values: Array | None = None
     if not has_columns:
-        bound = _outward(0.0, problem)
-        return ProvedNorm(bound, 0.0, "zero", (), 0, 0, True, time.perf_counter() - started)
-    if problem.variables.size == 0:
-        empty = np.zeros((1, 0))
+        bound, lower, method = _outward(0.0, problem), 0.0, "zero"
+        boxes = evaluations = 0
+        converged = True
+    elif problem.variables.size == 0:
         vertex = _vertex_norms_squared(problem, _options(problem, empty, empty, False))
         bound = _outward(math.sqrt(max(float(vertex[0, 0]), 0.0)), problem)
         lower = math.sqrt(max(float(_centre_values(problem, empty, empty)[0]), 0.0))
         method = "zero" if bound == 0.0 else "exact"
+        boxes = evaluations = 1
+        converged = True
         if fallback[0] < bound:
-            bound, method = fallback
-        return ProvedNorm(bound, lower, method, (), 1, 1, True, time.perf_counter() - started)
-    search = _branch_and_bound(problem, tolerance, max_evaluations, fallback[0])
-    bound_squared, lower_squared = search.bound_squared, search.lower_squared
-    boxes, evaluations, converged = search.boxes, search.evaluations, search.converged
-    rung = tolerance
-    # While it is cheap, tighten: a fresh search at half the tolerance (every rung is proved).
-    while (
-        search.converged
-        and not search.ceiling_reached
-        and evaluations < _REFINE_EVALUATIONS
-        and rung > _FINEST_TOLERANCE
-    ):
-        rung /= 2.0
-        search = _branch_and_bound(
-            problem, rung, _REFINE_EVALUATIONS, fallback[0], start=lower_squared
+            bound, method = fallback[0], fallback[1]
+    else:
+        search = _branch_and_bound(problem, tolerance, max_evaluations, fallback[0])
+        bound_squared, lower_squared = search.bound_squared, search.lower_squared
+        boxes, evaluations, converged = search.boxes, search.evaluations, search.converged
+        if search.leaves_lower is not None and search.leaves_upper is not None:
+            leaves = (search.leaves_lower, search.leaves_upper)
+            leaf_values = search.leaves_values
+        rung = tolerance
+        # While it is cheap, tighten: a fresh search at half the tolerance (every rung is
+        # proved).
+        while (
+            search.converged
+            and not search.ceiling_reached
+            and evaluations < _REFINE_EVALUATIONS
+            and rung > _FINEST_TOLERANCE
+        ):
+            rung /= 2.0
+            search = _branch_and_bound(
+                problem, rung, _REFINE_EVALUATIONS, fallback[0], start=lower_squared
+            )
+            boxes += search.boxes
+            evaluations += search.evaluations
+            lower_squared = max(lower_squared, search.lower_squared)
+            if search.converged and search.bound_squared < bound_squared:
+                bound_squared = search.bound_squared
+                if search.leaves_lower is not None and search.leaves_upper is not None:
+                    leaves = (search.leaves_lower, search.leaves_upper)
+                    leaf_values = search.leaves_values
+        bound = _outward(math.sqrt(bound_squared), problem)
+        method = "branch_and_bound"
+        if fallback[0] <= bound:  # also when the search stopped at the fallback (bound = inf)
+            bound, method = fallback[0], fallback[1]
+        lower = math.sqrt(max(lower_squared, 0.0))
+    searched = time.perf_counter()
+    charge = _interval_reduction_charge(problem)
+    slack = 1.0
+    if method == fallback[1]:
+        confirmed, checked = fallback[2] <= bound, 0
+        bound = max(bound, fallback[2])
+    elif method == "zero" and not has_columns:
+        confirmed, checked = charge <= bound, 0
+        bound = max(bound, float(_up(np.float64(charge))) if charge > 0 else 0.0)
+    else:  # branch_and_bound, or exact / zero at the single configuration
+        outcome = _confirm_boxes(
+            problem, leaves[0], leaves[1], leaf_values, bound, charge, interval_budget
         )
-        boxes += search.boxes
-        evaluations += search.evaluations
-        lower_squared = max(lower_squared, search.lower_squared)
-        if search.converged:
-            bound_squared = min(bound_squared, search.bound_squared)
-    bound = _outward(math.sqrt(bound_squared), problem)
-    method = "branch_and_bound"
-    if fallback[0] <= bound:  # also when the search stopped at the fallback (bound = inf)
-        bound, method = fallback
+        confirmed, bound, checked, slack = (
+            outcome.confirmed, outcome.bound, outcome.boxes, outcome.slack
+        )
     return ProvedNorm(
         bound,
-        math.sqrt(max(lower_squared, 0.0)),
+        lower,
         method,
         names,
         boxes,
         evaluations,
         converged,
         time.perf_counter() - started,
+        interval_confirmed=confirmed,
+        interval_leaves=checked,
+        interval_seconds=time.perf_counter() - searched,
+        interval_leaves_total=int(leaves[0].shape[0]) if checked else 0,
+        interval_slack=slack,
     )
 
 
@@ -915,6 +1015,510 @@ def _lever_bound(chain: SerialChain) -> float:
         else:
             squares += 1.0
     return float(np.nextafter(math.sqrt(squares) * (1.0 + 1e-12), np.inf))
+
+
+# --------------------------------------------- outward-rounded interval confirmation
+# The branch and bound computes in floating point and covers its round-off with margins
+# (docs/jacobian_bounds.md, "Round-off margin"). The confirmation below re-evaluates, on every
+# final box, the same vertex bound in interval arithmetic whose every operation is rounded
+# outwards, and checks that the reported bound dominates it: "proved" then rests on IEEE 754
+# (+, -, *, /, sqrt correctly rounded) and on numpy's cos/sin being within 4 ulp (widened by
+# 8), not on the margin argument.
+_TRIG_WIDENING = 2.0**-49  # 8 ulp of the result: a generous bound on libm's cos/sin error
+_TINY = 2.0**-1000  # an absolute widening far below every quantity here
+_CONFIRM_CHUNK = 1 << 15  # vertex tuples per interval batch
+
+
+_ULP_FACTOR = 2.0**-52
+_SUBNORMAL = 2.0**-1074
+
+
+def _down(x: Array) -> Array:
+    """A float at or below every real within half an ulp of ``x`` (a round-to-nearest
+    result): ``|x| 2^-52`` is at least one ulp of ``x`` and computed exactly, rounding to
+    nearest is monotone, and the smallest subnormal covers the underflow range. Four float
+    operations, several times cheaper than ``np.nextafter``."""
+    return x - (np.abs(x) * _ULP_FACTOR + _SUBNORMAL)
+
+
+def _up(x: Array) -> Array:
+    """A float at or above every real within half an ulp of ``x`` (see :func:`_down`)."""
+    return x + (np.abs(x) * _ULP_FACTOR + _SUBNORMAL)
+
+
+def _down_exact_small(x: Array) -> Array:
+    """:func:`_down` for a sum, difference or square root: their round-off vanishes below
+    the normal range (a sum of floats is a multiple of the smallest subnormal, so a tiny sum
+    is exact, and 0 only when exactly 0; a square root is never subnormal), so no absolute
+    term is needed and an exact 0 stays 0."""
+    return x - np.abs(x) * _ULP_FACTOR
+
+
+def _up_exact_small(x: Array) -> Array:
+    return x + np.abs(x) * _ULP_FACTOR
+
+
+class _Interval:
+    """Closed intervals ``[lo, hi]``, elementwise over numpy arrays (broadcasting as numpy).
+
+    Every operation computes its ends in round-to-nearest and moves each one float outwards
+    (``np.nextafter``): IEEE 754 arithmetic is correctly rounded, so the exact result of an
+    operation on the float ends lies within half a unit in the last place of the computed one,
+    and the interval returned contains every exact result of the operation on the operands'
+    intervals.
+    """
+
+    __slots__ = ("lo", "hi")
+
+    def __init__(self, lo: Any, hi: Any = None) -> None:
+        self.lo = np.asarray(lo, dtype=float)
+        self.hi = self.lo if hi is None else np.asarray(hi, dtype=float)
+
+    def __add__(self, other: _Interval | Any) -> _Interval:
+        if isinstance(other, _Interval):
+            return _Interval(
+                _down_exact_small(self.lo + other.lo), _up_exact_small(self.hi + other.hi)
+            )
+        return _Interval(_down_exact_small(self.lo + other), _up_exact_small(self.hi + other))
+
+    __radd__ = __add__
+
+    def __neg__(self) -> _Interval:
+        return _Interval(-self.hi, -self.lo)
+
+    def __sub__(self, other: _Interval | Any) -> _Interval:
+        if isinstance(other, _Interval):
+            return _Interval(
+                _down_exact_small(self.lo - other.hi), _up_exact_small(self.hi - other.lo)
+            )
+        return _Interval(_down_exact_small(self.lo - other), _up_exact_small(self.hi - other))
+
+    def __mul__(self, other: _Interval | Any) -> _Interval:
+        if not isinstance(other, _Interval):  # an exact float (array); x * 0 = 0 * y = 0
+            a, b = self.lo * other, self.hi * other
+            zero = ((self.lo == 0) & (self.hi == 0)) | (np.asarray(other) == 0)
+            return _Interval(
+                np.where(zero, 0.0, _down(np.minimum(a, b))),
+                np.where(zero, 0.0, _up(np.maximum(a, b))),
+            )
+        p1, p2 = self.lo * other.lo, self.lo * other.hi
+        p3, p4 = self.hi * other.lo, self.hi * other.hi
+        low = np.minimum(np.minimum(p1, p2), np.minimum(p3, p4))
+        high = np.maximum(np.maximum(p1, p2), np.maximum(p3, p4))
+        return _Interval(_down(low), _up(high))
+
+    def times_exact_zero_aware(self, other: _Interval) -> _Interval:
+        """``self * other``, exactly 0 where either factor is exactly ``[0, 0]``."""
+        product = self * other
+        zero = ((self.lo == 0) & (self.hi == 0)) | ((other.lo == 0) & (other.hi == 0))
+        return _Interval(np.where(zero, 0.0, product.lo), np.where(zero, 0.0, product.hi))
+
+    __rmul__ = __mul__
+
+    def square(self) -> _Interval:
+        a, b = self.lo * self.lo, self.hi * self.hi
+        straddles = (self.lo < 0) & (self.hi > 0)
+        zero = (self.lo == 0) & (self.hi == 0)
+        low = np.where(straddles | zero, 0.0, np.maximum(_down(np.minimum(a, b)), 0.0))
+        return _Interval(low, np.where(zero, 0.0, _up(np.maximum(a, b))))
+
+    def divide_positive(self, other: _Interval) -> _Interval:
+        """``self / other`` for ``other`` with a positive lower end."""
+        if np.any(other.lo <= 0):
+            raise ArithmeticError("interval division by an interval that reaches 0")
+        p1, p2 = self.lo / other.lo, self.lo / other.hi
+        p3, p4 = self.hi / other.lo, self.hi / other.hi
+        low = np.minimum(np.minimum(p1, p2), np.minimum(p3, p4))
+        high = np.maximum(np.maximum(p1, p2), np.maximum(p3, p4))
+        zero = (self.lo == 0) & (self.hi == 0)  # 0 / y is exactly 0
+        return _Interval(np.where(zero, 0.0, _down(low)), np.where(zero, 0.0, _up(high)))
+
+    def sqrt(self) -> _Interval:
+        return _Interval(
+            _down_exact_small(np.sqrt(np.maximum(self.lo, 0.0))),
+            _up_exact_small(np.sqrt(self.hi)),
+        )
+
+    def abs_upper(self) -> Array:
+        return np.maximum(np.abs(self.lo), np.abs(self.hi))
+
+    def index(self, key: Any) -> _Interval:
+        return _Interval(self.lo[key], self.hi[key])
+
+    def reshape(self, *shape: int) -> _Interval:
+        return _Interval(self.lo.reshape(*shape), self.hi.reshape(*shape))
+
+
+def _interval_trig(x: _Interval) -> tuple[_Interval, _Interval]:
+    """Enclosures of ``cos`` and ``sin`` over narrow intervals ``x`` (width well below 1):
+    the hull of the end values, widened by libm's error and by ``width²`` (a function with
+    ``|f''| <= 1`` strays at most ``width²/8`` from its end values inside the interval)."""
+    width = _up(x.hi - x.lo)
+    spread = _up(width * width) + _TINY
+    enclosures = []
+    for function in (np.cos, np.sin):
+        a, b = function(x.lo), function(x.hi)
+        low, high = np.minimum(a, b), np.maximum(a, b)
+        low = _down(low - (np.abs(low) * _TRIG_WIDENING + spread))
+        high = _up(high + (np.abs(high) * _TRIG_WIDENING + spread))
+        enclosures.append(_Interval(np.maximum(low, -1.0), np.minimum(high, 1.0)))
+    return enclosures[0], enclosures[1]
+
+
+def _interval_unit(vector: Array) -> list[_Interval]:
+    """The exact unit vector ``v / |v|`` of a float 3-vector, enclosed."""
+    parts = [_Interval(float(v)) for v in vector]
+    norm = sum((p.times_exact_zero_aware(p) for p in parts), _Interval(0.0)).sqrt()
+    return [p.divide_positive(norm) for p in parts]
+
+
+def _interval_rotation(quaternion: Array) -> list[list[_Interval]]:
+    """The rotation of the exactly normalised float quaternion (wxyz), Eq. (13) of Campa &
+    Camarillo (2008) divided by ``|ξ|²`` (the formula is homogeneous of degree 2), enclosed."""
+    w, x, y, z = (_Interval(float(v)) for v in quaternion)
+    ww, xx, yy, zz = (v.times_exact_zero_aware(v) for v in (w, x, y, z))
+    norm2 = ww + xx + yy + zz
+
+    def twice(a: _Interval, b: _Interval, sign: float, c: _Interval, d: _Interval) -> _Interval:
+        return (a.times_exact_zero_aware(b) + c.times_exact_zero_aware(d) * sign) * 2.0
+
+    entries = [
+        [ww + xx - yy - zz, twice(x, y, -1.0, w, z), twice(x, z, 1.0, w, y)],
+        [twice(x, y, 1.0, w, z), ww - xx + yy - zz, twice(y, z, -1.0, w, x)],
+        [twice(x, z, -1.0, w, y), twice(y, z, 1.0, w, x), ww - xx - yy + zz],
+    ]
+    return [[entry.divide_positive(norm2) for entry in row] for row in entries]
+
+
+@dataclass
+class _IntervalChain:
+    """The reduced problem's geometry enclosed: exact unit axes, exact rotations of the
+    normalised origin quaternions, float positions and tool point (exact as data)."""
+
+    rotations: list[list[list[_Interval]]]
+    axes: list[list[_Interval]]
+
+
+def _interval_chain(problem: _Problem, quaternions: Array) -> _IntervalChain:
+    return _IntervalChain(
+        [_interval_rotation(q) for q in quaternions[: problem.size]],
+        [_interval_unit(a) for a in problem.axes],
+    )
+
+
+def _imatvec(matrix: list[list[_Interval]], vector: list[_Interval]) -> list[_Interval]:
+    return [matrix[r][0] * vector[0] + matrix[r][1] * vector[1] + matrix[r][2] * vector[2]
+            for r in range(3)]
+
+
+def _interval_options(problem: _Problem, lower: Array, upper: Array) -> list[Any]:
+    """Per joint, the enclosed vertices of each box's polytope: for a revolute variable the
+    exact triangle ``w(a), w(b), w(m)/cos(h)`` (a box end at ``±π`` as a float is widened to
+    contain ``±π`` itself, so the boxes cover the whole circle), (B, 3) intervals for ``c`` and
+    ``s``; for a prismatic variable its two ends (exact floats), (B, 2); a fixed joint, 1."""
+    batch = lower.shape[0]
+    pi_up = float(_up(np.float64(np.pi)))
+    options: list[Any] = []
+    column = 0
+    for i in range(problem.size):
+        if not problem.variable[i]:
+            value = problem.fixed[i]
+            if problem.revolute[i]:
+                c, s = _interval_trig(_Interval(np.full((batch, 1), value)))
+                options.append((c, s))
+            else:
+                options.append(np.full((batch, 1), value))
+            continue
+        a, b = lower[:, column], upper[:, column]
+        column += 1
+        if not problem.revolute[i]:
+            options.append(np.stack([a, b], axis=1))
+            continue
+        start = _Interval(np.where(a == -np.pi, -pi_up, a), a)
+        stop = _Interval(b, np.where(b == np.pi, pi_up, b))
+        middle = (start + stop) * 0.5
+        half = (stop - start) * 0.5
+        cos_a, sin_a = _interval_trig(start)
+        cos_b, sin_b = _interval_trig(stop)
+        cos_m, sin_m = _interval_trig(middle)
+        radius = _Interval(1.0).divide_positive(_interval_trig(half)[0])
+        apex_c, apex_s = cos_m * radius, sin_m * radius
+        c = _Interval(np.stack([cos_a.lo, cos_b.lo, apex_c.lo], 1),
+                      np.stack([cos_a.hi, cos_b.hi, apex_c.hi], 1))
+        s = _Interval(np.stack([sin_a.lo, sin_b.lo, apex_s.lo], 1),
+                      np.stack([sin_a.hi, sin_b.hi, apex_s.hi], 1))
+        options.append((c, s))
+    return options
+
+
+def _interval_gram(problem: _Problem, chain: _IntervalChain, options: list[Any]) -> list[_Interval]:
+    """Enclosures of the Gram matrix ``J Jᵀ`` entries ``[g00, g11, g22, g01, g02, g12]`` at
+    every vertex tuple, (B, K) each: the computation of :func:`_vertex_norms_squared` (prefix
+    products ``A_i``, suffix points ``ℓ_i``, columns ``A_i (a_i × ℓ_i)`` or ``A_i a_i``) in
+    interval arithmetic, on the exact geometry of the float model."""
+    m = problem.size
+    first = options[0]
+    batch = (first[0].lo if isinstance(first, tuple) else first).shape[0]
+    counts = [(opt[0].lo if isinstance(opt, tuple) else opt).shape[1] for opt in options]
+    total = int(np.prod(counts))
+    revolute = problem.revolute
+    local: list[list[_Interval] | None] = [None] * m
+    if problem.columns == "p":
+        ell = [_Interval(np.full((batch, 1), float(v))) for v in problem.tool]
+        for i in range(m - 1, -1, -1):
+            a, k, size = chain.axes[i], counts[i], ell[0].lo.shape[1]
+            if revolute[i]:
+                c = options[i][0].reshape(batch, k, 1)
+                s = options[i][1].reshape(batch, k, 1)
+                along = a[0] * ell[0] + a[1] * ell[1] + a[2] * ell[2]
+                parallel = [a[j] * along for j in range(3)]
+                perpendicular = [ell[j] - parallel[j] for j in range(3)]
+                across = [a[1] * ell[2] - a[2] * ell[1], a[2] * ell[0] - a[0] * ell[2],
+                          a[0] * ell[1] - a[1] * ell[0]]
+                ell = [
+                    (parallel[j].reshape(batch, 1, size)
+                     + c * perpendicular[j].reshape(batch, 1, size)
+                     + s * across[j].reshape(batch, 1, size)).reshape(batch, k * size)
+                    for j in range(3)
+                ]
+                local[i] = [
+                    (c * across[j].reshape(batch, 1, size)
+                     - s * perpendicular[j].reshape(batch, 1, size)).reshape(batch, k * size)
+                    for j in range(3)
+                ]
+            else:
+                travel = options[i][:, :, None]
+                ell = [
+                    (ell[j].reshape(batch, 1, size) + a[j] * travel).reshape(batch, k * size)
+                    for j in range(3)
+                ]
+            moved = _imatvec(chain.rotations[i], ell)
+            ell = [moved[j] + float(problem.positions[i][j]) for j in range(3)]
+    zero = np.zeros((batch, total))
+    gram = [_Interval(zero) for _ in range(6)]
+    identity = np.eye(3)
+    prefix = [[_Interval(np.full((batch, 1), identity[r, j])) for j in range(3)] for r in range(3)]
+    p_count = 1
+    pairs = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
+    for i in range(m):
+        s_count = total // p_count
+        a = chain.axes[i]
+        column: list[_Interval] | None = None
+        if problem.columns == "p" and revolute[i]:
+            vector = local[i]
+            assert vector is not None
+            column = [
+                (prefix[r][0].reshape(batch, p_count, 1) * vector[0].reshape(batch, 1, s_count)
+                 + prefix[r][1].reshape(batch, p_count, 1) * vector[1].reshape(batch, 1, s_count)
+                 + prefix[r][2].reshape(batch, p_count, 1) * vector[2].reshape(batch, 1, s_count)
+                 ).reshape(batch, total)
+                for r in range(3)
+            ]
+        elif problem.columns == "p" or revolute[i]:
+            short = _imatvec(prefix, a)
+            column = [
+                _Interval(np.repeat(v.lo, s_count, axis=1), np.repeat(v.hi, s_count, axis=1))
+                for v in short
+            ]
+        if column is not None:
+            for index, (r, t) in enumerate(pairs):
+                product = column[r].square() if r == t else column[r] * column[t]
+                gram[index] = gram[index] + product
+        if i + 1 < m:
+            k = counts[i]
+            if revolute[i]:
+                c = options[i][0].reshape(batch, 1, k)
+                s = options[i][1].reshape(batch, 1, k)
+                along = _imatvec(prefix, a)  # A a
+                skew = [[None, -a[2], a[1]], [a[2], None, -a[0]], [-a[1], a[0], None]]
+                turned = []
+                for r in range(3):
+                    row = []
+                    for j in range(3):
+                        outer = along[r] * a[j]
+                        terms = [prefix[r][t] * skew[t][j] for t in range(3) if t != j]
+                        cross = terms[0] + terms[1]
+                        entry = (outer.reshape(batch, p_count, 1)
+                                 + c * (prefix[r][j] - outer).reshape(batch, p_count, 1)
+                                 + s * cross.reshape(batch, p_count, 1))
+                        row.append(entry.reshape(batch, p_count * k))
+                    turned.append(row)
+                prefix = turned
+            elif k > 1:
+                prefix = [[_Interval(np.repeat(e.lo, k, axis=1), np.repeat(e.hi, k, axis=1))
+                           for e in row] for row in prefix]
+            p_count *= k
+            rotation = chain.rotations[i + 1]
+            prefix = [
+                [prefix[r][0] * rotation[0][j] + prefix[r][1] * rotation[1][j]
+                 + prefix[r][2] * rotation[2][j] for j in range(3)]
+                for r in range(3)
+            ]
+    return gram
+
+
+def _interval_dominated(gram: list[_Interval], mu: float) -> NDArray[np.bool_]:
+    """Whether ``μ I - G`` is positive definite for every ``G`` in the enclosure (Sylvester's
+    criterion with every leading minor's interval above 0), so ``λ_max(G) < μ``."""
+    g00, g11, g22, g01, g02, g12 = gram
+    m00, m11, m22 = _Interval(mu) - g00, _Interval(mu) - g11, _Interval(mu) - g22
+    minor2 = m00 * m11 - g01.square()
+    cofactor0 = m11 * m22 - g12.square()
+    cofactor1 = -(g01 * m22) - g12 * g02
+    cofactor2 = g01 * g12 + m11 * g02
+    minor3 = m00 * cofactor0 + g01 * cofactor1 - g02 * cofactor2
+    return (m00.lo > 0) & (minor2.lo > 0) & (minor3.lo > 0)
+
+
+def _interval_lambda_upper(gram: list[_Interval]) -> Array:
+    """An upper bound on ``λ_max`` over each enclosure: Gershgorin's theorem on the upper ends
+    (rounded up), which needs no certificate."""
+    g00, g11, g22, g01, g02, g12 = (g.abs_upper() for g in gram)
+    rows = [_up(_up(g00 + g01) + g02), _up(_up(g11 + g01) + g12), _up(_up(g22 + g02) + g12)]
+    return np.maximum.reduce(rows)
+
+
+def _interval_reduction_charge(problem: _Problem) -> float:
+    """An upper bound, in interval arithmetic, on the charge for the peeled joints:
+    ``sqrt(n_revolute) Σ_k (d_k + e_k)`` with ``d_k`` the exact distance of the point from
+    axis ``k`` and ``e_k`` how far the float projection, re-expressed in the parent frame, is
+    from the exact one (docs/jacobian_bounds.md, (I3) "Round-off")."""
+    if not problem.peeled:
+        return 0.0
+    total = _Interval(0.0)
+    for axis_vector, quaternion, position, point, projected in problem.peeled:
+        axis = _interval_unit(axis_vector)
+        coordinates = [_Interval(float(v)) for v in point]
+        along = (axis[0].times_exact_zero_aware(coordinates[0])
+                 + axis[1].times_exact_zero_aware(coordinates[1])
+                 + axis[2].times_exact_zero_aware(coordinates[2]))
+        foot = [axis[j].times_exact_zero_aware(along) for j in range(3)]
+        offset = [foot[j] - float(point[j]) for j in range(3)]
+        distance = (offset[0].square() + offset[1].square() + offset[2].square()).sqrt()
+        rotation = _interval_rotation(quaternion)
+        moved = [
+            rotation[r][0].times_exact_zero_aware(foot[0])
+            + rotation[r][1].times_exact_zero_aware(foot[1])
+            + rotation[r][2].times_exact_zero_aware(foot[2])
+            for r in range(3)
+        ]
+        exact = [moved[j] + float(position[j]) for j in range(3)]
+        gaps = [
+            _Interval(np.maximum(
+                _up_exact_small(np.abs(float(projected[j]) - exact[j].lo)),
+                _up_exact_small(np.abs(exact[j].hi - float(projected[j]))),
+            ))
+            for j in range(3)
+        ]
+        error = (gaps[0].square() + gaps[1].square() + gaps[2].square()).sqrt()
+        total = total + distance + error
+    count = _Interval(float(problem.charge_count)).sqrt()
+    return float(total.times_exact_zero_aware(count).hi)
+
+
+@dataclass(frozen=True)
+class _Confirmation:
+    confirmed: bool  # every box confirmed, and no vertex tuple raised the bound
+    bound: float  # the bound, raised where the intervals proved more
+    boxes: int  # boxes evaluated in interval arithmetic
+    slack: float  # 1 - sqrt(largest float box value left unevaluated) / bound (1 if none)
+
+
+def _confirm_boxes(
+    problem: _Problem,
+    lower: Array,
+    upper: Array,
+    values: Array | None,
+    bound: float,
+    charge: float,
+    budget: int,
+) -> _Confirmation:
+    """Whether ``sup ||J|| <= bound`` on the boxes, by the vertex bound in interval arithmetic
+    (``charge`` is the interval reduction charge): ``μ I - G ≻ 0`` with ``μ = (bound -
+    charge)²`` (rounded down) for every enclosed Gram matrix. Boxes are taken by decreasing
+    float value (``values``) while ``budget`` vertex tuples last. When a tuple fails, the
+    bound is raised to one the intervals prove."""
+    count = lower.shape[0]
+    if count == 0:
+        return _Confirmation(True, bound, 0, 1.0)
+    chain = _interval_chain(problem, problem.quaternions)
+    target = max(float(_down(np.float64(bound) - charge)), 0.0)
+    mu = float(_down(np.float64(target) * target))
+    per_box = max(1, _vertex_count(problem))
+    order = np.argsort(-values) if values is not None else np.arange(count)
+    taken = min(count, max(1, budget // per_box))
+    chosen = order[:taken]
+    step = max(1, _CONFIRM_CHUNK // per_box)
+    worst, raised = 0.0, False
+    for start in range(0, taken, step):
+        rows = chosen[start : start + step]
+        gram = _interval_gram(problem, chain, _interval_options(problem, lower[rows], upper[rows]))
+        ok = _interval_dominated(gram, mu)
+        if ok.all():
+            continue
+        raised = True
+        failing = [g.index(~ok) for g in gram]
+        best = _interval_lambda_upper(failing)
+        for factor in (1e-12, 1e-9, 1e-6, 1e-3):
+            candidate = float(_up(np.float64(mu * (1.0 + factor))))
+            passed = _interval_dominated(failing, candidate)
+            best = np.where(passed, np.minimum(best, candidate), best)
+        worst = max(worst, float(np.max(best)))
+    if raised:
+        bound = float(_up(np.float64(max(float(_Interval(worst).sqrt().hi) + charge, bound))))
+    slack = 1.0
+    if taken < count and values is not None and bound > 0:
+        slack = 1.0 - math.sqrt(max(float(values[order[taken]]), 0.0)) / bound
+    return _Confirmation(not raised and taken == count, bound, taken, slack)
+
+
+def _interval_axis_partition_bound(chain: SerialChain) -> float:
+    """:func:`_axis_partition_bound` in outward-rounded interval arithmetic, on the exact
+    geometry of the float model (the upper end)."""
+    revolute = chain.revolute_mask
+    indices = np.flatnonzero(revolute)
+    if indices.size == 0:
+        return 0.0
+    joints = chain.joints
+    rotations = [_interval_rotation(np.asarray(j.origin_quaternion)) for j in joints]
+    cosines = []
+    for first, second in zip(indices[:-1], indices[1:], strict=True):
+        direction = _interval_unit(np.asarray(joints[second].axis))
+        for j in range(second, first, -1):
+            direction = _imatvec(rotations[j], direction)
+        axis = _interval_unit(np.asarray(joints[first].axis))
+        dot = axis[0] * direction[0] + axis[1] * direction[1] + axis[2] * direction[2]
+        cosines.append(min(1.0, float(dot.abs_upper())))
+    best = [0.0, 1.0]
+    for k in range(2, indices.size + 1):
+        single = float(_up(np.float64(best[k - 1] + 1.0)))
+        pair = float(_up(_up(np.float64(best[k - 2] + 1.0)) + cosines[k - 2]))
+        best.append(min(single, pair))
+    return float(_Interval(best[indices.size]).sqrt().hi)
+
+
+def _interval_lever_bound(chain: SerialChain) -> float:
+    """:func:`_lever_bound` in outward-rounded interval arithmetic (the upper end)."""
+    def length(vector: Any) -> _Interval:
+        parts = [_Interval(float(v)) for v in vector]
+        return (parts[0].square() + parts[1].square() + parts[2].square()).sqrt()
+
+    joints = chain.joints
+    offsets = [length(j.origin_position) for j in joints]
+    tool = length(chain.tool_position)
+    travel = [max(abs(j.lower), abs(j.upper)) if j.kind == "prismatic" else 0.0 for j in joints]
+    squares = _Interval(0.0)
+    for i, joint in enumerate(joints):
+        if joint.kind == "revolute":
+            lever = tool
+            for distance in travel[i:]:
+                lever = lever + distance
+            for offset in offsets[i + 1 :]:
+                lever = lever + offset
+            squares = squares + lever.square()
+        else:
+            squares = squares + 1.0
+    return float(squares.sqrt().hi)
 
 
 # ------------------------------------------------------------------- public functions
@@ -970,13 +1574,16 @@ def certify_jacobian_bounds(
     started = time.perf_counter()
     position_problem = _position_problem(chain, within_limits)  # raises if unbounded
     position = _prove_norm(
-        position_problem, float(tolerance), int(max_evaluations), (_lever_bound(chain), "lever")
+        position_problem,
+        float(tolerance),
+        int(max_evaluations),
+        (_lever_bound(chain), "lever", _interval_lever_bound(chain)),
     )
     orientation = _prove_norm(
         _orientation_problem(chain, within_limits),
         float(tolerance),
         int(max_evaluations),
-        (_axis_partition_bound(chain), "axis_partition"),
+        (_axis_partition_bound(chain), "axis_partition", _interval_axis_partition_bound(chain)),
     )
     certificate = JacobianCertificate(
         position, orientation, key, float(tolerance), time.perf_counter() - started
@@ -1045,4 +1652,8 @@ def jacobian_bounds(chain: SerialChain, samples: int = 20000, seed: int = 0) -> 
         kJo_lower=certificate.kJo.lower,
         method=f"kJp: {certificate.kJp.method}, kJo: {certificate.kJo.method}",
         seconds=certificate.seconds,
+        interval_confirmed=certificate.kJp.interval_confirmed
+        and certificate.kJo.interval_confirmed,
+        interval_leaves=certificate.kJp.interval_leaves + certificate.kJo.interval_leaves,
+        interval_seconds=certificate.kJp.interval_seconds + certificate.kJo.interval_seconds,
     )
