@@ -311,8 +311,8 @@ def check_sampled_data(
             Status.INCONCLUSIVE,
             (
                 f"a pole lies on the unit circle within round-off at {rate_hz:g} Hz (radius "
-                f"{radius:.12f}, tolerance {tolerance:.2g}): marginal, neither proved stable "
-                "nor unstable"
+                f"{radius:.12f}, tolerance {tolerance:.2g}; sigma_min(J_r) = {sigma_min:.3g}, "
+                f"condition number {kappa:.3g}): marginal, neither proved stable nor unstable"
             ),
         )
     return SampledDataResult(

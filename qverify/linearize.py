@@ -19,6 +19,11 @@ Input: a joint-acceleration disturbance ``d`` (n), ``q_ddot = a + d`` (for examp
 ``v~' = -Kv v~ - d`` (from (53)); for the RAC as ``p~'' = ... - J_p d`` and ``w~' = ... - J_o d``.
 Outputs: the whole error state (``C = I``, ``D = 0``). Signals are named, so
 ``control.damp``, ``step_response``, ``bode`` and ``forced_response`` label them.
+
+A reduced task (``task="orientation"`` or ``"position"``) has only the states of the loop it
+closes: the RMRC ``(eps~, v~)`` or ``(p~, v~)``, the RAC ``(eps~, w~)`` or ``(p~, p~_dot)``. The
+blocks of ``A`` are uncoupled, so this is the exact restriction, and the gains of the rows
+the task does not control never enter. A position task has no E2.
 """
 
 from __future__ import annotations
@@ -31,7 +36,8 @@ from numpy.typing import ArrayLike
 
 from qverify.errors import ModelError, ShapeError
 from qverify.gains import RacGains, RmrcGains
-from qverify.proofs.instability import rac_linearization, rmrc_linearization
+from qverify.kinematics import task_rows
+from qverify.proofs.instability import rac_linearization, rmrc_linearization, rmrc_task_states
 
 __all__ = ["EQUILIBRIA", "linearize"]
 
@@ -58,6 +64,7 @@ def linearize(
     equilibrium: str = "E1",
     joint_names: Sequence[str] | None = None,
     name: str | None = None,
+    task: str = "pose",
 ) -> control.StateSpace:
     """The closed loop of the controller ``gains`` belong to, linearised at ``equilibrium``.
 
@@ -67,11 +74,16 @@ def linearize(
     acceleration disturbance, rad/s^2) and outputs equal to the states; see the module
     docstring for the matrices. The poles are those of
     :mod:`qverify.proofs.instability`: stable at E1, and at E2 the RMRC has three in the right
-    half plane (real parts ``>= λm(Ko)/2``) and the RAC a saddle.
+    half plane (real parts ``>= λm(Ko)/2``) and the RAC a saddle. ``task`` (``pose``,
+    ``position`` or ``orientation``) keeps the states of the loop that task closes.
     """
     if equilibrium not in EQUILIBRIA:
+        raise ModelError(f"equilibrium: expected one of {list(EQUILIBRIA)}, found {equilibrium!r}")
+    task_rows(task)  # ModelError naming ``task``
+    if task == "position" and equilibrium == "E2":
         raise ModelError(
-            f"equilibrium: expected one of {list(EQUILIBRIA)}, found {equilibrium!r}"
+            "equilibrium: 'E2' has no meaning for a position task (it does not control "
+            "orientation); use 'E1'"
         )
     sign = EQUILIBRIA[equilibrium]
     w_d = np.asarray(w_d, dtype=float)
@@ -114,6 +126,14 @@ def linearize(
             + [f"eps_err_{axis}" for axis in _AXES]
             + [f"w_err_{axis}" for axis in _AXES]
         )
+    if task != "pose":
+        # Keep the controlled loop's states; the dropped block feeds none of them.
+        if kind == "rmrc":
+            keep = rmrc_task_states(task, n)
+        else:
+            keep = np.arange(0, 6) if task == "position" else np.arange(6, 12)
+        a, b = a[np.ix_(keep, keep)], b[keep]
+        states = [states[i] for i in keep]
     size = a.shape[0]
     return control.ss(
         a,
@@ -123,5 +143,10 @@ def linearize(
         states=states,
         inputs=[f"d_{joint}" for joint in joint_names],
         outputs=list(states),
-        name=name or f"{kind}_closed_loop_{equilibrium}",
+        name=name
+        or (
+            f"{kind}_closed_loop_{equilibrium}"
+            if task == "pose"
+            else f"{kind}_{task}_closed_loop_{equilibrium}"
+        ),
     )
