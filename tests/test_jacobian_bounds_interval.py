@@ -1,0 +1,264 @@
+"""The outward-rounded interval confirmation of the Jacobian bounds, against mpmath.
+
+References: mpmath at 60 significant digits (as good as exact here) for the interval
+operations, the trigonometric enclosures and the vertex Gram matrices of real final boxes
+(recomputed by a plain loop over the multi-affine formula, not the vectorised code), and the
+kinematics module's Jacobian on the circle.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from qverify.proofs import jacobian_bounds as jb
+
+from qverify.arms import load_arm
+
+mpmath = pytest.importorskip("mpmath")
+mp = mpmath.mp
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _precision():
+    old = mp.dps
+    mp.dps = 60
+    yield
+    mp.dps = old
+
+
+def _exact(x: float):
+    return mpmath.mpf(float(x))
+
+
+def _contains(interval: jb._Interval, value, index=()) -> bool:
+    return _exact(interval.lo[index]) <= value <= _exact(interval.hi[index])
+
+
+def test_interval_operations_enclose_the_exact_results():
+    rng = np.random.default_rng(3)
+    scale = 10.0 ** rng.uniform(-165, 150, (4, 500))
+    ends = np.sort(rng.normal(size=(4, 2, 500)), axis=1) * scale[:, None, :]
+    ends[0, :, :5] = 0.0  # exact zeros stay exact
+    a = jb._Interval(ends[0, 0], ends[0, 1])
+    b = jb._Interval(ends[1, 0], ends[1, 1])
+    low = np.abs(ends[2, 0]) + 1e-150
+    positive = jb._Interval(low, low + np.abs(ends[2, 1]))
+    results = {
+        "add": a + b,
+        "sub": a - b,
+        "mul": a * b,
+        "square": a.square(),
+        "div": a.divide_positive(positive),
+        "sqrt": positive.sqrt(),
+    }
+    for k in range(500):
+        for x in (_exact(a.lo[k]), _exact(a.hi[k])):
+            for y in (_exact(b.lo[k]), _exact(b.hi[k])):
+                assert _contains(results["add"], x + y, k)
+                assert _contains(results["sub"], x - y, k)
+                assert _contains(results["mul"], x * y, k)
+            assert _contains(results["square"], x * x, k)
+            for z in (_exact(positive.lo[k]), _exact(positive.hi[k])):
+                assert _contains(results["div"], x / z, k)
+        for z in (_exact(positive.lo[k]), _exact(positive.hi[k])):
+            assert _contains(results["sqrt"], mpmath.sqrt(z), k)
+    exact_zero = a.times_exact_zero_aware(b)
+    assert np.all(exact_zero.lo[:5] == 0) and np.all(exact_zero.hi[:5] == 0)
+    assert np.array_equal(exact_zero.lo[5:], results["mul"].lo[5:])
+    # Outward by about one ulp, not more: the enclosures are tight.
+    near_lo, near_hi = a.lo + b.lo, a.hi + b.hi
+    assert np.all(results["add"].lo >= near_lo - 4 * np.spacing(np.abs(near_lo)))
+    assert np.all(results["add"].hi <= near_hi + 4 * np.spacing(np.abs(near_hi)))
+
+
+def test_trigonometric_enclosures_contain_mpmath_and_are_tight():
+    x = np.concatenate([np.linspace(-np.pi, np.pi, 4097), [np.pi / 2, -np.pi / 2, 0.0]])
+    wide = jb._Interval(x, x + 1e-9)
+    for box in (jb._Interval(x), wide):
+        cos, sin = jb._interval_trig(box)
+        for k in range(0, x.size, 7):
+            for end in (_exact(box.lo[k]), _exact(box.hi[k])):
+                assert _contains(cos, mpmath.cos(end), k)
+                assert _contains(sin, mpmath.sin(end), k)
+    cos, _ = jb._interval_trig(jb._Interval(x))
+    assert np.max(cos.hi - cos.lo) < 1e-14
+
+
+def _mp_unit(v):
+    v = [_exact(c) for c in v]
+    n = mpmath.sqrt(sum(c * c for c in v))
+    return mpmath.matrix([c / n for c in v])
+
+
+def _mp_rotation(q):
+    w, x, y, z = (_exact(c) for c in q)
+    n = w * w + x * x + y * y + z * z
+    return mpmath.matrix(
+        [
+            [w * w + x * x - y * y - z * z, 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), w * w - x * x + y * y - z * z, 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), w * w - x * x - y * y + z * z],
+        ]
+    ) / n
+
+
+def _mp_gram(problem, ws):
+    """``J Jᵀ`` of the multi-affine extension at one tuple ``ws`` (per joint ``(c, s)`` or a
+    prismatic ``q``), by a plain loop: ``A_i = M_0 R_1 M_1 ⋯ R_i``, ``ℓ_i`` the tool point in
+    joint ``i``'s frame, columns ``A_i (a_i × ℓ_i)`` / ``A_i a_i``."""
+    m = problem.size
+    axes = [_mp_unit(a) for a in problem.axes]
+    rotations = [_mp_rotation(q) for q in problem.quaternions]
+    eye = mpmath.eye(3)
+
+    def motion(i):
+        a = axes[i]
+        c, s = ws[i]
+        skew = mpmath.matrix([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+        return a * a.T + c * (eye - a * a.T) + s * skew
+
+    ell = [None] * m
+    point = mpmath.matrix([_exact(v) for v in problem.tool])
+    for i in range(m - 1, -1, -1):
+        if problem.revolute[i]:
+            ell[i] = point
+            point = motion(i) * point
+        else:
+            point = point + ws[i] * axes[i]
+            ell[i] = point
+        point = mpmath.matrix([_exact(v) for v in problem.positions[i]]) + rotations[i] * point
+    prefix = eye
+    gram = mpmath.zeros(3, 3)
+    for i in range(m):
+        a = axes[i]
+        column = None
+        if problem.columns == "p" and problem.revolute[i]:
+            local = motion(i) * ell[i]
+            cross = mpmath.matrix(
+                [a[1] * local[2] - a[2] * local[1], a[2] * local[0] - a[0] * local[2],
+                 a[0] * local[1] - a[1] * local[0]]
+            )
+            column = prefix * cross
+        elif problem.columns == "p" or problem.revolute[i]:
+            column = prefix * a
+        if column is not None:
+            gram += column * column.T
+        if i + 1 < m:
+            if problem.revolute[i]:
+                prefix = prefix * motion(i)
+            prefix = prefix * rotations[i + 1]
+    return gram
+
+
+def _exact_triangle(a: float, b: float):
+    a, b = _exact(a), _exact(b)
+    if a == _exact(-np.pi):
+        a = -mpmath.pi
+    if b == _exact(np.pi):
+        b = mpmath.pi
+    middle, half = (a + b) / 2, (b - a) / 2
+    return [(mpmath.cos(a), mpmath.sin(a)), (mpmath.cos(b), mpmath.sin(b)),
+            (mpmath.cos(middle) / mpmath.cos(half), mpmath.sin(middle) / mpmath.cos(half))]
+
+
+@pytest.mark.parametrize("name", ["puma560", "ur5e"])
+def test_interval_gram_of_final_boxes_contains_the_mpmath_gram(name):
+    chain = load_arm(name)
+    problem = jb._position_problem(chain)
+    search = jb._branch_and_bound(problem, 0.05, 2_000_000, math.inf)
+    lower, upper = search.leaves_lower, search.leaves_upper
+    rng = np.random.default_rng(0)
+    rows = rng.choice(lower.shape[0], size=3, replace=False)
+    interval_chain = jb._interval_chain(problem, problem.quaternions)
+    gram = jb._interval_gram(
+        problem, interval_chain, jb._interval_options(problem, lower[rows], upper[rows])
+    )
+    shape = jb._tensor_shape(problem)
+    pairs = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
+    checked = 0
+    for b, row in enumerate(rows):
+        options, column = [], 0
+        for i in range(problem.size):
+            if problem.variable[i]:
+                options.append(_exact_triangle(lower[row, column], upper[row, column]))
+                column += 1
+            else:
+                options.append([(mpmath.mpf(1), mpmath.mpf(0))])
+        for flat in rng.choice(int(np.prod(shape)), size=4, replace=False):
+            digits = np.unravel_index(flat, shape)
+            exact = _mp_gram(problem, [options[i][d] for i, d in enumerate(digits)])
+            for index, (r, t) in enumerate(pairs):
+                assert _contains(gram[index], exact[r, t], (b, flat))
+                assert gram[index].hi[b, flat] - gram[index].lo[b, flat] < 1e-12
+            checked += 1
+    assert checked == 12
+
+
+def test_circle_points_agree_with_the_kinematics_jacobian():
+    """A box of width 0 is one configuration: its enclosure holds the float Gram of the
+    kinematics module's Jacobian, to the latter's round-off."""
+    chain = load_arm("ur5e")
+    problem = jb._position_problem(chain)
+    rng = np.random.default_rng(5)
+    q = rng.uniform(-np.pi, np.pi, (20, chain.dof))
+    q[:, ~np.isin(np.arange(chain.dof), problem.variables)] = 0.0
+    q[:, problem.size :] = rng.uniform(-np.pi, np.pi, (20, chain.dof - problem.size))
+    boxes = q[:, problem.variables]
+    gram = jb._interval_gram(
+        problem,
+        jb._interval_chain(problem, problem.quaternions),
+        jb._interval_options(problem, boxes, boxes),
+    )
+    jacobian = chain.jacobian(q)[:, 0:3, :]
+    reference = jacobian @ np.swapaxes(jacobian, 1, 2)
+    # A box of width 0 has all three triangle vertices at w(q): every tuple is q itself.
+    # J_p is J_p of the reduced chain up to a rotation (q_1 fixed): compare the trace.
+    lo = np.stack([gram[k].lo[:, 0] for k in range(3)], 1).sum(1)
+    hi = np.stack([gram[k].hi[:, 0] for k in range(3)], 1).sum(1)
+    trace = np.trace(reference, axis1=1, axis2=2)
+    assert np.all(lo - 1e-12 <= trace) and np.all(trace <= hi + 1e-12)
+    assert np.all(hi - lo < 1e-12)
+
+
+def test_confirmation_rejects_a_bound_below_the_supremum_and_raises_it():
+    chain = load_arm("puma560")
+    problem = jb._position_problem(chain)
+    search = jb._branch_and_bound(problem, 0.012, 2_000_000, math.inf)
+    true_bound = math.sqrt(search.bound_squared)
+    lower, upper, values = search.leaves_lower, search.leaves_upper, search.leaves_values
+    good = jb._confirm_boxes(problem, lower, upper, values, true_bound * (1 + 1e-9), 0.0, 10**6)
+    assert good.confirmed and good.boxes == lower.shape[0] and good.slack == 1.0
+    low = 0.99 * search.lower_squared**0.5  # below a configuration's norm: must fail
+    bad = jb._confirm_boxes(problem, lower, upper, values, low, 0.0, 10**6)
+    assert not bad.confirmed
+    assert bad.bound >= search.lower_squared**0.5  # raised to at least the true supremum
+    partial = jb._confirm_boxes(problem, lower, upper, values, true_bound * 1.001, 0.0, 90)
+    assert not partial.confirmed and partial.boxes == 10 and 0.0 < partial.slack < 1.0
+
+
+@pytest.mark.parametrize("name", ["puma560", "spherical_wrist"])
+def test_certificates_are_interval_confirmed_and_reported(name):
+    chain = load_arm(name)
+    certificate = jb.certify_jacobian_bounds(chain, use_cache=False)
+    for norm in (certificate.kJp, certificate.kJo):
+        assert norm.interval_confirmed, norm
+        assert norm.interval_slack == 1.0
+        assert norm.interval_seconds < 0.3
+    if name == "puma560":
+        assert certificate.kJp.interval_leaves == certificate.kJp.interval_leaves_total > 100
+    record = jb.jacobian_bounds(chain, samples=2000).as_dict()
+    assert record["interval_confirmed"] is True
+    assert record["interval_leaves"] == certificate.kJp.interval_leaves
+    assert record["interval_s"] >= 0 and "kJp" in record and "jacobian_bounds_s" in record
+
+
+def test_fallback_bounds_recomputed_in_intervals_agree():
+    for name in ("puma560", "ur5e", "panda", "spherical_wrist"):
+        chain = load_arm(name)
+        for float_bound, interval_bound in (
+            (jb._axis_partition_bound(chain), jb._interval_axis_partition_bound(chain)),
+            (jb._lever_bound(chain), jb._interval_lever_bound(chain)),
+        ):
+            assert interval_bound <= float_bound <= interval_bound * (1 + 1e-11) + 1e-11
