@@ -133,9 +133,8 @@ def test_poles_and_lowest_rate_match_an_independent_zoh(name, rate):
     assert result.lowest_stable_rate_hz == pytest.approx(lowest, rel=1e-7)
     # And the verdict flips across it, at rates the reference judges far from the boundary.
     for factor, status in ((1.001, Status.PASS), (0.999, Status.FAIL)):
-        assert check_sampled_data(gains, jacobian, rows, lowest * factor, config.task).check.status is (
-            status
-        )
+        check = check_sampled_data(gains, jacobian, rows, lowest * factor, config.task).check
+        assert check.status is status, check.reason
 
 
 def test_forward_euler_is_not_what_the_check_computes():
