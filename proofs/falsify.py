@@ -7,7 +7,9 @@ Each run integrates the closed loop of the *actual arm* (``q`` evolves; the pose
 
 * ``envelope``: on the boundary of the requested envelope (every error at full size, as the
   Drake runs start) and just inside it (0.9–1 of full size). Each must stay within the joint
-  limits, keep the certified Lyapunov function from rising (the sublevel set is invariant),
+  position limits and the joint velocity limits (every joint, at every grid point from t = 0:
+  a start whose speed is already beyond a limit is a counterexample), keep the certified
+  Lyapunov function from rising (the sublevel set is invariant),
   respect the certified decay ``V(t) <= V(0) e^{-γ t}`` (:mod:`qverify.proofs.decay`), keep
   the torque the inverse dynamics commands within the effort limits (compiled RNEA,
   :mod:`qverify.kernels.dynamics`), and be within tolerance at the end of the horizon (the
@@ -22,9 +24,13 @@ Each run integrates the closed loop of the *actual arm* (``q`` evolves; the pose
   they must settle like the envelope's; with the paper's continuous lift they unwind (E2 is
   unstable, not a claim), so they are evidence only and never fail the check.
 
-A violation is a *candidate* until a re-integration at a quarter of the step confirms it; only a
-confirmed counterexample fails the check, and it is reported with its initial state. Sampled
-evidence, never a proof: a pass here says that no counterexample was found.
+A violation is a *candidate* until re-integrations at a quarter and at a sixteenth of the step
+both reproduce it; only a confirmed counterexample fails the check, and it is reported with its
+initial state and, for a limit, the joint, the value, the limit and the time. Per limit kind
+(joint position, joint velocity, effort, ``sigma_min``) the result also keeps the run that came
+closest over every run made (``worst_limits``, and per family), so the gate can report the
+worst of the Drake and the compiled runs. A start at a singularity is reported, never raised.
+Sampled evidence, never a proof: a pass here says that no counterexample was found.
 """
 
 from __future__ import annotations
@@ -49,6 +55,9 @@ PLACEMENT_TOLERANCE = 1e-9  # task error residual below which a start counts as 
 PLACEMENT_ROUNDS = 4  # draws per family to reach its count of placed starts
 RISE_TOLERANCE = 1e-7  # relative rise of V (RK4 round-off is orders of magnitude below)
 LIMIT_TOLERANCE = 1e-9  # rad (m) beyond a joint limit before it counts
+VELOCITY_TOLERANCE = 1e-9  # rad/s (m/s) beyond a joint velocity limit before it counts
+EFFORT_TOLERANCE = 1e-9  # relative excess of |tau_i| over effort_i before it counts
+LIMIT_KINDS = ("position", "velocity", "effort", "singularity")
 NEAR_SINGULAR = 1e-3  # sigma_min(J) below which a certified-set run is not judged
 
 
@@ -73,6 +82,12 @@ class FalsificationResult:
     peak_torque_ratio: float = math.nan  # max |tau_i| / limit_i over the judged envelope runs
     samples: dict = field(default_factory=dict)  # per start: theta_rad, position_m, velocity,
     #                                              family, outcome (for the report's ROA plot)
+    # Per limit kind (position, velocity, effort, singularity; a kind the arm has no limit of
+    # is absent), the run that comes closest to the limit over every run made: ratio (value /
+    # limit), joint, value, limit, t, whether it is exceeded, and the run (family, index,
+    # q0, q_dot0, step_s). Sampled figures: the gate reports the worst of these and Drake's.
+    worst_limits: dict[str, dict] = field(default_factory=dict)
+    worst_limits_by_family: dict[str, dict[str, dict]] = field(default_factory=dict)
 
     @property
     def runs_per_s(self) -> float:
@@ -97,6 +112,8 @@ class FalsificationResult:
             "max_relative_V_rise": self.max_relative_rise,
             "max_decay_excess": self.max_decay_excess,
             "peak_torque_ratio": self.peak_torque_ratio,
+            "worst_limits": self.worst_limits,
+            "worst_limits_by_family": self.worst_limits_by_family,
             "near_2pi_unwound": self.unwound,
             "notes": self.notes,
             "kind": "evidence (compiled full-arm runs, ideal inverse dynamics)",
@@ -139,6 +156,10 @@ class FalsificationResult:
                 "falsification", Status.SKIPPED, f"nothing to falsify: {why}", details
             )
         extra = list(self.notes)
+        speed = self.worst_limits_by_family.get("envelope", {}).get("velocity")
+        if speed is not None:
+            extra.insert(0, f"peak joint speed {100 * speed['ratio']:.0f}% of its velocity "
+                         f"limit (joint {speed['joint_number']}) over the envelope runs")
         if np.isfinite(self.peak_torque_ratio):
             extra.insert(0, f"peak commanded torque {100 * self.peak_torque_ratio:.0f}% of the "
                          "effort limits over the envelope runs")
@@ -357,6 +378,10 @@ def _place(setup: _Setup, starts: _Starts, compiled):
         np.ascontiguousarray(starts.axis), r0, r1, chain.lower_limits, chain.upper_limits,
         *compiled.arrays,
     )  # fmt: skip
+    # A Gauss-Newton step from an exactly singular J can overflow: such a start is unplaced.
+    finite = np.all(np.isfinite(q0), axis=1) & np.isfinite(residual)
+    residual = np.where(finite, residual, np.inf)
+    q0 = np.where(finite[:, None], q0, np.asarray(setup.start_q, dtype=float)[None, :])
     _, g1, g2, *_ = gain_pack(setup.gains, chain.dof, setup.task)
     code = 0 if setup.controller == "rmrc" else 1
     nominal = nominal_velocity_batch(
@@ -367,12 +392,16 @@ def _place(setup: _Setup, starts: _Starts, compiled):
         np.full((count, chain.dof), np.nan) if starts.joint_velocity_err is None
         else starts.joint_velocity_err.copy()
     )
-    for b in np.flatnonzero(np.isnan(velocity_err[:, 0])):
-        # A task-space velocity error [p~_dot; w~] = J_t δq_dot, so δq_dot = J_t^+ [..].
+    for b in np.flatnonzero(np.isnan(velocity_err[:, 0]) & finite):
+        # A task-space velocity error [p~_dot; w~] = J_t δq_dot, so δq_dot = J_t^+ [..]
+        # (least squares: defined at a singular J too).
         _, _, jac = compiled.jacobian(q0[b])
         rows = slice(r0, r1)
-        velocity_err[b] = np.linalg.lstsq(jac[rows], starts.task_velocity_err[b, rows],
-                                          rcond=None)[0]
+        try:
+            velocity_err[b] = np.linalg.lstsq(jac[rows], starts.task_velocity_err[b, rows],
+                                              rcond=None)[0]
+        except np.linalg.LinAlgError:  # SVD did not converge: the start is not placed
+            residual[b] = np.inf
     return q0, nominal - velocity_err, residual
 
 
@@ -386,13 +415,21 @@ def _initial_lift(setup: _Setup, starts: _Starts) -> np.ndarray:
 def _integrate(setup: _Setup, q0, q_dot0, horizon, step, lift_signs=None):
     from qverify.kernels.integrate import simulate_batch
 
-    # The divergence guard sits well above any speed a start begins with.
-    guard = max(100.0, 10.0 * float(np.max(np.abs(q_dot0), initial=0.0)))
+    # The divergence guard sits well above any speed a start begins with and above every
+    # velocity limit of the arm; the limits themselves are judged by their own monitor.
+    speeds = np.abs(np.asarray(q_dot0, dtype=float))
+    limits = np.asarray(setup.chain.velocity_limits, dtype=float)
+    guard = max(
+        100.0,
+        10.0 * float(np.max(speeds[np.isfinite(speeds)], initial=0.0)),
+        10.0 * float(np.max(limits[np.isfinite(limits)], initial=0.0)),
+    )
     return simulate_batch(
         setup.chain, setup.controller, setup.gains, setup.trajectory, q0, q_dot0, horizon, step,
         task=setup.task, lift_signs=lift_signs, hysteresis=setup.hysteresis,
         lyapunov=setup.monitor, max_joint_speed=guard, monitor_sigma=True,
         sigma_exact_below=max(setup.min_singularity_margin, NEAR_SINGULAR), monitor_torque=True,
+        velocity_tolerance=VELOCITY_TOLERANCE,
     )  # fmt: skip
 
 
@@ -402,9 +439,58 @@ def _final_angle(result) -> np.ndarray:
     return 2.0 * np.arccos(eta)
 
 
-def _verdicts(setup: _Setup, families: list[str], result):
-    """Per run: ``(what, judged)`` — ``what`` the first violated claim (None if none)."""
+def _joint_label(setup: _Setup, joint: int) -> str:
+    return f"joint {joint + 1} ({setup.chain.joint_names[joint]!r})"
+
+
+def _sigma_text(setup: _Setup, result, b: int) -> tuple[str, dict]:
+    """The singularity verdict: from a start already below the margin, or falling to it."""
+    margin = setup.min_singularity_margin
+    start = result.sigma_min_start[b]
+    detail = {"kind": "singularity", "sigma_min": float(result.sigma_min[b]),
+              "required": margin, "t": float(result.sigma_min_at[b]),
+              "sigma_min_start": float(start)}  # fmt: skip
+    if np.isfinite(start) and start < margin:
+        return (f"starts at sigma_min of J = {start:.3g}, below the required {margin:g} (the "
+                f"start itself is that close to a singularity; the minimum over the run is "
+                f"{result.sigma_min[b]:.3g})"), detail
+    return (f"sigma_min of J falls to {result.sigma_min[b]:.3g} at t = "
+            f"{result.sigma_min_at[b]:.3g} s, below the required {margin:g}"), detail
+
+
+def _velocity_text(setup: _Setup, result, b: int, q_dot0: np.ndarray) -> tuple[str, dict]:
+    """The velocity-limit verdict: the joint, its speed, the limit and the time."""
+    limits = np.asarray(setup.chain.velocity_limits, dtype=float)
+    joint = int(result.speed_joint[b])
+    value = float(result.speed_value[b])
+    first = float(result.speed_exceeded_at[b])
+    detail = {"kind": "velocity", "joint": setup.chain.joint_names[joint],
+              "joint_number": joint + 1, "value": value, "limit": float(limits[joint]),
+              "ratio": float(result.speed_ratio[b]), "t": float(result.speed_at[b]),
+              "first_exceeded_at": first}  # fmt: skip
+    peak = (f"{_joint_label(setup, joint)} reaches q_dot = {value:.4g} rad/s at t = "
+            f"{result.speed_at[b]:.3g} s, {100 * result.speed_ratio[b]:.0f}% of its velocity "
+            f"limit {limits[joint]:.4g} rad/s")
+    if first == 0.0:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = np.where(np.isfinite(limits) & (limits > 0), np.abs(q_dot0) / limits, 0.0)
+        at_start = int(np.argmax(ratio))
+        detail["start_joint"] = setup.chain.joint_names[at_start]
+        detail["start_value"] = float(q_dot0[at_start])
+        text = (f"starts beyond a joint velocity limit: {_joint_label(setup, at_start)} at "
+                f"q_dot = {q_dot0[at_start]:.4g} rad/s at t = 0 (limit "
+                f"{limits[at_start]:.4g} rad/s)")
+        if at_start != joint or result.speed_at[b] > 0.0:
+            text += f"; {peak}"
+        return text, detail
+    return f"{peak} (first beyond a velocity limit at t = {first:.3g} s)", detail
+
+
+def _verdicts(setup: _Setup, families: list[str], result, q_dot0=None):
+    """Per run: ``(what, judged, detail)`` — ``what`` the first violated claim (None if
+    none), ``detail`` the limit it breaks (joint, value, limit, time) where it is one."""
     count = len(families)
+    q_dot0 = np.full((count, setup.chain.dof), np.nan) if q_dot0 is None else q_dot0
     limit_at = result.joint_limit_at
     left_box = result.joint_limit_violation > LIMIT_TOLERANCE
     rise = result.v_rise / np.maximum(np.abs(result.v0), 1e-300)
@@ -420,24 +506,24 @@ def _verdicts(setup: _Setup, families: list[str], result):
     out = []
     for b, family in enumerate(families):
         if family == "near_2pi" and not hybrid:
-            out.append((None, False))  # evidence of unwinding, not a claim
+            out.append((None, False, None))  # evidence of unwinding, not a claim
             continue
         if family == "near_2pi":
             # The hybrid lift claims convergence the short way; a start placed a near-full turn
             # along the lift sits a turn away in the joints, so the limits are not its claim.
             if result.diverged[b]:
-                out.append((f"diverged at t = {result.diverged_at[b]:.3g} s", True))
+                out.append((f"diverged at t = {result.diverged_at[b]:.3g} s", True, None))
             elif not settled[b]:
                 out.append((f"did not settle the short way from near 2π (the hybrid lift's "
                             f"claim): {math.degrees(_final_angle(result)[b]):.3g}° at the end",
-                            True))
+                            True, None))
             else:
-                out.append((None, True))
+                out.append((None, True, None))
             continue
         if family == "certified_set" and singular[b]:
             # Beyond the envelope the full-rank assumption may fail, and near a singularity
             # v_d changes faster than a fixed step resolves: not judged.
-            out.append((None, False))
+            out.append((None, False, None))
             continue
         if family == "certified_set" and left_box[b]:
             # Outside the joint box the Jacobian bounds are not proved; a rise of V before
@@ -447,24 +533,28 @@ def _verdicts(setup: _Setup, families: list[str], result):
                 out.append((
                     f"V rose above V(0) at t = {first:.3g} s from inside the certified set, "
                     f"within the joint limits (by {rise[b]:.3g} of V(0) at most)",
-                    True,
+                    True, None,
                 ))
             else:
-                out.append((None, False))
+                out.append((None, False, None))
             continue
         if result.diverged[b]:
-            out.append((
-                f"the motion runs into a singularity: the joint speed blows up at t = "
-                f"{result.diverged_at[b]:.3g} s (sigma_min of J down to {sigma[b]:.3g})",
-                True,
-            ))
+            start = result.sigma_min_start[b]
+            if result.diverged_at[b] == 0.0:
+                what = (f"starts at a singularity: the commanded joint speed is not finite at "
+                        f"t = 0 (sigma_min of J = {sigma[b]:.3g})")
+            elif np.isfinite(start) and start < near_singular:
+                what = (f"starts at sigma_min of J = {start:.3g}, at a singularity: the joint "
+                        f"speed blows up at t = {result.diverged_at[b]:.3g} s")
+            else:
+                what = (f"the motion runs into a singularity: the joint speed blows up at t = "
+                        f"{result.diverged_at[b]:.3g} s (sigma_min of J down to {sigma[b]:.3g})")
+            out.append((what, True, {"kind": "singularity", "sigma_min": float(sigma[b]),
+                                     "t": float(result.diverged_at[b])}))
             continue
         if sigma[b] < setup.min_singularity_margin:
-            out.append((
-                f"sigma_min of J falls to {sigma[b]:.3g}, below the required "
-                f"{setup.min_singularity_margin:g}",
-                True,
-            ))
+            what, detail = _sigma_text(setup, result, b)
+            out.append((what, True, detail))
             continue
         if family == "certified_set":
             rose = np.isfinite(rise[b]) and rise[b] > RISE_TOLERANCE
@@ -473,30 +563,48 @@ def _verdicts(setup: _Setup, families: list[str], result):
                 out.append((
                     f"V rose by {rise[b]:.3g} of V(0) at t = {result.v_rise_at[b]:.3g} s from "
                     "inside the certified set, within the joint limits",
-                    True,
+                    True, None,
                 ))
             else:
-                out.append((None, True))
+                out.append((None, True, None))
             continue
         if left_box[b]:
+            joint = int(result.margin_joint[b])
             out.append((
                 f"left the joint limits at t = {limit_at[b]:.3g} s (by "
-                f"{result.joint_limit_violation[b]:.3g})",
+                f"{result.joint_limit_violation[b]:.3g}; {_joint_label(setup, joint)} reaches "
+                f"{result.margin_value[b]:.4g} at t = {result.margin_at[b]:.3g} s)",
                 True,
-            ))
+                {"kind": "position", "joint": setup.chain.joint_names[joint],
+                 "joint_number": joint + 1, "value": float(result.margin_value[b]),
+                 "margin": float(result.joint_margin[b]), "t": float(result.margin_at[b]),
+                 "first_exceeded_at": float(limit_at[b])},
+            ))  # fmt: skip
             continue
-        if result.torque_ratio[b] > 1.0 + 1e-9:
+        if np.isfinite(result.speed_exceeded_at[b]):
+            what, detail = _velocity_text(setup, result, b, q_dot0[b])
+            out.append((what, True, detail))
+            continue
+        if result.torque_ratio[b] > 1.0 + EFFORT_TOLERANCE:
             joint = int(result.torque_joint[b])
+            limit = float(setup.chain.effort_limits[joint])
             out.append((
                 f"the commanded torque of joint {joint + 1} reaches "
-                f"{100 * result.torque_ratio[b]:.0f}% of its effort limit (first above it at "
+                f"{100 * result.torque_ratio[b]:.0f}% of its effort limit "
+                f"({result.torque_value[b]:.4g} against {limit:.4g} at t = "
+                f"{result.torque_peak_at[b]:.3g} s; first above it at "
                 f"t = {result.torque_exceeded_at[b]:.3g} s)",
                 True,
-            ))
+                {"kind": "effort", "joint": setup.chain.joint_names[joint],
+                 "joint_number": joint + 1, "value": float(result.torque_value[b]),
+                 "limit": limit, "ratio": float(result.torque_ratio[b]),
+                 "t": float(result.torque_peak_at[b]),
+                 "first_exceeded_at": float(result.torque_exceeded_at[b])},
+            ))  # fmt: skip
             continue
         if family == "envelope" and np.isfinite(rise[b]) and rise[b] > RISE_TOLERANCE:
             out.append((
-                f"V rose by {rise[b]:.3g} of V(0) at t = {result.v_rise_at[b]:.3g} s", True
+                f"V rose by {rise[b]:.3g} of V(0) at t = {result.v_rise_at[b]:.3g} s", True, None
             ))
             continue
         excess = result.decay_excess[b]
@@ -505,7 +613,7 @@ def _verdicts(setup: _Setup, families: list[str], result):
             out.append((
                 f"V exceeds the certified V(0) e^(-γt) by {excess:.3g} of V(0) at t = "
                 f"{result.decay_excess_at[b]:.3g} s",
-                True,
+                True, None,
             ))
             continue
         if not settled[b]:
@@ -514,9 +622,102 @@ def _verdicts(setup: _Setup, families: list[str], result):
                 reached.append(f"|p~| = {result.p_err[b]:.3g} m")
             if setup.task != "position":
                 reached.append(f"{math.degrees(_final_angle(result)[b]):.3g}°")
-            out.append((f"not within tolerance at the end ({', '.join(reached)})", True))
+            out.append((f"not within tolerance at the end ({', '.join(reached)})", True, None))
             continue
-        out.append((None, True))
+        out.append((None, True, None))
+    return out
+
+
+def _limit_score(kind: str, res, row: int) -> float:
+    """How close run ``row`` of ``res`` comes to a limit of ``kind`` (larger is worse; nan
+    where the kind is not monitored)."""
+    if kind == "position":
+        return -float(res.joint_margin[row])
+    if kind == "velocity":
+        return float(res.speed_ratio[row])
+    if kind == "effort":
+        return float(res.torque_ratio[row])
+    return -float(res.sigma_min[row])
+
+
+def _limit_entry(setup: _Setup, kind: str, res, row: int) -> dict[str, Any]:
+    """Where run ``row`` of ``res`` comes closest to a limit of ``kind``: the joint, the value,
+    the limit and the time (``ratio``: value over limit, 1 at the limit)."""
+    names = setup.chain.joint_names
+    if kind == "singularity":
+        sigma = float(res.sigma_min[row])
+        required = setup.min_singularity_margin
+        exact_below = max(required, NEAR_SINGULAR)
+        return {
+            "sigma_min": sigma, "required": required, "t": float(res.sigma_min_at[row]),
+            "ratio": required / sigma if required > 0 and sigma > 0 else math.nan,
+            "exact": bool(sigma < exact_below),  # else a lower bound within m^(1/4) of it
+            "exceeded": bool(sigma < required), "unit": "",
+        }  # fmt: skip
+    if kind == "position":
+        joint = int(res.margin_joint[row])
+        lower, upper = setup.chain.lower_limits[joint], setup.chain.upper_limits[joint]
+        value = float(res.margin_value[row])
+        limit = lower if abs(value - lower) <= abs(upper - value) else upper
+        half = 0.5 * (upper - lower)
+        ratio = abs(value - 0.5 * (upper + lower)) / half if np.isfinite(half) and half > 0 \
+            else math.nan
+        margin = float(res.joint_margin[row])
+        return {
+            "joint": names[joint], "joint_number": joint + 1, "value": value,
+            "limit": float(limit), "margin": margin, "ratio": float(ratio),
+            "t": float(res.margin_at[row]), "exceeded": bool(margin < -LIMIT_TOLERANCE),
+            "unit": "rad" if setup.chain.revolute_mask[joint] else "m",
+        }  # fmt: skip
+    if kind == "velocity":
+        joint = int(res.speed_joint[row])
+        return {
+            "joint": names[joint], "joint_number": joint + 1,
+            "value": float(res.speed_value[row]),
+            "limit": float(setup.chain.velocity_limits[joint]),
+            "ratio": float(res.speed_ratio[row]), "t": float(res.speed_at[row]),
+            "exceeded": bool(np.isfinite(res.speed_exceeded_at[row])),
+            "first_exceeded_at": float(res.speed_exceeded_at[row]),
+            "unit": "rad/s" if setup.chain.revolute_mask[joint] else "m/s",
+        }  # fmt: skip
+    joint = int(res.torque_joint[row])
+    ratio = float(res.torque_ratio[row])
+    return {
+        "joint": names[joint], "joint_number": joint + 1, "value": float(res.torque_value[row]),
+        "limit": float(setup.chain.effort_limits[joint]), "ratio": ratio,
+        "t": float(res.torque_peak_at[row]), "exceeded": bool(ratio > 1.0 + EFFORT_TOLERANCE),
+        "first_exceeded_at": float(res.torque_exceeded_at[row]),
+        "unit": "N m" if setup.chain.revolute_mask[joint] else "N",
+    }  # fmt: skip
+
+
+def _worst_limits(setup: _Setup, families, result, finest_run, q0, q_dot0, step):
+    """Per limit kind, the run that comes closest to (or goes farthest beyond) it: over every
+    run (``"all"``) and per family. A candidate's figures are those of its finest re-run."""
+    best: dict[str, dict[str, tuple[float, int]]] = {}
+    for b, family in enumerate(families):
+        res, row = finest_run.get(b, (result, b))
+        for kind in LIMIT_KINDS:
+            score = _limit_score(kind, res, row)
+            if not math.isfinite(score):
+                continue
+            for group in ("all", family):
+                current = best.setdefault(group, {}).get(kind)
+                if current is None or score > current[0]:
+                    best[group][kind] = (score, b)
+    out: dict[str, dict[str, dict]] = {}
+    for group, kinds in best.items():
+        out[group] = {}
+        for kind, (_, b) in kinds.items():
+            res, row = finest_run.get(b, (result, b))
+            entry = _limit_entry(setup, kind, res, row)
+            entry["run"] = {
+                "family": families[b], "index": int(b), "q0": q0[b].tolist(),
+                "q_dot0": q_dot0[b].tolist(), "step_s": float(res.t[1] - res.t[0])
+                if res.t.size > 1 else step,
+            }  # fmt: skip
+            out[group][kind] = entry
+    out.setdefault("all", {})
     return out
 
 
@@ -623,7 +824,7 @@ def falsify(
             batch = draw(family, need if round_ == 0 else 2 * need + 8)
             q0_b, q_dot0_b, residual = _place(setup, batch, compiled)
             ok = np.flatnonzero(residual < PLACEMENT_TOLERANCE)[:need]
-            unplaced += int(np.sum(residual >= PLACEMENT_TOLERANCE))
+            unplaced += int(np.sum(~(residual < PLACEMENT_TOLERANCE)))
             if ok.size:
                 kept_parts.append(_subset(batch, ok))
                 kept_q0.append(q0_b[ok])
@@ -643,46 +844,52 @@ def falsify(
     q0, q_dot0 = np.concatenate(kept_q0), np.concatenate(kept_q_dot0)
     signs = _initial_lift(setup, starts)
     result = _integrate(setup, q0, q_dot0, horizon_s, step, signs)
-    verdicts = _verdicts(setup, families, result)
-    candidates = [b for b, (what, _) in enumerate(verdicts) if what is not None]
+    verdicts = _verdicts(setup, families, result, q_dot0)
+    candidates = [b for b, (what, _, _) in enumerate(verdicts) if what is not None]
     confirmed: list[dict] = []
     untested = max(0, len(candidates) - MAX_CONFIRMATIONS)
     candidates = candidates[:MAX_CONFIRMATIONS]
     fine_verdicts: list = []
+    # The limit figures of a candidate come from its finest re-run (the coarse step's are
+    # what the finer steps overrule): (result, row) per run index.
+    finest_run: dict[int, tuple[Any, int]] = {}
     if candidates:
         # Two finer steps (h/4, then h/16 for what h/4 keeps) must both reproduce a
         # violation before it counts: a fast transient a step cannot resolve fools one.
         fine = _integrate(setup, q0[candidates], q_dot0[candidates], horizon_s, step / 4,
                           signs[candidates])
-        fine_verdicts = _verdicts(setup, [families[b] for b in candidates], fine)
-        kept = [b for b, (what, _) in zip(candidates, fine_verdicts, strict=True) if what]
+        fine_verdicts = _verdicts(setup, [families[b] for b in candidates], fine,
+                                  q_dot0[candidates])
+        finest_run.update({b: (fine, row) for row, b in enumerate(candidates)})
+        kept = [b for b, (what, _, _) in zip(candidates, fine_verdicts, strict=True) if what]
         if kept:
             finer = _integrate(setup, q0[kept], q_dot0[kept], horizon_s, step / 16,
                                signs[kept])
-            finest = dict(zip(kept, _verdicts(setup, [families[b] for b in kept], finer),
-                              strict=True))
-            fine_verdicts = [finest.get(b, (None, True)) for b in candidates]
-        for b, (what, _) in zip(candidates, fine_verdicts, strict=True):
+            finest = dict(zip(kept, _verdicts(setup, [families[b] for b in kept], finer,
+                                              q_dot0[kept]), strict=True))
+            finest_run.update({b: (finer, row) for row, b in enumerate(kept)})
+            fine_verdicts = [finest.get(b, (None, True, None)) for b in candidates]
+        for b, (what, _, detail) in zip(candidates, fine_verdicts, strict=True):
             if what is None:
                 continue
-            original = b
             confirmed.append({
                 "family": families[b],
                 "index": int(b),
                 "what": what,
+                "limit": detail,
                 "q0": q0[b].tolist(),
                 "q_dot0": q_dot0[b].tolist(),
                 "initial_error": {
-                    "position_m": float(np.linalg.norm(starts.p_err[original])),
-                    "orientation_deg": float(np.degrees(starts.angle[original])),
-                    "axis": starts.axis[original].tolist(),
+                    "position_m": float(np.linalg.norm(starts.p_err[b])),
+                    "orientation_deg": float(np.degrees(starts.angle[b])),
+                    "axis": starts.axis[b].tolist(),
                 },
                 "V0": float(result.v0[b]) if np.isfinite(result.v0[b]) else None,
             })
     confirmed_starts = {c["index"] for c in confirmed}
     outcome = [
         "counterexample" if b in confirmed_starts else ("ok" if judged_run else "not judged")
-        for b, (_, judged_run) in enumerate(verdicts)
+        for b, (_, judged_run, _) in enumerate(verdicts)
     ]
     kept = np.arange(len(families))
     if rac:
@@ -704,28 +911,29 @@ def falsify(
         "outcome": outcome,
     }
     unjudged: dict[str, int] = {}
-    for family, (_, judged) in zip(families, verdicts, strict=True):
+    for family, (_, judged, _) in zip(families, verdicts, strict=True):
         if not judged:
             why = ("near 2π with the continuous lift (evidence only)" if family == "near_2pi"
                    else "certified-set starts that left the joint box or the full-rank "
                    "region first")
             unjudged[why] = unjudged.get(why, 0) + 1
-    judged = sum(1 for _, j in verdicts if j)
-    envelope_judged = np.array([j and f == "envelope" for f, (_, j) in zip(families, verdicts,
-                                                                      strict=True)])
+    judged = sum(1 for _, j, _ in verdicts if j)
+    envelope_judged = np.array([j and f == "envelope"
+                                for f, (_, j, _) in zip(families, verdicts, strict=True)])
     near = np.array([f == "near_2pi" for f in families])
     unwound = (
         int(np.sum(near & (result.lift_sign * result.eta_err > 0)))
         if near.any() and setup.hysteresis is None else 0
     )
     rise = result.v_rise / np.maximum(np.abs(result.v0), 1e-300)
-    clean = np.array([j and what is None for what, j in verdicts])
+    clean = np.array([j and what is None for what, j, _ in verdicts])
     monitored = clean & np.array([f != "near_2pi" for f in families]) & np.isfinite(rise)
     # The certified rate holds below its V_0 (the envelope's worst V): envelope starts only.
     applies = np.array([f == "envelope" for f in families]) & np.isfinite(result.decay_excess)
     if setup.decay_level is not None:
         applies &= result.decay_v0 <= setup.decay_level * (1 + 1e-9)
     excess = np.where(clean & applies, result.decay_excess, np.nan)
+    worst = _worst_limits(setup, families, result, finest_run, q0, q_dot0, step)
     return FalsificationResult(
         runs=len(families),
         requested=requested,
@@ -746,4 +954,6 @@ def falsify(
         samples=samples,
         peak_torque_ratio=float(np.nanmax(np.where(envelope_judged, result.torque_ratio, np.nan)))
         if np.any(envelope_judged & np.isfinite(result.torque_ratio)) else math.nan,
+        worst_limits=worst["all"],
+        worst_limits_by_family={k: v for k, v in worst.items() if k != "all"},
     )

@@ -14,9 +14,13 @@ Choose ``h`` so that segment boundaries of the trajectory fall on the grid: the 
 law's jerk jumps there, and RK4 keeps its order only if no step straddles a jump.
 
 Per run it reports the final state and monitors (:class:`BatchResult`): the largest
-joint-limit violation over the grid, optionally the smallest ``sigma_min`` of the task
-Jacobian, the final task errors, and whether (and when) the run diverged: a non-finite state
-or a joint speed above ``max_joint_speed``, after which that run stops.
+joint-limit violation over the grid and the smallest margin to a position limit (which joint,
+when), the largest joint speed relative to its velocity limit (which joint, when, and the first
+time a limit is exceeded), optionally the smallest ``sigma_min`` of the task Jacobian (and its
+value at ``t = 0``) and the largest commanded torque relative to the effort limits, the final
+task errors, and whether (and when) the run diverged: a non-finite state or a joint speed above
+``max_joint_speed`` (a guard against blow-ups, not a limit of the arm), after which that run
+stops.
 
 Hybrid lift (``hysteresis`` given): ``h -> -h`` when ``h eta~ <= -delta``, checked at the start
 of every step (Mayhew, Sanfelice & Teel, IEEE TAC 56(11), 2011). Drake's continuous-time
@@ -37,7 +41,7 @@ from qverify.errors import ModelError, ShapeError
 from qverify.gains import RacGains, RmrcGains
 from qverify.kernels.control import RMRC, _acceleration_into, _scratch, gain_pack, task_range
 from qverify.kernels.dynamics import dynamics_pack, inverse_dynamics_into
-from qverify.kernels.kinematics import CompiledChain, compiled_chain
+from qverify.kernels.kinematics import CompiledChain, compiled_chain, jacobian_into
 from qverify.kinematics import SerialChain
 from qverify.trajectory import Trajectory
 
@@ -47,7 +51,10 @@ __all__ = ["BatchResult", "LyapunovMonitor", "desired_grid", "rk4_batch", "simul
 _LIMIT, _SIGMA, _P_ERR, _ETA_ERR, _EPS_ERR, _VEL_ERR, _P_ERR_DOT, _DIVERGED_AT = range(8)
 _V0, _V_RISE, _V_RISE_AT, _DECAY0, _DECAY_EXCESS, _DECAY_AT, _LIMIT_AT = range(8, 15)
 _TORQUE, _TORQUE_JOINT, _TORQUE_AT, _V_FIRST_RISE_AT = range(15, 19)
-_MONITORS = 19
+_TORQUE_PEAK_AT, _TORQUE_VALUE, _SPEED, _SPEED_JOINT, _SPEED_AT, _SPEED_VALUE = range(19, 25)
+_SPEED_EXCEEDED_AT, _MARGIN, _MARGIN_JOINT, _MARGIN_AT, _MARGIN_VALUE = range(25, 30)
+_SIGMA0, _SIGMA_AT = range(30, 32)
+_MONITORS = 32
 
 # Entries of the ``lyapunov`` parameter vector of :func:`rk4_batch` (0 turns a monitor off).
 LYAPUNOV_SIZE = 8  # [invariance on, its α/β, decay on, its α/β, decay rate γ, position on,
@@ -85,8 +92,26 @@ def _lyapunov(controller, errors, h, parameter, position_on, orientation_on, kpo
 def _sigma_min_of_gram(gram, m):
     """``sigma_min(J_t) = sqrt(lambda_min(G))`` from ``G = J_t J_t^T`` (m × m, as
     :func:`_sigma_lower_bound` leaves it)."""
+    for i in range(m):
+        for j in range(m):
+            if not np.isfinite(gram[i, j]):
+                return 0.0  # a state that overflowed: as singular as it gets, never a raise
     smallest = np.linalg.eigvalsh(gram[:m, :m].copy())[0]
     return np.sqrt(max(smallest, 0.0))
+
+
+@njit(cache=True, error_model="numpy")
+def _gram_into(jac, r0, r1, gram):
+    """``G = J_t J_t^T`` (m × m) of the task rows ``r0:r1`` into ``gram``; returns it."""
+    m = r1 - r0
+    n = jac.shape[1]
+    for i in range(m):
+        for j in range(m):
+            total = 0.0
+            for k in range(n):
+                total += jac[r0 + i, k] * jac[r0 + j, k]
+            gram[i, j] = total
+    return gram
 
 
 @njit(cache=True, error_model="numpy")
@@ -96,14 +121,10 @@ def _sigma_lower_bound(jac, r0, r1, gram, lu):
     ``m^(1/4)`` of sigma_min, by one LU of G and m solves (no eigenvalue call). Like the
     exact monitor, it inherits the round-off of forming G (~eps ||J||^2 / sigma in sigma)."""
     m = r1 - r0
-    n = jac.shape[1]
+    _gram_into(jac, r0, r1, gram)
     for i in range(m):
         for j in range(m):
-            total = 0.0
-            for k in range(n):
-                total += jac[r0 + i, k] * jac[r0 + j, k]
-            gram[i, j] = total
-            lu[i, j] = total
+            lu[i, j] = gram[i, j]
     order = np.arange(m)
     for k in range(m):
         pivot = k
@@ -145,7 +166,8 @@ def _run(
     b, controller, g1, g2, g3, gn, kv, null_damping, r0, r1, op, oq, axes, revolute, tp, tq,
     desired, step, q0, q_dot0, lift_signs, hysteresis, lower, upper, max_joint_speed,
     monitor_sigma, sigma_exact_below, lyapunov, kpo_inverse, monitor_torque, mass, com,
-    inertia, reflected, gravity, effort, trace, q_out, q_dot_out, h_out, monitors,
+    inertia, reflected, gravity, effort, speed_limit, speed_tolerance, trace, q_out, q_dot_out,
+    h_out, monitors,
 ):  # fmt: skip
     """Run ``b`` of :func:`rk4_batch`, writing row ``b`` of the outputs."""
     n = q0.shape[1]
@@ -186,7 +208,22 @@ def _run(
             limited = True
     torque = 0.0 if monitor_torque and limited else np.nan
     torque_joint = -1.0
-    torque_at = np.nan
+    torque_at = torque_peak_at = torque_value = np.nan
+    speed_on = False
+    for i in range(n):
+        if speed_limit[i] > 0.0 and np.isfinite(speed_limit[i]):
+            speed_on = True
+    speed_ratio = 0.0 if speed_on else np.nan  # max_t max_i |q_dot_i| / speed_limit_i
+    speed_joint = -1.0
+    speed_at = speed_value = speed_exceeded_at = np.nan
+    margin_on = False
+    for i in range(n):
+        if np.isfinite(lower[i]) or np.isfinite(upper[i]):
+            margin_on = True
+    worst_beyond = -np.inf if margin_on else np.nan  # max_t max_i (lower - q, q - upper)
+    margin_joint = -1.0
+    margin_at = margin_value = np.nan
+    sigma0 = sigma_at = np.nan
     for k in range(steps + 1):
         # Monitors at the grid point t_k.
         for i in range(n):
@@ -194,6 +231,19 @@ def _run(
             if beyond > 0.0 and np.isnan(limit_at):
                 limit_at = k * step
             violation = max(violation, beyond)
+            if margin_on and beyond > worst_beyond:
+                worst_beyond, margin_joint, margin_at = beyond, float(i), k * step
+                margin_value = x[i]
+        if speed_on:
+            for i in range(n):
+                if speed_limit[i] > 0.0 and np.isfinite(speed_limit[i]):
+                    ratio = abs(x[n + i]) / speed_limit[i]
+                    if ratio > speed_ratio:
+                        speed_ratio, speed_joint, speed_at = ratio, float(i), k * step
+                        speed_value = x[n + i]
+                    over = abs(x[n + i]) - speed_limit[i] > speed_tolerance
+                    if over and np.isnan(speed_exceeded_at):
+                        speed_exceeded_at = k * step
         if record:
             for i in range(2 * n):
                 trace[b, k, i] = x[i]
@@ -206,6 +256,20 @@ def _run(
             speed = max(speed, abs(x[n + i]))
         if not finite or speed > max_joint_speed:
             diverged_at = k * step
+            if monitor_sigma:
+                # Where the joints are still finite, sigma_min there says why (a start exactly
+                # at a singularity commands a non-finite joint speed at t = 0).
+                q_finite = True
+                for i in range(n):
+                    if not np.isfinite(x[i]):
+                        q_finite = False
+                if q_finite:
+                    jacobian_into(x[:n], op, oq, axes, revolute, tp, tq, frames, pose, jac)
+                    value = _sigma_min_of_gram(_gram_into(jac, r0, r1, mats[0]), r1 - r0)
+                    if value < sigma:
+                        sigma, sigma_at = value, k * step
+                    if k == 0:
+                        sigma0 = value
             break
         # Stage 1 at t_k (also gives eta~ for the lift and J for sigma_min).
         _acceleration_into(
@@ -232,14 +296,19 @@ def _run(
                     ratio = abs(tau[i]) / effort[i]
                     if ratio > torque:
                         torque, torque_joint = ratio, float(i)
+                        torque_peak_at, torque_value = k * step, tau[i]
                     if ratio > 1.0 and np.isnan(torque_at):
                         torque_at = k * step
         if monitor_sigma:
             bound = _sigma_lower_bound(jac, r0, r1, mats[0], mats[1])  # also fills G
             if bound < sigma_exact_below:
-                sigma = min(sigma, _sigma_min_of_gram(mats[0], r1 - r0))
+                value = _sigma_min_of_gram(mats[0], r1 - r0)
             else:
-                sigma = min(sigma, bound)
+                value = bound
+            if k == 0:
+                sigma0 = value
+            if value < sigma:
+                sigma, sigma_at = value, k * step
         if invariance_on:
             value = _lyapunov(
                 controller, errors, h, lyapunov[1], position_on, orientation_on, kpo_inverse
@@ -300,6 +369,13 @@ def _run(
     monitors[b, _TORQUE], monitors[b, _TORQUE_JOINT] = torque, torque_joint
     monitors[b, _TORQUE_AT] = torque_at
     monitors[b, _V_FIRST_RISE_AT] = first_rise_at
+    monitors[b, _TORQUE_PEAK_AT], monitors[b, _TORQUE_VALUE] = torque_peak_at, torque_value
+    monitors[b, _SPEED], monitors[b, _SPEED_JOINT] = speed_ratio, speed_joint
+    monitors[b, _SPEED_AT], monitors[b, _SPEED_VALUE] = speed_at, speed_value
+    monitors[b, _SPEED_EXCEEDED_AT] = speed_exceeded_at
+    monitors[b, _MARGIN], monitors[b, _MARGIN_JOINT] = -worst_beyond, margin_joint
+    monitors[b, _MARGIN_AT], monitors[b, _MARGIN_VALUE] = margin_at, margin_value
+    monitors[b, _SIGMA0], monitors[b, _SIGMA_AT] = sigma0, sigma_at
     if np.isnan(diverged_at):
         if controller == RMRC:
             p_norm = np.sqrt(errors[0] ** 2 + errors[1] ** 2 + errors[2] ** 2)
@@ -329,7 +405,7 @@ def rk4_batch(
     controller, g1, g2, g3, gn, kv, null_damping, r0, r1, op, oq, axes, revolute, tp, tq,
     desired, step, q0, q_dot0, lift_signs, hysteresis, lower, upper, max_joint_speed,
     monitor_sigma, sigma_exact_below, lyapunov, kpo_inverse, monitor_torque, mass, com,
-    inertia, reflected, gravity, effort, trace, threads,
+    inertia, reflected, gravity, effort, speed_limit, speed_tolerance, trace, threads,
 ):  # fmt: skip
     """Integrate ``q_ddot = a(t, q, q_dot)`` by RK4 from each of ``B`` initial states.
 
@@ -348,8 +424,14 @@ def rk4_batch(
     |p~|, eta~, |eps~|, |v~| (RMRC) or |w~| (RAC), |p~_dot| (RAC; nan for RMRC),
     time of divergence (nan if none), V(0), max rise of V, its time, V_c(0), max decay
     excess, its time, first time beyond a joint limit, max |tau_i| / effort_i, its joint, first
-    time above 1, first time V rose by more than the tolerance]`` (the errors at the final
-    state; the Lyapunov entries nan when off). With ``monitor_torque`` the inverse dynamics
+    time above 1, first time V rose by more than the tolerance, time of the torque maximum,
+    tau_i there, max |q_dot_i| / speed_limit_i, its joint, its time, q_dot_i there, first time
+    |q_dot_i| exceeds its limit by more than ``speed_tolerance``, smallest margin
+    min(q_i - lower_i, upper_i - q_i), its joint, its time, q_i there, sigma_min at t = 0, time
+    of the smallest sigma_min]`` (the errors at the final state; the Lyapunov entries nan when
+    off; the speed and margin entries nan where no joint has such a limit). The joint
+    positions and speeds are monitored at every grid point, before the divergence check.
+    With ``monitor_torque`` the inverse dynamics
     (:mod:`qverify.kernels.dynamics`, the arrays of
     :func:`~qverify.kernels.dynamics.dynamics_pack`) give the torque the law commands at every
     grid point, against ``effort`` (n; inf or 0 where a joint has no limit).
@@ -376,13 +458,15 @@ def rk4_batch(
         lyapunov_c, kpo_inverse_c = lyapunov.copy(), kpo_inverse.copy()
         mass_c, com_c, inertia_c = mass.copy(), com.copy(), inertia.copy()
         reflected_c, gravity_c, effort_c = reflected.copy(), gravity.copy(), effort.copy()
+        speed_limit_c = speed_limit.copy()
         for b in range(c, batch, chunks):
             _run(
                 b, controller, g1c, g2c, g3c, gnc, kv, null_damping, r0, r1, opc, oqc, axc,
                 rvc, tpc, tqc, desired_c, step, q0, q_dot0, lift_signs, hysteresis, lower_c,
                 upper_c, max_joint_speed, monitor_sigma, sigma_exact_below, lyapunov_c,
                 kpo_inverse_c, monitor_torque, mass_c, com_c, inertia_c, reflected_c,
-                gravity_c, effort_c, trace, q_out, q_dot_out, h_out, monitors,
+                gravity_c, effort_c, speed_limit_c, speed_tolerance, trace, q_out, q_dot_out,
+                h_out, monitors,
             )  # fmt: skip
     return q_out, q_dot_out, h_out, monitors
 
@@ -485,6 +569,22 @@ class BatchResult:
     torque_ratio: np.ndarray | None = None  # (B,) max_t max_i |tau_i| / effort_i (nan if off)
     torque_joint: np.ndarray | None = None  # (B,) the joint of that maximum (-1: none)
     torque_exceeded_at: np.ndarray | None = None  # (B,) first time above 1; nan if never
+    torque_peak_at: np.ndarray | None = None  # (B,) time of the torque maximum
+    torque_value: np.ndarray | None = None  # (B,) tau of that joint there (N m or N)
+    speed_ratio: np.ndarray | None = None  # (B,) max_t max_i |q_dot_i| / speed_limit_i (nan:
+    #                                        no joint has a speed limit)
+    speed_joint: np.ndarray | None = None  # (B,) the joint of that maximum (-1: none)
+    speed_at: np.ndarray | None = None  # (B,) its time
+    speed_value: np.ndarray | None = None  # (B,) q_dot of that joint there
+    speed_exceeded_at: np.ndarray | None = None  # (B,) first time beyond a speed limit (by more
+    #                                              than the tolerance); nan if never
+    joint_margin: np.ndarray | None = None  # (B,) min_t min_i (q_i - lower_i, upper_i - q_i);
+    #                                         negative beyond a limit, nan with no limits
+    margin_joint: np.ndarray | None = None  # (B,) the joint of that minimum (-1: none)
+    margin_at: np.ndarray | None = None  # (B,) its time
+    margin_value: np.ndarray | None = None  # (B,) q of that joint there
+    sigma_min_start: np.ndarray | None = None  # (B,) sigma_min at t = 0 (nan if not monitored)
+    sigma_min_at: np.ndarray | None = None  # (B,) time of the smallest sigma_min
 
     @property
     def diverged(self) -> np.ndarray:
@@ -512,6 +612,8 @@ def simulate_batch(
     monitor_torque: bool = False,
     record: bool = False,
     lyapunov: LyapunovMonitor | None = None,
+    velocity_limits=None,
+    velocity_tolerance: float = 1e-9,
 ) -> BatchResult:
     """Run :func:`rk4_batch` from ``B`` initial states ``(q0, q_dot0)``, each (B, n) or (n,).
 
@@ -523,7 +625,9 @@ def simulate_batch(
     limits; ``torque_ratio``). With ``monitor_sigma``, ``sigma_min`` is exact wherever a cheap
     lower bound (:func:`_sigma_lower_bound`) is below ``sigma_exact_below`` (default:
     everywhere), and that lower bound elsewhere: so it is exact whenever it is below
-    ``sigma_exact_below``.
+    ``sigma_exact_below``. ``velocity_limits`` (n; inf where a joint has none) default to
+    the chain's; ``speed_exceeded_at`` is the first grid time a joint speed exceeds its limit
+    by more than ``velocity_tolerance`` (rad/s or m/s).
     """
     compiled = chain if isinstance(chain, CompiledChain) else compiled_chain(chain)
     source = compiled.source
@@ -555,12 +659,19 @@ def simulate_batch(
     lyapunov_vector, kpo_inverse = _NO_LYAPUNOV if lyapunov is None else lyapunov.packed()
     mass, com, inertia, reflected, gravity = dynamics_pack(source)
     effort = np.ascontiguousarray(source.effort_limits, dtype=float)
+    speed_limit = source.velocity_limits if velocity_limits is None else velocity_limits
+    speed_limit = np.ascontiguousarray(np.broadcast_to(np.asarray(speed_limit, float), (n,)))
+    if not (np.isfinite(velocity_tolerance) and velocity_tolerance >= 0.0):
+        raise ModelError(
+            f"velocity_tolerance: expected a non-negative number, found {velocity_tolerance}"
+        )
     q, q_dot, h, monitors = rk4_batch(
         code, g1, g2, g3, gn, kv, null, start, stop, *compiled.arrays, desired, float(step),
         q0, q_dot0, signs, float(hysteresis or 0.0), np.ascontiguousarray(lower, dtype=float),
         np.ascontiguousarray(upper, dtype=float), float(max_joint_speed), bool(monitor_sigma),
         float(sigma_exact_below), lyapunov_vector, kpo_inverse, bool(monitor_torque), mass, com,
-        inertia, reflected, gravity, effort, trace, numba.get_num_threads(),
+        inertia, reflected, gravity, effort, speed_limit, float(velocity_tolerance), trace,
+        numba.get_num_threads(),
     )  # fmt: skip
     return BatchResult(
         q=q,
@@ -587,4 +698,17 @@ def simulate_batch(
         torque_ratio=monitors[:, _TORQUE],
         torque_joint=monitors[:, _TORQUE_JOINT],
         torque_exceeded_at=monitors[:, _TORQUE_AT],
+        torque_peak_at=monitors[:, _TORQUE_PEAK_AT],
+        torque_value=monitors[:, _TORQUE_VALUE],
+        speed_ratio=monitors[:, _SPEED],
+        speed_joint=monitors[:, _SPEED_JOINT],
+        speed_at=monitors[:, _SPEED_AT],
+        speed_value=monitors[:, _SPEED_VALUE],
+        speed_exceeded_at=monitors[:, _SPEED_EXCEEDED_AT],
+        joint_margin=monitors[:, _MARGIN],
+        margin_joint=monitors[:, _MARGIN_JOINT],
+        margin_at=monitors[:, _MARGIN_AT],
+        margin_value=monitors[:, _MARGIN_VALUE],
+        sigma_min_start=monitors[:, _SIGMA0],
+        sigma_min_at=monitors[:, _SIGMA_AT],
     )
