@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -38,6 +38,7 @@ from qverify.proofs.roa import (
 )
 from qverify.proofs.sampled_data import check_sampled_data
 from qverify.proofs.status import CheckResult, Status, combine
+from qverify.proofs.sublevel_tube import sublevel_tube, task_error_bound
 
 from qverify.control_laws import solve_task
 from qverify.errors import QverifyError
@@ -189,6 +190,22 @@ def _path_limit_clearance(chain, path, times, extents, sigma_path) -> float:
     return float(np.min(per_sample) - travel)
 
 
+def _squad_extents(trajectory, task):
+    """Per segment ``(t0, t1, ∫|x_d'| bound, sup |x_d'| bound)`` of a squad path from the
+    proved ``sup ||w_d||`` (:meth:`qverify.trajectory.Trajectory.peak_angular_speed`) and the
+    straight position segments; None when that bound is only an estimate."""
+    peak = trajectory.peak_angular_speed()
+    if not (peak.exact and math.isfinite(peak.value)):
+        return None
+    extents = []
+    for t0, t1, length, _, speed in trajectory.segment_extents():
+        linear = length * speed if task != "orientation" else 0.0
+        angular = peak.value if task != "position" else 0.0
+        top = math.hypot(linear, angular)
+        extents.append((t0, t1, top * (t1 - t0), top))
+    return extents
+
+
 def proved_path_sigma(chain, trajectory, task, rows, times, path):
     """Proved lower bound of ``σ_min(J_r)`` along the whole desired path
     (:func:`qverify.proofs.full_rank.path_sigma_lower_bound` on a refined sampling), with the
@@ -203,7 +220,9 @@ def proved_path_sigma(chain, trajectory, task, rows, times, path):
     lipschitz = jacobian_lipschitz(chain, rows)
     extents = _task_extents(trajectory, task)
     if extents is None:
-        return 0.0, "squad has no closed-form path speed", lipschitz, extents
+        extents = _squad_extents(trajectory, task)
+    if extents is None:
+        return 0.0, "no proved bound on the path's angular speed", lipschitz, extents
     try:
         t, q = refine_path(chain, trajectory, rows, times, path, lipschitz, extents)
     except IKError as exc:
@@ -234,41 +253,72 @@ def _full_rank(inputs, gains, certificate, path, times, rows, evidence, path_pro
     angle = envelope.orientation_rad if inputs.task != "position" else 0.0
     sigma_start = float(singularity_margin(inputs.chain.jacobian(path[0])[rows]))
     placement = placement_deviation_bound(sigma_start, lipschitz, position, angle)
-    covered = bool(tube.proved and placement <= tube.max_initial_deviation)
+    square = len(range(6)[rows]) == inputs.chain.dof
+    error_bound = task_error_bound(
+        inputs.controller, inputs.task, gains, certificate, envelope,
+        decay if inputs.controller == "rac" else None,
+    )  # fmt: skip
+    trap = sublevel_tube(error_bound, sigma_path, lipschitz,
+                         certificate.get("kJo_used", 0.0), square)
+    # Either proof will do; the trap (no exponential growth) is tried first.
+    candidates = [
+        ("sublevel set", trap.proved, trap.radius, trap.sigma_tube, trap.radius),
+        ("Grönwall", tube.proved, tube.radius, tube.sigma_tube, tube.max_initial_deviation),
+    ]
+    method, proved, radius, sigma_tube, allowed = next(
+        (c for c in candidates if c[1] and placement < c[4]), candidates[0] if trap.proved
+        else candidates[1],
+    )
+    covered = bool(proved and placement < allowed)
     clearance = _path_limit_clearance(inputs.chain, path, times, extents, sigma_path)
-    box_covered = bool(covered and clearance >= tube.radius)
+    box_covered = bool(covered and clearance >= radius)
     tube_record = tube.as_dict()
     tube_record["tube_reason"] = tube_record.pop("reason")  # not the check's own reason
-    record = {**tube_record, "placement_joint_deviation_bound": placement,
+    record = {**tube_record, "method": method, "tube_radius": radius,
+              "sigma_min_tube": sigma_tube, "proved": bool(proved),
+              "sublevel_tube": trap.as_dict(),
+              "placement_joint_deviation_bound": placement,
               "envelope_covered": covered, "path_limit_clearance": clearance,
               "joint_box_covered": box_covered}
-    if tube.proved and not covered:
-        # The envelope scale whose placements fit the tube (the tube itself also shrinks
-        # with the envelope: a lower bound on the scale that closes).
-        record["placement_fits_up_to_scale"] = _closing_scale(
-            sigma_start, lipschitz, position, angle, tube.max_initial_deviation
+    if not covered and math.isfinite(trap.closing_error) and trap.closing_error > 0:
+        record["tube_closes_up_to_scale"] = _closing_scale(
+            inputs, gains, certificate, decay, sigma_path, lipschitz, square
         )
     evidence["full_rank"] = record
     certificate["full_rank"] = record
-    if not tube.proved:
-        return f"full rank along the motion not proved ({tube.reason})"
+    if not proved:
+        return (f"full rank along the motion not proved: {trap.reason}; Grönwall tube: "
+                f"{tube.reason}")
     text = (
-        f"J proved full rank (σ_min ≥ {tube.sigma_tube:.3g}) on a tube of radius "
-        f"{tube.radius:.3g} rad for starts within {tube.max_initial_deviation:.3g} rad of "
-        f"start_q; the envelope's starts on start_q's branch lie within {placement:.3g} rad "
-        "(proved): " + ("covered" if covered else "not covered")
+        f"J proved full rank (σ_min ≥ {sigma_tube:.3g}) on a tube of radius {radius:.3g} rad "
+        f"around the desired path ({method}); the envelope's starts on start_q's branch lie "
+        f"within {placement:.3g} rad (proved): " + ("covered" if covered else "not covered")
     )
+    if covered:
+        text += ("; the tube clears the joint limits" if box_covered else
+                 f"; the tube reaches the joint limits (clearance {clearance:.3g} rad)")
     return text
 
 
-def _closing_scale(sigma_start, lipschitz, position, angle, allowed) -> float:
-    """Largest factor ``s`` on the envelope's errors with a placement bound ``<= allowed``."""
+def _closing_scale(inputs, gains, certificate, decay, sigma_path, lipschitz, square) -> float:
+    """Largest factor on the envelope for which the sublevel-set tube closes (bisection)."""
+    kjo = certificate.get("kJo_used", 0.0)
+
+    def closes(factor: float) -> bool:
+        scaled = inputs.envelope.scaled(factor)
+        parts = None
+        if inputs.controller == "rac":
+            parts = _decay(replace(inputs, envelope=scaled), gains, certificate,
+                           certificate.get("kJp_used", 0.0), kjo,
+                           certificate.get("w_d_max", 0.0), for_tube=True)
+        bound = task_error_bound(inputs.controller, inputs.task, gains, certificate, scaled,
+                                 parts)
+        return sublevel_tube(bound, sigma_path, lipschitz, kjo, square).proved
+
     low, high = 0.0, 1.0
-    for _ in range(60):
+    for _ in range(40):
         middle = 0.5 * (low + high)
-        bound = placement_deviation_bound(sigma_start, lipschitz, middle * position,
-                                          middle * angle)
-        low, high = (middle, high) if bound <= allowed else (low, middle)
+        low, high = (middle, high) if closes(middle) else (low, middle)
     return low
 
 

@@ -117,8 +117,8 @@ def premises_of(
         covered_by=("falsification",) + (("simulation",) if _runs_keep_rank(certificate, config)
                                          else ()),
         closes=f"{runs}, or shrink the envelope until the full-rank tube closes"
-        + (f" (the placements fit the tube up to {full_rank['placement_fits_up_to_scale']:.3g}x "
-           "the envelope)" if full_rank.get("placement_fits_up_to_scale") is not None else ""),
+        + (f" (the sublevel-set tube closes up to {full_rank['tube_closes_up_to_scale']:.3g}x "
+           "the envelope)" if full_rank.get("tube_closes_up_to_scale") is not None else ""),
     )
     limited = bool(np.any(np.isfinite(config.chain.effort_limits)))
     saturation = Premise(

@@ -169,7 +169,7 @@ def render(result: GateResult) -> str:
         "kJp_sampled": "max ‖J_p‖ sampled (estimate)",
         "kJo_sampled": "max ‖J_o‖ sampled (estimate)",
         "w_d_max": "‖w_d‖_M (rad/s)",
-        "w_d_max_exact": "‖w_d‖_M in closed form",
+        "w_d_max_exact": "‖w_d‖_M proved (closed form or proved bound)",
         "roa_level": "certified level V(E2)",
         "largest_envelope_scale": "largest certified envelope (× requested)",
         "min_singularity_margin": "min sigma_min(J), desired path",

@@ -190,7 +190,7 @@ def test_peak_angular_speed_bounds_dense_samples(interpolation, rng):
     sampled = np.max(np.linalg.norm(samples.w, axis=1))
     assert peak.value >= sampled - 1e-12
     assert peak.value == pytest.approx(sampled, rel=1e-4)
-    assert peak.exact is (interpolation != "squad")
+    assert peak.exact and peak.proved  # a closed form (slerp) or a proved bound (squad)
 
 
 def test_trajectory_rejects_bad_input(rng):

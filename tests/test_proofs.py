@@ -401,7 +401,7 @@ def test_empirical_roa_reports_and_finds_no_falsification(puma, puma_bounds):
     assert fake.falsifications == 1
 
 
-def test_prove_suite_on_puma_with_squad_is_inconclusive_for_rac(puma):
+def test_prove_suite_on_puma_with_squad_decides_condition_64(puma):
     q0 = puma.named_pose("qn")
     p, xi = puma.forward_kinematics(q0)
     turn = quaternion_product(quaternion_from_axis_angle([0, 0, 1], 0.5), xi)
@@ -432,9 +432,18 @@ def test_prove_suite_on_puma_with_squad_is_inconclusive_for_rac(puma):
             envelope=envelope,
         )
     )
-    assert rac.check("condition_64").status is Status.INCONCLUSIVE
-    assert "estimate" in rac.check("condition_64").reason
-    assert rac.verdict is Status.INCONCLUSIVE
+    # The squad's sup ||w_d|| is a proved bound, so (64) is decided; its value is held to
+    # the closed form of (64) at that bound.
+    c64 = rac.check("condition_64")
+    assert c64.status is Status.PASS, c64.reason
+    from qverify.gains import build_gains
+    from qverify.proofs.gain_conditions import condition_64_bound
+
+    gains = build_gains("rac", "pose", {"Kpp": 100, "Kvp": 20, "Kpo": 100, "kv": 20}, 6)
+    assert rac.certificate["beta_max"] == pytest.approx(
+        condition_64_bound(gains, rac.certificate["w_d_max"]), rel=1e-12
+    )
+    assert rac.certificate["w_d_max_exact"] is True
     assert rac.check("sampled_data").status is Status.SKIPPED
 
 
