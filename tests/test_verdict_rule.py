@@ -251,3 +251,26 @@ def test_placement_bound_is_infinite_when_the_envelope_is_too_large():
     # Small errors: the bound tends to D / σ_0 (the local inverse).
     d = 1e-6
     assert placement_deviation_bound(0.5, 3.0, d, 0.0) == pytest.approx(d / 0.5, rel=1e-5)
+
+
+@pytest.mark.parametrize("sigma, lipschitz, distance", [(0.3, 4.0, 0.01), (0.2, 5.0, 0.0039)])
+def test_placement_bound_is_the_root_of_its_comparison_equation(sigma, lipschitz, distance):
+    """Residual of ``σ_0 ℓ − L ℓ²/2 = D`` at the bound (the nonlinear term matters here)."""
+    bound = placement_deviation_bound(sigma, lipschitz, distance, 0.0)
+    assert sigma * bound - lipschitz * bound**2 / 2 == pytest.approx(distance, rel=1e-9)
+    assert bound > distance / sigma * 1.05
+
+
+def test_sampled_sigma_above_the_margin_but_unproved_is_inconclusive():
+    """The required margin between the proved bound and the sampled minimum: not a pass."""
+    probe = run_gate(_config("puma560_rmrc.yaml"), simulate=False, empirical_samples=0,
+                     falsify=False)
+    proved = probe.certificate["sigma_path_proved"]
+    sampled = probe.certificate["min_singularity_margin_sampled"]
+    assert 0 < proved < sampled
+    between = f"min_singularity_margin: {0.5 * (proved + sampled):.6f}"
+    result = run_gate(_config("puma560_rmrc.yaml", **{"min_singularity_margin: 0.02": between}),
+                      simulate=False, empirical_samples=0, falsify=False)
+    margin = next(c for c in result.checks if c.id == "singularity_margin")
+    assert margin.status is Status.INCONCLUSIVE, margin.reason
+    assert "proved lower bound" in margin.reason
