@@ -600,7 +600,9 @@ def prove(inputs: ProofInputs) -> ProofReport:
             certificate.update(
                 roa_level=region.level, roa_alpha=region.alpha, roa_certificate=region.source
             )
-        e2_check, _ = check_e2_unstable_rmrc(gains, jacobian0[:3], jacobian0[3:], w_d_direction)
+        e2_check, _ = check_e2_unstable_rmrc(
+            gains, jacobian0[:3], jacobian0[3:], w_d_direction, task=task
+        )
     else:
         c63 = check_condition_63(gains, inputs.margin)
         c64 = check_condition_64(gains, peak.value, inputs.margin)
@@ -631,7 +633,7 @@ def prove(inputs: ProofInputs) -> ProofReport:
         elif c64.check.status is Status.PASS:
             region = RacRegion(c64.chosen, gains.Kpo, kjo)
             certificate.update(roa_level=region.level, roa_beta=region.beta)
-        e2_check, _ = check_e2_unstable_rac(gains, np.zeros(3))
+        e2_check, _ = check_e2_unstable_rac(gains, np.zeros(3), task=task, jacobian=jacobian0)
     if task == "position":
         e2_check = _not_applicable(
             "e2_unstable",

@@ -173,3 +173,20 @@ def test_linearize_orientation_task_keeps_only_its_loop():
     assert np.allclose(np.sort(e2.poles().real)[-3:], 0.5 * np.linalg.eigvalsh(gains.Ko))
     with pytest.raises(ModelError, match="position task"):
         linearize(gains, jacobian, equilibrium="E2", task="position")
+
+
+def test_the_gate_reports_the_orientation_tasks_own_e1_rate():
+    """Through the proof suite: E1's real part on the spherical wrist is −λ(Ko)/2 from the
+    example's own gains, never the unused Kp's."""
+    from qverify.proofs.suite import ProofInputs, prove
+
+    config = load_config(Path(__file__).parents[1] / "examples" / "spherical_wrist.yaml")
+    gains = build_gains(config.controller, config.task, config.gains, config.chain.dof)
+    report = prove(ProofInputs(
+        config.chain, config.controller, config.gains, config.trajectory, config.start_q,
+        task=config.task, control_rate_hz=config.requirements.control_rate_hz,
+    ))
+    e2 = report.check("e2_unstable")
+    assert e2.status is Status.PASS
+    expected = -0.5 * float(np.linalg.eigvalsh(gains.Ko)[0])
+    assert e2.details["e1_max_real_eigenvalue"] == pytest.approx(expected, rel=1e-9)
