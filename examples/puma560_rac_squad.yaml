@@ -1,5 +1,6 @@
-# PUMA 560, RAC along a squad path: squad has no closed-form sup ||w_d||, so condition (64)
-# rests on a numerical estimate and the gate reports it as inconclusive (exit code 3).
+# PUMA 560, RAC along a squad path: squad has no closed-form sup ||w_d||; condition (64) rests
+# on a proved upper bound of it (interval enclosures of the curve, within 1e-4 of the sampled
+# maximum), so the gate decides it: a passing gate.
 arm: puma560
 controller: rac
 gains:

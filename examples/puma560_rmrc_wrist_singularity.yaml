@@ -1,9 +1,10 @@
 # PUMA 560, quaternion RMRC: the passing example with a 45° orientation envelope, which
-# fails. Every proof passes (the envelope is inside the certified set), and so do the four
-# Drake runs from its corners; the falsification check finds envelope starts (a 45° error
-# about the tool's y axis) from which the wrist passes through q5 = 0, its singularity:
-# sigma_min of J falls to about 0.005, below min_singularity_margin 0.02. The certificate
-# assumes J full rank along the motion, so that pass would have rested on a false assumption.
+# fails, with or without --no-sim. The envelope is inside the reduced model's certified set,
+# and the four Drake runs from its corners settle; the falsification check (it runs in every
+# mode) finds envelope starts (a 45° error about the tool's y axis) from which the wrist
+# passes through q5 = 0, its singularity: sigma_min of J falls below min_singularity_margin
+# 0.02. roa_envelope and settle_time rest on J full rank along the motion, so they are
+# inconclusive: their premise is contradicted, not proved.
 arm: puma560
 end_effector: link6
 controller: rmrc

@@ -21,12 +21,16 @@ EXAMPLES = ROOT / "examples"
 
 EXPECTED = {
     "puma560_rmrc.yaml": (0, {}),
-    # Every proof passes; the falsification (with simulation) finds the wrist singularity.
-    "puma560_rmrc_wrist_singularity.yaml": (0, {"falsification": "skipped"}),
+    # The falsification (in every mode) finds the wrist singularity; the passes that rest on
+    # full rank along the motion do not stand.
+    "puma560_rmrc_wrist_singularity.yaml": (
+        1, {"falsification": "fail", "settle_time": "inconclusive", "roa_envelope": "inconclusive"}
+    ),
     "puma560_rmrc_too_stiff.yaml": (1, {"sampled_data": "fail"}),
     "puma560_rac.yaml": (0, {}),
     "puma560_rac_unreachable_envelope.yaml": (1, {"roa_envelope": "fail"}),
-    "puma560_rac_squad.yaml": (3, {"condition_64": "inconclusive"}),
+    # squad's sup ||w_d|| is a proved bound, so (64) is decided.
+    "puma560_rac_squad.yaml": (0, {"condition_64": "pass"}),
     "spherical_wrist.yaml": (0, {}),
     "spherical_wrist_singular.yaml": (1, {"singularity_margin": "fail"}),
     "panda_rmrc.yaml": (0, {}),
@@ -83,7 +87,9 @@ def test_every_example_has_an_expectation():
 @pytest.mark.parametrize("name", sorted(EXPECTED))
 def test_example_exit_code_and_json_without_simulation(name):
     code, statuses = EXPECTED[name]
-    result = _qverify("check", f"examples/{name}", "--json", "--no-sim", "--samples", "2000")
+    result = _qverify(
+        "check", f"examples/{name}", "--json", "--no-sim", "--samples", "2000", "--falsify", "300"
+    )
     report = json.loads(result.stdout)
     assert result.returncode == code, (result.stdout, result.stderr)
     assert report["file"] == f"examples/{name}"
