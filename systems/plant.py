@@ -245,6 +245,12 @@ def _resolve_frame(plant: MultibodyPlant, frame: Frame | str, field: str) -> Fra
         raise PlantMismatchError(
             f"{field}: expected a pydrake Frame or a frame name, found {type(frame).__name__}"
         )
+    if frame.GetParentPlant() is not plant:
+        raise PlantMismatchError(
+            f"{field}: expected a Frame of this plant, found frame {frame.name()!r} of another "
+            "MultibodyPlant (pass the frame's name, or plant.GetFrameByName(...) of the plant "
+            "you give)"
+        )
     return frame
 
 

@@ -15,7 +15,7 @@ import numpy as np
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, EventStatus
 from pydrake.systems.primitives import LogVectorOutput, Saturation
-from qverify.systems.controllers import RacController, RmrcController
+from qverify.systems.controllers import RacController, RmrcController, SingularJacobianError
 from qverify.systems.plant import ArmPlant, add_arm_to_plant
 from qverify.systems.trajectory_source import DesiredTrajectorySource
 
@@ -36,6 +36,7 @@ __all__ = [
     "SimulationResult",
     "build_closed_loop",
     "initial_state_from_error",
+    "linearize_system",
     "prepare_simulation",
     "simulate",
 ]
@@ -167,8 +168,13 @@ def build_closed_loop(spec: ClosedLoopSpec) -> ClosedLoop:
     model_chain = spec.controller_chain or spec.chain
     model = add_arm_to_plant(MultibodyPlant(0.0), model_chain)
     period = None if spec.control_rate_hz is None else 1.0 / spec.control_rate_hz
+    # simulate() places the arm from a requested error: a start near E2 is on purpose.
     options = dict(
-        task=spec.task, lift=spec.lift, hysteresis=spec.hysteresis, control_period=period
+        task=spec.task,
+        lift=spec.lift,
+        hysteresis=spec.hysteresis,
+        control_period=period,
+        check_start=False,
     )
     if spec.controller == "rmrc":
         controller = builder.AddSystem(RmrcController(model, spec.gains, **options))
@@ -315,8 +321,12 @@ def simulate(
         return EventStatus.ReachedTermination(loop.diagram, reason)
 
     simulator.set_monitor(monitor)
-    simulator.Initialize()
-    simulator.AdvanceTo(duration)
+    try:
+        simulator.Initialize()
+        simulator.AdvanceTo(duration)
+    except SingularJacobianError as exc:
+        # The controller refuses to command NaN torques at a singular J: the run stops there.
+        termination.append(f"{exc} (at t = {simulator.get_context().get_time():.4g} s)")
     wall = time.perf_counter() - started
     result = _collect(spec, loop, simulator, wall)
     result.terminated_early = termination[0] if termination else None
@@ -369,3 +379,36 @@ def _collect(spec: ClosedLoopSpec, loop: ClosedLoop, simulator: Simulator, wall:
         v_err=None,
         **common,
     )
+
+
+def linearize_system(system, context, **kwargs):
+    """Drake's ``pydrake.systems.primitives.Linearize``, checked first.
+
+    Drake linearises a system whose state is all continuous, or all discrete with one
+    periodic update; otherwise it fails an assertion, which pydrake turns into
+    ``SystemExit`` (the interpreter ends unless that is caught). This raises
+    :class:`~qverify.errors.ModelError` instead, naming the subsystems that carry discrete or
+    abstract state (a sampled or hybrid-lift controller, a discrete plant). Keyword
+    arguments go to ``Linearize``.
+    """
+    from pydrake.systems.primitives import Linearize
+
+    has_discrete = context.num_discrete_state_groups() > 0 or context.num_abstract_states() > 0
+    if has_discrete and context.num_continuous_states() > 0:
+        holders = []
+        subsystems = system.GetSystems() if hasattr(system, "GetSystems") else [system]
+        for subsystem in subsystems:
+            sub_context = subsystem.GetMyContextFromRoot(context)
+            if sub_context.num_discrete_state_groups() or sub_context.num_abstract_states():
+                holders.append(subsystem.get_name())
+        raise ModelError(
+            f"Linearize: {system.get_name()!r} mixes continuous state with the discrete or "
+            f"abstract state of {holders}; Drake linearises only an all-continuous or an "
+            "all-discrete (one periodic update) system. Use control_period=None and "
+            "lift='continuous' for the controller (stateless), or qverify.linearize / the "
+            "gate's sampled_data check for the sampled loop"
+        )
+    try:
+        return Linearize(system, context, **kwargs)
+    except SystemExit as exc:  # a Drake assertion: never let it end the interpreter
+        raise ModelError(f"Linearize: Drake refused {system.get_name()!r}: {exc}") from None

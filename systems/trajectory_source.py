@@ -23,13 +23,24 @@ Quaternion sign: the continuous-lift controllers compare ``xi_d`` with the arm's
 same orientation). A quaternion made from a rotation matrix has an arbitrary sign, so pass
 ``align_with`` (for example the chain's ``xi(q0)``): the whole trajectory's quaternion is then
 negated if needed so that ``xi_d(start) . align_with >= 0``. Negating ``xi_d`` changes neither
-``w_d`` nor ``w_d_dot``.
+``w_d`` nor ``w_d_dot``. Without ``align_with``, the continuous-lift controllers refuse, at
+``Simulator.Initialize()``, a start with ``eta~(0) < 0`` (``StartOnOtherSheetError``, naming
+the fix), so a run never starts at E2 by accident.
+
+Scalar types (Drake's ``TemplateSystem``): ``DesiredTrajectorySource_[T]`` for ``float``,
+``AutoDiffXd`` and ``Expression``; ``DesiredTrajectorySource`` is the double one. The output
+is a function of time only: a non-double source evaluates the trajectory at the time's value
+and outputs constants (no gradient). A time that carries a gradient (AutoDiffXd) or a
+symbolic variable (Expression) raises :class:`~qverify.errors.ModelError` with the reason.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.autodiffutils import AutoDiffXd
+from pydrake.symbolic import Expression
+from pydrake.systems.framework import BasicVector, LeafSystem_
+from pydrake.systems.scalar_conversion import TemplateSystem
 from pydrake.trajectories import PiecewisePolynomial, PiecewisePose, PiecewiseQuaternionSlerp
 
 from qverify.errors import ModelError
@@ -46,7 +57,13 @@ DESIRED_LAYOUT = {
 }
 DESIRED_SIZE = 19
 
-__all__ = ["DESIRED_LAYOUT", "DESIRED_SIZE", "DesiredTrajectorySource", "desired_from_drake"]
+__all__ = [
+    "DESIRED_LAYOUT",
+    "DESIRED_SIZE",
+    "DesiredTrajectorySource",
+    "DesiredTrajectorySource_",
+    "desired_from_drake",
+]
 
 
 class _DrakePoseSampler:
@@ -128,68 +145,114 @@ def desired_from_drake(trajectory=None, *, position=None, orientation=None, alig
     return _DrakePoseSampler(position, orientation, align_with)
 
 
-class DesiredTrajectorySource(LeafSystem):
-    """Outputs the desired pose trajectory at the context's time (see the module docstring).
-
-    ``DesiredTrajectorySource(trajectory)`` with a qverify ``Trajectory`` or a Drake
-    ``PiecewisePose``; or ``DesiredTrajectorySource(position=..., orientation=...)`` with
-    Drake's ``PiecewisePolynomial`` and ``PiecewiseQuaternionSlerp``. ``align_with`` (wxyz)
-    fixes the sign of a Drake trajectory's quaternion.
-    """
-
-    def __init__(
-        self,
-        trajectory: Trajectory | PiecewisePose | None = None,
-        *,
-        position: PiecewisePolynomial | None = None,
-        orientation: PiecewiseQuaternionSlerp | None = None,
-        align_with: np.ndarray | None = None,
-    ) -> None:
-        super().__init__()
-        if isinstance(trajectory, Trajectory):
-            if position is not None or orientation is not None or align_with is not None:
-                raise ModelError(
-                    "position, orientation, align_with: expected none with a qverify "
-                    "Trajectory (it carries its own continuous quaternion), found some"
-                )
-            self.trajectory = trajectory
-            self._sample = trajectory.sample
-            # Geodesic segments under the quintic law: one compiled call per time.
-            self._compiled = desired_pack(trajectory)
-        else:
-            self._compiled = None
-            self.trajectory = desired_from_drake(
-                trajectory, position=position, orientation=orientation, align_with=align_with
+def _time_value(t) -> float:
+    """The numeric value of the context's time, for a source whose output depends on it only."""
+    if isinstance(t, AutoDiffXd):
+        if np.any(t.derivatives() != 0.0):
+            raise ModelError(
+                "time: expected a time without a gradient for DesiredTrajectorySource "
+                "(its output is a trajectory sample; derivatives with respect to time are not "
+                f"propagated), found one with derivatives {t.derivatives().tolist()}"
             )
-            self._sample = self.trajectory.sample
-        # The 19-vector is computed once per time (the port's own cache); the named ports
-        # slice it.
-        if self._compiled is not None:
-            boundaries, segments, rest = self._compiled
+        return t.value()
+    if isinstance(t, Expression):
+        if not t.GetVariables().empty():
+            raise ModelError(
+                "time: expected a constant time for DesiredTrajectorySource (a trajectory is "
+                f"sampled, not expressed symbolically), found the Expression {t}"
+            )
+        return float(t.Evaluate())
+    return float(t)
 
-            def calc(context, output) -> None:  # the hot path: prebound, one compiled call
-                desired_state_into(
-                    context.get_time(), boundaries, segments, rest, output.get_mutable_value()
+
+@TemplateSystem.define("DesiredTrajectorySource_")
+def DesiredTrajectorySource_(T):  # noqa: N802 (Drake's template naming)
+    class DesiredTrajectorySource(LeafSystem_[T]):
+        """Outputs the desired pose trajectory at the context's time (see the module
+        docstring).
+
+        ``DesiredTrajectorySource(trajectory)`` with a qverify ``Trajectory`` or a Drake
+        ``PiecewisePose``; or ``DesiredTrajectorySource(position=..., orientation=...)`` with
+        Drake's ``PiecewisePolynomial`` and ``PiecewiseQuaternionSlerp``. ``align_with``
+        (wxyz) fixes the sign of a Drake trajectory's quaternion.
+        """
+
+        def _construct(
+            self,
+            trajectory: Trajectory | PiecewisePose | None = None,
+            *,
+            position: PiecewisePolynomial | None = None,
+            orientation: PiecewiseQuaternionSlerp | None = None,
+            align_with: np.ndarray | None = None,
+            converter=None,
+        ) -> None:
+            LeafSystem_[T].__init__(self, converter)
+            self._arguments = dict(
+                trajectory=trajectory, position=position, orientation=orientation,
+                align_with=align_with,
+            )  # fmt: skip
+            if isinstance(trajectory, Trajectory):
+                if position is not None or orientation is not None or align_with is not None:
+                    raise ModelError(
+                        "position, orientation, align_with: expected none with a qverify "
+                        "Trajectory (it carries its own continuous quaternion), found some"
+                    )
+                self.trajectory = trajectory
+                self._sample = trajectory.sample
+                # Geodesic segments under the quintic law: one compiled call per time.
+                self._compiled = desired_pack(trajectory)
+            else:
+                self._compiled = None
+                self.trajectory = desired_from_drake(
+                    trajectory, position=position, orientation=orientation, align_with=align_with
                 )
-        else:
+                self._sample = self.trajectory.sample
+            # The 19-vector is computed once per time (the port's own cache); the named ports
+            # slice it.
             sample = self._sample
+            if T is not float:
 
-            def calc(context, output) -> None:
-                output.SetFromVector(sample(context.get_time()))
+                def calc(context, output) -> None:
+                    values = sample(_time_value(context.get_time()))
+                    output.SetFromVector(np.array([T(v) for v in values], dtype=object))
 
-        self._desired_port = self.DeclareVectorOutputPort(
-            "desired_state", BasicVector(DESIRED_SIZE), calc, {self.time_ticket()}
-        )
-        for name, rows in DESIRED_LAYOUT.items():
-            self.DeclareVectorOutputPort(
-                name,
-                BasicVector(rows.stop - rows.start),
-                lambda context, output, rows=rows: output.SetFromVector(
-                    self._desired_port.Eval(context)[rows]
-                ),
+            elif self._compiled is not None:
+                boundaries, segments, rest = self._compiled
+
+                def calc(context, output) -> None:  # the hot path: prebound, one compiled call
+                    desired_state_into(
+                        context.get_time(), boundaries, segments, rest, output.get_mutable_value()
+                    )
+
+            else:
+
+                def calc(context, output) -> None:
+                    output.SetFromVector(sample(context.get_time()))
+
+            self._desired_port = self.DeclareVectorOutputPort(
+                "desired_state",
+                BasicVector(DESIRED_SIZE) if T is float else DESIRED_SIZE,
+                calc,
                 {self.time_ticket()},
             )
+            for name, rows in DESIRED_LAYOUT.items():
+                self.DeclareVectorOutputPort(
+                    name,
+                    rows.stop - rows.start,
+                    lambda context, output, rows=rows: output.SetFromVector(
+                        self._desired_port.Eval(context)[rows]
+                    ),
+                    {self.time_ticket()},
+                )
 
-    def get_output_port_desired_state(self):
-        """The 19-vector ``[p_d, p_d_dot, p_d_ddot, xi_d, w_d, w_d_dot]``."""
-        return self._desired_port
+        def _construct_copy(self, other, converter=None) -> None:
+            DesiredTrajectorySource._construct(self, converter=converter, **other._arguments)
+
+        def get_output_port_desired_state(self):
+            """The 19-vector ``[p_d, p_d_dot, p_d_ddot, xi_d, w_d, w_d_dot]``."""
+            return self._desired_port
+
+    return DesiredTrajectorySource
+
+
+DesiredTrajectorySource = DesiredTrajectorySource_[None]
