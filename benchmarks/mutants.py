@@ -66,8 +66,8 @@ MUTANTS = (
     # --- falsification (proofs/falsify.py)
     Mutant(
         "falsify_torque_150", "proofs/falsify.py",
-        "TORQUE_TOLERANCE = 1e-9",
-        "TORQUE_TOLERANCE = 0.5",
+        "EFFORT_TOLERANCE = 1e-9",
+        "EFFORT_TOLERANCE = 0.5",
         ("tests/test_falsify_guards.py",),
         "a commanded torque up to 150 % of the limit is accepted",
     ),
@@ -77,6 +77,20 @@ MUTANTS = (
         "        if sigma[b] < 0.5 * setup.min_singularity_margin:",
         ("tests/test_falsify_guards.py",),
         "σ_min between half the margin and the margin is accepted",
+    ),
+    Mutant(
+        "falsify_confirmation_off", "proofs/falsify.py",
+        "            fine_verdicts = [finest.get(b, (None, True, None)) for b in candidates]",
+        "            fine_verdicts = [(\"planted\", True, None) for b in candidates]",
+        ("tests/test_falsify_guards.py",),
+        "a candidate the finer steps do not reproduce still counts",
+    ),
+    Mutant(
+        "falsify_velocity_ignored", "proofs/falsify.py",
+        "VELOCITY_TOLERANCE = 1e-9",
+        "VELOCITY_TOLERANCE = 1e9",
+        ("tests/test_falsify_guards.py",),
+        "joint velocity limits are not judged",
     ),
     Mutant(
         "falsify_rise_loose", "proofs/falsify.py",

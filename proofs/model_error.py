@@ -308,7 +308,7 @@ class ModelErrorMargin:
     controller: str
     task: str
     payload_scale: float
-    margin: float  # largest certified |s - 1| (0: none)
+    margin: float  # largest certified |s - 1| (0: none): the certified set stays invariant
     payload_range: tuple[float, float]
     ultimate_position_m: float | None  # proved ultimate bound on |p~| for payload_scale
     ultimate_orientation_deg: float | None
@@ -321,6 +321,7 @@ class ModelErrorMargin:
     parameters: dict[str, float] = field(default_factory=dict)
     lyapunov: dict[str, Any] = field(default_factory=dict)  # the certificate that was used
     unsupported: str | None = None  # why no margin could be computed
+    tolerance_margin: float = 0.0  # largest |s - 1| whose proved ultimate bound meets tolerance
 
     @property
     def estimated(self) -> tuple[str, ...]:
@@ -342,6 +343,9 @@ class ModelErrorMargin:
             "payload_scale": self.payload_scale,
             "margin": self.margin,
             "payload_range": list(self.payload_range),
+            "tolerance_margin": self.tolerance_margin,
+            "tolerance_payload_range": [max(0.0, 1.0 - self.tolerance_margin),
+                                        1.0 + self.tolerance_margin],
             "ultimate_position_m": self.ultimate_position_m,
             "ultimate_orientation_deg": self.ultimate_orientation_deg,
             "invariant": self.invariant,
@@ -358,6 +362,11 @@ class ModelErrorMargin:
     def _range_text(self) -> str:
         low, high = self.payload_range
         return f"[{low:.4g}, {high:.4g}]"
+
+    def _tolerance_range_text(self) -> str:
+        if not self.tolerance_margin > 0:
+            return "no range (the bound exceeds the tolerance for any mismatch)"
+        return f"[{max(0.0, 1.0 - self.tolerance_margin):.4g}, {1.0 + self.tolerance_margin:.4g}]"
 
     def check(self) -> CheckResult:
         """``model_error``: pass when the ultimate bound for the requested mismatch is proved
@@ -387,7 +396,8 @@ class ModelErrorMargin:
         if self.payload_scale == 1.0:
             margin = (
                 f"the certified set stays invariant for a payload factor in "
-                f"{self._range_text()}{rests}" if self.margin > 0
+                f"{self._range_text()}, and the proved ultimate bound meets the tolerance in "
+                f"{self._tolerance_range_text()}{rests}" if self.margin > 0
                 else "no robustness margin proved (no certified sublevel set contains the "
                 "envelope)"
             )
@@ -450,8 +460,11 @@ class ModelErrorMargin:
 
 # ------------------------------------------------------------------------- the analyses
 def _desired_bounds(trajectory: Trajectory) -> tuple[float, float, bool]:
-    """``(sup |[p̈_d; ẇ_d]|, sup |w_d|, exact)``: closed forms for geodesic segments
-    (``p̈_d = Δp s̈``, ``ẇ_d = θ s̈ u``), a dense-grid estimate for squad."""
+    """``(sup |[p̈_d; ẇ_d]|, sup |w_d|, proved)``: closed forms for geodesic segments
+    (``p̈_d = Δp s̈``, ``ẇ_d = θ s̈ u``); for squad, the proved bounds of
+    :meth:`~qverify.trajectory.Trajectory.peak_angular_speed` and
+    ``peak_angular_acceleration`` with the straight segments' ``sup |p̈_d| = |Δp| sup s̈``
+    (a dense-grid estimate only when those bounds are not proved)."""
     extents = trajectory.segment_extents()
     peak_w = trajectory.peak_angular_speed()
     if all(angle is not None for _, _, _, angle, _ in extents):
@@ -460,6 +473,11 @@ def _desired_bounds(trajectory: Trajectory) -> tuple[float, float, bool]:
             law = make_time_law(trajectory.time_law_name, t1 - t0)
             acceleration = max(acceleration, math.hypot(length, angle) * law.peak_acceleration)
         return _up(acceleration), _up(peak_w.value), bool(peak_w.exact)
+    peak_dw = trajectory.peak_angular_acceleration()
+    if peak_w.exact and peak_dw.exact:
+        linear = max((length * make_time_law(trajectory.time_law_name, t1 - t0)
+                      .peak_acceleration for t0, t1, length, _, _ in extents), default=0.0)
+        return _up(math.hypot(linear, peak_dw.value)), _up(peak_w.value), True
     times = np.linspace(trajectory.start_time, trajectory.end_time, 20001)
     samples = trajectory.evaluate(times)
     acc = np.concatenate([samples.p_ddot, samples.w_dot], axis=1)
@@ -1077,10 +1095,12 @@ def prove_model_error_margin(
     accel, w_d, exact = _desired_bounds(trajectory)
     ingredients.append(Ingredient(
         "desired_acceleration", accel, exact,
-        "sup |[p̈_d; ẇ_d]| in closed form" if exact else "sampled (squad): an estimate",
+        "sup |[p̈_d; ẇ_d]| in closed form or a proved bound" if exact
+        else "sampled (squad): an estimate",
     ))
     ingredients.append(Ingredient(
-        "w_d_max", w_d, exact, "sup |w_d| in closed form" if exact else "numerical (squad)"
+        "w_d_max", w_d, exact,
+        "sup |w_d| in closed form or a proved bound" if exact else "numerical (squad)"
     ))
     if controller == "rmrc":
         analyses: list[_Analysis] = [_RmrcAnalysis(gains, bounds, accel, w_d, envelope, task)]
@@ -1091,6 +1111,8 @@ def prove_model_error_margin(
     margins = [a.margin() if a.parameters else 0.0 for a in analyses]
     margin = max(margins)
     payload_range = (max(0.0, 1.0 - margin), 1.0 + margin)
+    within = _tolerance_margin(analyses, margin, task, tolerance_position_m,
+                               tolerance_orientation_deg)
     ultimate_p = ultimate_o = settle = None
     invariant = False
     parameters: dict[str, float] = {"D0": analyses[0].constant()}
@@ -1129,11 +1151,37 @@ def prove_model_error_margin(
     if final_q is not None and delta > 0:
         steady = steady_error_estimate(chain, controller, gains, final_q, scale)
     return ModelErrorMargin(
-        margin=margin, payload_range=payload_range, ultimate_position_m=ultimate_p,
+        margin=margin, payload_range=payload_range, tolerance_margin=within,
+        ultimate_position_m=ultimate_p,
         ultimate_orientation_deg=ultimate_o, invariant=invariant,
         ingredients=tuple(ingredients), settle_time_s=settle, steady_error_estimate=steady,
         parameters=parameters, lyapunov=lyapunov, **common,
     )
+
+
+def _tolerance_margin(analyses, margin, task, tolerance_position_m, tolerance_orientation_deg):
+    """Largest ``|s − 1| <= margin`` whose proved ultimate bound meets the tolerance (the
+    bound grows with ``|s − 1|``: the disturbance bound is proportional to it), by bisection;
+    0 when none does."""
+    def meets(delta: float) -> bool:
+        found = [a.ultimate(delta) for a in analyses if a.parameters]
+        found = [b for b in found if b is not None]
+        if not found:
+            return False
+        position = min(b[5][0] for b in found)
+        angle = _orientation_angle_deg(min(b[5][1] for b in found))
+        return (task != "pose" or position <= tolerance_position_m) and (
+            angle <= tolerance_orientation_deg)
+
+    if not margin > 0:
+        return 0.0
+    if meets(margin * (1 - 1e-9)):
+        return margin * (1 - 1e-9)
+    low, high = 0.0, margin
+    for _ in range(12):  # 2^-12 of the margin: finer than the 4 digits reported
+        middle = 0.5 * (low + high)
+        low, high = (middle, high) if meets(middle) else (low, middle)
+    return low
 
 
 def _settle(analysis, parameter, level, start, tol_p, tol_deg, task) -> float | None:

@@ -304,6 +304,7 @@ def run_gate(
             )
         falsification.details["evidence_kind"] = "sampled"
         checks.append(falsification)
+        _merge_compiled_limits(checks, certificate.get("falsification") or {})
     for check in checks:
         if check.id == "joint_limits":
             check.details["evidence_kind"] = "sampled"
@@ -647,6 +648,55 @@ def _run_joint_limits(chain, runs) -> CheckResult:
         f"{len(runs)} simulated run(s) stay within the limits; run {i + 1}: {closest.describe()}",
         details,
     )
+
+
+def _describe_limit(kind: str, entry: dict) -> str:
+    run = entry.get("run", {})
+    where = f"compiled {run.get('family', '?')} start {run.get('index', '?')}"
+    if kind == "effort":
+        return (f"{100 * entry['ratio']:.0f}% of joint {entry.get('joint_number')}'s effort "
+                f"limit at t = {entry['t']:.3g} s ({where})")
+    return (f"joint '{entry.get('joint')}' at {100 * entry['ratio']:.0f}% of its {kind} limit "
+            f"({entry['value']:.4g} against {entry['limit']:.4g} {entry.get('unit', '')}) at "
+            f"t = {entry['t']:.3g} s ({where})")
+
+
+def _merge_compiled_limits(checks: list[CheckResult], falsification: dict) -> None:
+    """``joint_limits`` and ``torque_limits`` report the worst over every run made: the
+    compiled envelope runs of the falsification beside the Drake runs, naming the run. An
+    envelope run beyond a limit fails ``joint_limits`` (the falsification confirms it)."""
+    envelope = (falsification.get("worst_limits_by_family") or {}).get("envelope") or {}
+    by_id = {c.id: c for c in checks}
+    joint = by_id.get("joint_limits")
+    if joint is not None:
+        worst = [(k, envelope[k]) for k in ("position", "velocity") if k in envelope
+                 and math.isfinite(envelope[k].get("ratio", math.nan))]
+        if worst:
+            kind, entry = max(worst, key=lambda item: item[1]["ratio"])
+            joint.details["compiled_worst"] = {k: v for k, v in worst}
+            text = "compiled runs' closest approach: " + _describe_limit(kind, entry)
+            beyond = [(k, e) for k, e in worst if e.get("exceeded")]
+            if beyond and joint.status is not Status.FAIL:
+                joint.status = Status.FAIL
+                joint.reason = ("compiled envelope run beyond a limit: "
+                                + _describe_limit(*beyond[0]) + f"; {joint.reason}")
+            else:
+                joint.reason += f"; {text}"
+    torque = by_id.get("torque_limits")
+    effort = envelope.get("effort")
+    if torque is not None and effort is not None and math.isfinite(effort.get("ratio", math.nan)):
+        torque.details["compiled_peak_torque_ratio"] = effort["ratio"]
+        drake = torque.details.get("peak_torque_ratio")
+        text = "compiled runs' peak: " + _describe_limit("effort", effort)
+        if torque.status is Status.SKIPPED:
+            torque.reason += f"; {text} (judged by falsification)"
+        elif drake is None or effort["ratio"] > drake:
+            torque.reason = (f"worst over every run: {text}; the Drake runs reach "
+                             f"{100 * (drake or 0):.0f}%")
+            if effort.get("exceeded") and torque.status is Status.PASS:
+                torque.status = Status.FAIL
+        else:
+            torque.reason += f"; {text}"
 
 
 def merge_joint_limits(path: CheckResult, runs: CheckResult) -> CheckResult:

@@ -172,10 +172,12 @@ def test_the_gate_fails_on_a_confirmed_counterexample(wrist_singularity):
     assert result.certificate["falsification"]["counterexample_count"] >= 1
 
 
-def test_no_sim_skips_the_falsification(puma):
+def test_no_sim_keeps_the_falsification_and_no_falsify_skips_it(puma):
     config, _, _ = puma
-    result = run_gate(config, simulate=False, empirical_samples=0)
-    assert {c.id: c.status for c in result.checks}["falsification"] is Status.SKIPPED
+    kept = run_gate(config, simulate=False, empirical_samples=0, falsify_runs=100)
+    assert {c.id: c.status for c in kept.checks}["falsification"] is Status.PASS
+    dropped = run_gate(config, simulate=False, empirical_samples=0, falsify=False)
+    assert {c.id: c.status for c in dropped.checks}["falsification"] is Status.SKIPPED
 
 
 def test_the_step_puts_segment_boundaries_on_the_grid(puma):

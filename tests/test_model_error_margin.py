@@ -138,10 +138,14 @@ def test_desired_acceleration_bound_against_dense_sampling(puma, interpolation, 
     accel, w_d, exact = _desired_bounds(trajectory)
     samples = trajectory.evaluate(np.linspace(0.0, trajectory.end_time, 40001))
     sampled = np.max(np.linalg.norm(np.concatenate([samples.p_ddot, samples.w_dot], 1), axis=1))
-    assert exact == (interpolation != "squad")  # squad's figures are estimates, said so
-    if exact:
+    assert exact  # closed forms, or (squad) the proved bounds of the trajectory
+    assert np.max(np.linalg.norm(samples.w, axis=1)) <= w_d
+    if interpolation != "squad":
         assert sampled <= accel <= sampled * 1.001
-        assert np.max(np.linalg.norm(samples.w, axis=1)) <= w_d
+    else:  # sup |p̈| and sup |ẇ| are bounded apart: within their hypot
+        linear = np.max(np.linalg.norm(samples.p_ddot, axis=1))
+        angular = np.max(np.linalg.norm(samples.w_dot, axis=1))
+        assert sampled <= accel <= np.hypot(linear, angular) * 1.01
 
 
 # ---------------------------------------------------------------------------- the verdicts
@@ -154,7 +158,11 @@ def test_no_mismatch_passes_and_reports_the_margin(puma):
     assert check.status is Status.PASS and check.id == "model_error"
     low, high = result.payload_range
     assert 0 < low < 1 < high and result.proved
-    assert "tolerates payload factor in" in check.reason and f"{high:.4g}" in check.reason
+    assert "stays invariant for a payload factor in" in check.reason
+    assert f"{high:.4g}" in check.reason
+    # The tolerance range sits inside the invariance range and is stated apart.
+    low_t, high_t = check.details["tolerance_payload_range"]
+    assert low <= low_t < 1 < high_t <= high and f"{high_t:.4g}" in check.reason
 
 
 def test_small_mismatch_is_a_proved_pass_and_beyond_the_margin_is_not(puma):
