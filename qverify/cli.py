@@ -16,12 +16,15 @@ every other output). Outputs are written atomically; a replaced file is announce
 from __future__ import annotations
 
 import argparse
+import codecs
 import contextlib
+import errno
 import json
 import os
 import re
 import sys
 import traceback
+import unicodedata
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
@@ -54,6 +57,52 @@ VERSION_PACKAGES = ("drake", "numpy", "scipy", "cvxpy", "clarabel", "control")
 
 class UsageError(QverifyError, ValueError):
     """A command-line option has a value outside its range."""
+
+
+ASCII_FALLBACKS = {
+    "≻": ">", "≺": "<", "⪰": ">=", "⪯": "<=", "⊁": "not >", "≥": ">=", "≤": "<=", "≈": "~",
+    "≡": "==", "≠": "!=", "±": "+/-", "∓": "-/+", "×": "x", "·": "*", "−": "-", "–": "-",
+    "—": "--", "…": "...", "→": "->", "←": "<-", "⇔": "<=>", "∞": "inf", "√": "sqrt",
+    "∈": " in ", "∩": " and ", "∝": " ~ ", "‖": "||", "⊗": "(x)", "∫": "int", "∂": "d",
+    "²": "^2", "¹": "^1", "⁻": "^-", "⁺": "^+", "ᵀ": "^T", "₂": "_2", "½": "1/2", "°": " deg",
+    "†": "+", "⋯": "...", "ℓ": "l", "α": "alpha", "β": "beta", "γ": "gamma", "δ": "delta",
+    "Δ": "Delta", "ε": "eps", "ζ": "zeta", "η": "eta", "θ": "theta", "Θ": "Theta",
+    "κ": "kappa", "λ": "lambda", "Λ": "Lambda", "μ": "mu", "ξ": "xi", "π": "pi", "Π": "Pi",
+    "ρ": "rho", "σ": "sigma", "Σ": "Sigma", "τ": "tau", "φ": "phi", "Φ": "Phi", "ω": "omega",
+    "Ω": "Omega", "Γ": "Gamma",
+}
+"""What the table's symbols become on a terminal that cannot show them
+(``PYTHONIOENCODING=ascii``, a Latin-1 console): ``Q ≻ 0`` prints ``Q > 0``."""
+
+
+def _ascii_fallback(error: UnicodeError) -> tuple[str, int]:
+    """The codec error handler ``qverify-fallback``: a symbol the stream cannot encode
+    becomes its :data:`ASCII_FALLBACKS` text, an accented letter its base letter, a file
+    name's undecodable byte (a lone surrogate) its backslash escape, anything else ``?``."""
+    if not isinstance(error, UnicodeEncodeError):
+        raise error
+    pieces = []
+    for character in error.object[error.start : error.end]:
+        if character in ASCII_FALLBACKS:
+            pieces.append(ASCII_FALLBACKS[character])
+        elif "\ud800" <= character <= "\udfff":
+            pieces.append(f"\\u{ord(character):04x}")
+        else:
+            base = unicodedata.normalize("NFKD", character).encode("ascii", "ignore").decode()
+            pieces.append(base if base or unicodedata.combining(character) else "?")
+    return "".join(pieces), error.end
+
+
+codecs.register_error("qverify-fallback", _ascii_fallback)
+
+
+def _use_fallbacks(stream) -> None:
+    """Let ``stream`` print what its encoding cannot (see :func:`_ascii_fallback`) instead of
+    raising ``UnicodeEncodeError`` after the whole run."""
+    if getattr(stream, "errors", None) != "strict" or not hasattr(stream, "reconfigure"):
+        return
+    with contextlib.suppress(AttributeError, ValueError, OSError):
+        stream.reconfigure(errors="qverify-fallback")
 
 
 def _say(line: str) -> None:
@@ -127,14 +176,21 @@ def _check_samples(samples: int) -> int:
 
 
 def _arm_summary(name: str, end_effector: str | None, poses: list[str] | None) -> dict:
-    from qverify.arms import load_arm
     from qverify.kinematics import singularity_margin
 
     if name not in BUNDLED_ARMS and name.lower().endswith(".urdf"):
         from qverify.urdf_preflight import check_urdf_file
 
         check_urdf_file(name)
-    chain = load_arm(name, end_effector)
+    from qverify.config import MAX_CHAIN_JOINTS, load_chain
+
+    chain = load_chain(name, end_effector)
+
+    if chain.dof > MAX_CHAIN_JOINTS:  # the limit check applies (docs/cli.md)
+        raise UsageError(
+            f"arm {quote(name, 120)}: the chain has {chain.dof} moving joints; qverify reads "
+            f"arms of at most {MAX_CHAIN_JOINTS} (see docs/cli.md)"
+        )
     known = {"zero": np.zeros(chain.dof), **chain.named_poses}  # zero first, for every arm
     for pose in poses or []:
         if pose not in known:
@@ -282,7 +338,7 @@ def build_parser() -> argparse.ArgumentParser:
     report.add_argument("--samples", type=int, default=10_000, help="empirical ROA samples")
 
     def add_sweep_options(command, simulate_default: bool) -> None:
-        from qverify.sweep import DEFAULT_CONNECT_TIMEOUT_S, MAX_WORKERS
+        from qverify.sweep import DEFAULT_CONNECT_TIMEOUT_S, DEFAULT_TASK_TIMEOUT_S, MAX_WORKERS
 
         command.add_argument("file", metavar="FILE")
         command.add_argument(
@@ -303,7 +359,16 @@ def build_parser() -> argparse.ArgumentParser:
             type=float,
             default=DEFAULT_CONNECT_TIMEOUT_S,
             metavar="SECONDS",
-            help=f"give up on --scheduler after this long (default {DEFAULT_CONNECT_TIMEOUT_S:g})",
+            help="give up on --scheduler after this long, connection and handshake "
+            f"(default {DEFAULT_CONNECT_TIMEOUT_S:g})",
+        )
+        command.add_argument(
+            "--task-timeout",
+            type=float,
+            default=DEFAULT_TASK_TIMEOUT_S,
+            metavar="SECONDS",
+            help="on Dask, the longest wait for the next point's result; the points left "
+            f"then become error rows (default {DEFAULT_TASK_TIMEOUT_S:g})",
         )
         command.add_argument(
             "--workers", type=int, default=2, help=f"LocalCluster workers (1 to {MAX_WORKERS})"
@@ -393,6 +458,7 @@ def _run_sweep(args, tuning: bool, debug: bool) -> int:
         OBJECTIVES,
         check_connect_timeout,
         check_scheduler_address,
+        check_task_timeout,
         check_workers,
         evaluate_point,
         parse_grid,
@@ -406,6 +472,7 @@ def _run_sweep(args, tuning: bool, debug: bool) -> int:
     _check_samples(args.samples)
     check_workers(args.workers)
     check_connect_timeout(args.connect_timeout)
+    check_task_timeout(args.task_timeout)
     if args.scheduler is not None:
         if args.executor != "dask":
             raise UsageError("--scheduler needs --executor dask")
@@ -441,6 +508,7 @@ def _run_sweep(args, tuning: bool, debug: bool) -> int:
         simulate=simulate,
         samples=args.samples,
         connect_timeout=args.connect_timeout,
+        task_timeout=args.task_timeout,
     )
     keys = [a.key for a in axes]
     if tuning:
@@ -491,7 +559,16 @@ def _run_sweep(args, tuning: bool, debug: bool) -> int:
         _say("qverify tune: no grid point passes every check")
         return EXIT_FAIL
     column, label = OBJECTIVES[args.objective]
-    tuned = tuned_yaml_text(read_config_text(args.file), args.file, best, keys, output=output)
+    from qverify.safe_io import has_byte_order_mark
+
+    tuned = tuned_yaml_text(
+        read_config_text(args.file),
+        args.file,
+        best,
+        keys,
+        output=output,
+        byte_order_mark=has_byte_order_mark(args.file),
+    )
     plan.write_text(output, tuned)
     point = {k: best[k] for k in keys}
     wrote = f"{output} in place" if in_place else output
@@ -716,6 +793,42 @@ def _warnings_shown_on_one_line(debug: bool):
         yield
 
 
+def _environment_problem() -> str | None:
+    """What in the process's environment stops the numeric libraries loading, said before
+    they are imported (their loaders exit the process with their own message otherwise):
+    a working folder that was deleted makes Intel MKL's loader abort on MOSEK's library
+    (``Intel oneMKL FATAL ERROR: Cannot load …libmosek64.so``)."""
+    try:
+        os.getcwd()
+    except OSError as exc:
+        return (
+            f"the current working folder cannot be read ({exc.strerror}; was it deleted?): "
+            "the numeric libraries (MOSEK, loaded through Intel MKL) cannot load from it and "
+            "relative paths mean nothing there; cd to an existing folder and rerun"
+        )
+    return None
+
+
+def _os_error(exc: OSError) -> int:
+    """An OS failure outside the files qverify validates (its standard output on a full
+    device, ``qverify schema > /dev/full``): one line naming what could not be written, exit 2.
+    Standard output is then pointed at the null device, so the interpreter's last flush does
+    not fail again."""
+    if isinstance(exc, BrokenPipeError) or exc.errno == errno.EPIPE:
+        what = "the standard output (the reader went away)"
+    elif exc.filename is not None:
+        what = quote(os.fsdecode(exc.filename), 120)
+    else:
+        what = "the standard output"
+    reason = exc.strerror or str(exc)
+    with contextlib.suppress(OSError, ValueError):
+        sys.stdout = open(os.devnull, "w")  # noqa: SIM115 — no flush error at exit
+    if not isinstance(exc, BrokenPipeError):
+        with contextlib.suppress(OSError, ValueError):
+            _say(f"qverify: error: cannot write {what}: {reason}")
+    return EXIT_INVALID
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI with ``argv`` (default: ``sys.argv[1:]``) and return the exit code."""
     parser = build_parser()
@@ -726,19 +839,36 @@ def main(argv: Sequence[str] | None = None) -> int:
             return EXIT_OK
         return exc.code if isinstance(exc.code, int) else EXIT_INVALID
     debug = bool(getattr(args, "debug", False))
+    for stream in (sys.stdout, sys.stderr):
+        _use_fallbacks(stream)
+    problem = _environment_problem()
+    if problem is not None:
+        _say(f"qverify: error: {problem}")
+        return EXIT_INVALID
     try:
         with _warnings_shown_on_one_line(debug):
-            return _dispatch(args, debug)
+            code = _dispatch(args, debug)
+            sys.stdout.flush()  # a full device fails here, not at the interpreter's exit
+            return code
     except QverifyError as exc:
         _say_errors(exc)
+        return EXIT_INVALID
+    except OSError as exc:  # the standard output on a full or broken device, a file the OS refused
+        return _os_error(exc)
+    except ImportError as exc:  # a numeric library that does not load (a broken installation)
+        if debug:
+            traceback.print_exc(file=sys.stderr)
+        library = exc.name or "a library"
+        _say(
+            f"qverify: error: cannot load {library} ({type(exc).__name__}: {clip(str(exc), 200)}); "
+            "check that qverify's environment is complete (`.venv/bin/pip check`, or reinstall "
+            "with `make` / `pip install -r requirements.lock`) and that its shared libraries "
+            "are readable"
+        )
         return EXIT_INVALID
     except KeyboardInterrupt:
         _say("qverify: interrupted")
         return EXIT_INTERRUPTED
-    except BrokenPipeError:  # the reader of stdout went away (`qverify ... | head -1`)
-        with contextlib.suppress(OSError):
-            sys.stdout = open(os.devnull, "w")  # noqa: SIM115 — no flush error at exit
-        return EXIT_INVALID
     except Exception as exc:  # noqa: BLE001 — anything else is a bug of ours
         if debug:
             traceback.print_exc(file=sys.stderr)

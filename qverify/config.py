@@ -49,6 +49,7 @@ from qverify.safe_io import (
     MAX_GAINS_FILE_BYTES,
     InputFileError,
     clip,
+    name_list,
     quote,
     read_text_file,
 )
@@ -902,6 +903,24 @@ def _build(reader: _Reader, top: dict, base: Path) -> GateConfig:
                     if value is not None:
                         gains[name] = value
 
+    if "Kn" in gains and chain is not None and task is not None:
+        rows = _task_row_count(task)
+        if chain.dof <= rows:
+            reader.record(
+                reader.error(
+                    f"arm {quote(chain.name)} has {chain.dof} joints and the {task} task "
+                    f"{rows} rows: there is no self-motion (I - J^+ J = 0), so Kn would never "
+                    "act; remove it (Kn is for a redundant arm, more joints than task rows)",
+                    "gains.Kn",
+                    _line(top["gains"], "Kn"),
+                    f"no Kn on an arm of at most {rows} joints",
+                    f"Kn on {chain.dof} joints",
+                )
+            )
+            del gains["Kn"]
+    if chain is not None and task is not None:
+        reader.attempt(lambda: _check_controlled_rows(reader, top, chain, task))
+
     start_q = trajectory = None
     if "trajectory" in top and chain is not None:
         start_q, trajectory = reader.attempt(
@@ -978,7 +997,7 @@ def _build(reader: _Reader, top: dict, base: Path) -> GateConfig:
 def _chain(reader: _Reader, top: dict, base: Path):
     """The arm's kinematic chain from ``arm`` and ``end_effector``; raises (a wrong arm makes
     the gains and the trajectory unreadable)."""
-    from qverify.arms import BUNDLED_ARMS, load_arm
+    from qverify.arms import BUNDLED_ARMS
     from qverify.errors import ModelError, UnknownFrameError
 
     arm_value = top["arm"]
@@ -1035,7 +1054,7 @@ def _chain(reader: _Reader, top: dict, base: Path):
         except ModelError as exc:
             raise reader.error(str(exc), "arm", _line(top, "arm")) from None
     try:
-        chain = load_arm(arm_path, end_effector)
+        chain = load_chain(arm_path, end_effector)
     except UnknownFrameError as exc:
         raise reader.error(str(exc), "end_effector", _line(top, "end_effector")) from None
     except ModelError as exc:
@@ -1053,10 +1072,87 @@ def _chain(reader: _Reader, top: dict, base: Path):
     return chain
 
 
+def _task_row_count(task: str) -> int:
+    """How many rows of ``J = [J_p; J_o]`` the task controls (6, or 3)."""
+    from qverify.kinematics import TASK_ROWS
+
+    return TASK_ROWS[task].stop - TASK_ROWS[task].start
+
+
+ZERO_ROW_TOLERANCE = 1e-9
+"""A row of J whose entries stay below this (m per rad, or rad per rad) at every sampled
+configuration is taken as identically zero: no joint moves that coordinate of the tool."""
+
+ZERO_ROW_SAMPLES = 8
+_ROW_NAMES = ("x of J_p", "y of J_p", "z of J_p", "x of J_o", "y of J_o", "z of J_o")
+
+
+def _check_controlled_rows(reader: _Reader, top: dict, chain, task: str) -> None:
+    """Refuse an arm whose Jacobian has a row of the task identically zero.
+
+    A zero row of ``J_p`` (every moving joint's axis through the tool, or a planar arm asked
+    for a spatial position) or of ``J_o`` (only prismatic joints, asked for an orientation)
+    leaves that coordinate uncontrolled everywhere: ``J`` is never full rank, so no gain
+    stabilises the task, and the proofs' constants (k_Jp = 0) would be divisions by zero.
+    The rows are sampled at the zero pose and at :data:`ZERO_ROW_SAMPLES` seeded
+    configurations within the joint limits (infinite limits read as ±π); each entry of ``J``
+    is analytic in ``q``, so a row that vanishes at all of them vanishes identically (up to
+    a set of measure zero, which the seeded samples do not hit).
+    """
+    from qverify.kinematics import TASK_ROWS
+
+    lower = np.where(np.isfinite(chain.lower_limits), chain.lower_limits, -np.pi)
+    upper = np.where(np.isfinite(chain.upper_limits), chain.upper_limits, np.pi)
+    rng = np.random.default_rng(0)
+    samples = [np.clip(np.zeros(chain.dof), lower, upper)]
+    samples += list(rng.uniform(lower, upper, size=(ZERO_ROW_SAMPLES, chain.dof)))
+    largest = np.max([np.abs(chain.jacobian(q)) for q in samples], axis=(0, 2))
+    rows = range(TASK_ROWS[task].start, TASK_ROWS[task].stop)
+    zero = [row for row in rows if largest[row] <= ZERO_ROW_TOLERANCE]
+    if zero:
+        names = ", ".join(f"row {row + 1} ({_ROW_NAMES[row]})" for row in zero)
+        raise reader.error(
+            f"arm {quote(chain.name)} with end-effector {quote(chain.tool_name)}: the "
+            f"Jacobian's {names} of the {task} task is zero at every one of "
+            f"{len(samples)} sampled configurations: no joint moves that coordinate of the "
+            "tool, so J is never full rank and no gain can control it; choose another "
+            "end_effector or task",
+            "task" if "task" in top else "arm",
+            _line(top, "task") or _line(top, "arm"),
+            "controlled rows of J that are not identically zero",
+            names,
+        )
+
+
+def load_chain(arm: str, end_effector: str | None):
+    """:func:`qverify.arms.load_arm`, with an unknown ``end_effector`` of a bundled arm named
+    cut (:func:`~qverify.safe_io.quote`) and followed by the arm's frames, so that the line
+    keeps the valid choices however long the name given (URDF arms: :mod:`qverify.urdf`)."""
+    from qverify.arms import BUNDLED_ARMS, load_arm
+    from qverify.errors import UnknownFrameError
+
+    if arm in BUNDLED_ARMS and end_effector is not None:
+        chain = load_arm(arm)
+        if end_effector not in chain.frame_names:
+            raise UnknownFrameError(
+                f"end_effector {quote(end_effector)} is not a frame of {arm!r}; its frames "
+                f"are {name_list(chain.frame_names)}"
+            )
+    return load_arm(arm, end_effector)
+
+
 def _gain(reader: _Reader, gains_node: dict, name: str, chain):
     line = _line(gains_node, name)
     value = gains_node[name]
     if name == "kv":
+        if isinstance(value, list) and not all(isinstance(row, list) for row in value):
+            # Kvo = kv I: a diagonal of three numbers is not a form of kv (the schema agrees)
+            expected = "a number (Kvo = kv I) or a 3x3 matrix equal to kv I"
+            found = f"a list of {len(value)} numbers"
+            raise reader.error(
+                f"expected {expected}, found {found}; write one number", "gains.kv", line,
+                expected, found,
+            )
         if isinstance(value, list):
             return reader.gain(value, 3, "gains.kv", line)  # gains_valid checks kv I
         return reader.number(value, "gains.kv", line, LIMITS["gain"])
@@ -1416,6 +1512,14 @@ def apply_overrides(
                 raise reader.error(
                     f"controller {config.controller!r} has no gain {quote(name)}; its gains "
                     f"are {list(known)}{hint}",
+                    label,
+                    None,
+                )
+            if name == "Kn" and config.chain.dof <= _task_row_count(config.task):
+                raise reader.error(
+                    f"arm {quote(config.chain.name)} has {config.chain.dof} joints and the "
+                    f"{config.task} task {_task_row_count(config.task)} rows: there is no "
+                    "self-motion, so Kn would never act (every row would be the same)",
                     label,
                     None,
                 )

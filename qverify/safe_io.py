@@ -35,8 +35,10 @@ __all__ = [
     "atomic_write",
     "atomic_write_text",
     "clip",
+    "name_list",
     "quote",
     "decode_utf8",
+    "has_byte_order_mark",
     "read_text_file",
 ]
 
@@ -54,6 +56,10 @@ MESSAGE_VALUE_CHARS = 60
 """A value echoed in a message is cut to this many characters."""
 
 MAX_NAME_BYTES = 255  # the longest file name (one path component) common file systems take
+
+MAX_PATH_BYTES = 4096 - 32
+"""The longest output path, absolute and encoded: Linux's PATH_MAX (4096 bytes, with its NUL)
+less room for the name of the temporary file written beside the target."""
 
 
 class InputFileError(QverifyError, ValueError):
@@ -83,6 +89,20 @@ def quote(text: str, limit: int = MESSAGE_VALUE_CHARS) -> str:
     if len(text) <= limit:
         return repr(text)
     return f"{text[: limit - 1]!r}… ({len(text)} characters)"
+
+
+MESSAGE_LIST_ITEMS = 24
+"""A list of valid choices echoed in a message shows at most this many, then how many more."""
+
+
+def name_list(names: Iterable[str], limit: int = MESSAGE_LIST_ITEMS) -> str:
+    """``['a', 'b', … and 7 more]``: the valid choices of a message, each name cut to 40
+    characters and the list to ``limit`` names, so that the line keeps them within its
+    length limit (the value that was wrong is cut by :func:`quote` before them)."""
+    names = list(names)
+    shown = ", ".join(quote(name, 40) for name in names[:limit])
+    more = f", … and {len(names) - limit} more" if len(names) > limit else ""
+    return f"[{shown}{more}]"
 
 
 def _line_column(text: str, index: int) -> tuple[int, int]:
@@ -144,6 +164,16 @@ def decode_utf8(data: bytes, file: str = "") -> str:
         )
         raise InputFileError(f"column {column}: a NUL byte; {hint}", file, line)
     return text
+
+
+def has_byte_order_mark(path: str | Path) -> bool:
+    """Whether the regular file ``path`` starts with a UTF-8 byte-order mark (which
+    :func:`decode_utf8` drops; a rewrite of the file puts it back)."""
+    try:
+        with open(path, "rb") as stream:
+            return stream.read(3) == b"\xef\xbb\xbf"
+    except (OSError, ValueError):
+        return False
 
 
 def read_text_file(path: str | Path, limit: int, what: str = "file") -> str:
@@ -233,9 +263,9 @@ def atomic_write(path: str | Path, write: Callable[[Path], object]) -> bool:
     any, stays intact until the rename. A symbolic link at ``path`` is kept and its target is
     replaced. Returns whether an existing file was replaced. Raises :class:`OutputError`.
     """
-    target = Path(os.path.realpath(path))
-    existed = target.exists()
     try:
+        target = Path(os.path.realpath(path))
+        existed = target.exists()
         mode = stat.S_IMODE(target.stat().st_mode) if existed else 0o666 & ~_umask()
         target.parent.mkdir(parents=True, exist_ok=True)
         handle, temporary = tempfile.mkstemp(prefix=".qverify-", suffix=".tmp", dir=target.parent)
@@ -258,8 +288,14 @@ def atomic_write(path: str | Path, write: Callable[[Path], object]) -> bool:
 
 
 def atomic_write_text(path: str | Path, text: str) -> bool:
-    """Write ``text`` (UTF-8) to ``path`` atomically; see :func:`atomic_write`."""
-    return atomic_write(path, lambda temporary: temporary.write_text(text, encoding="utf-8"))
+    """Write ``text`` (UTF-8) to ``path`` atomically; see :func:`atomic_write`.
+
+    A file name that is not UTF-8 reaches Python as lone surrogates (``g\\udcff.yaml``); those
+    are written as the same backslash escape that qverify's messages show, so the document
+    stays valid UTF-8 and names the file as the terminal does.
+    """
+    data = text.encode("utf-8", errors="backslashreplace")
+    return atomic_write(path, lambda temporary: temporary.write_bytes(data))
 
 
 def _same_file(a: str, b: str) -> bool:
@@ -314,6 +350,16 @@ class OutputPlan:
         if "\x00" in name:
             raise OutputError(f"{option}: a path cannot hold a NUL character")
         try:
+            length = len(os.fsencode(os.path.abspath(name)))
+        except (OSError, ValueError) as exc:  # a deleted working folder
+            reason = getattr(exc, "strerror", None) or exc
+            raise OutputError(f"{option} {shown}: {reason}") from None
+        if length > MAX_PATH_BYTES:
+            raise OutputError(
+                f"{option} {shown}: the path is {length} bytes long (absolute); the longest "
+                f"path the system takes is {MAX_PATH_BYTES} bytes (PATH_MAX)"
+            )
+        try:
             real = os.path.realpath(name)
             exists = os.path.lexists(name)
             info = os.stat(real) if os.path.exists(real) else None
@@ -349,7 +395,10 @@ class OutputPlan:
                 f"{option} {shown} is also written by {self._outputs[real]}; "
                 "give each output its own path"
             )
-        self._check_folder(Path(real).parent, option, shown)
+        try:
+            self._check_folder(Path(real).parent, option, shown)
+        except OSError as exc:  # ENAMETOOLONG, ELOOP, EACCES while looking up the folder
+            raise OutputError(f"{option} {shown}: {exc.strerror or exc}") from None
         self._outputs[real] = option
         return Path(name)
 

@@ -14,12 +14,14 @@ the scheduler's address; an unreachable scheduler fails after ``connect_timeout`
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import itertools
 import json
 import math
 import os
+import re
 import sys
 import time
 import traceback
@@ -58,7 +60,10 @@ __all__ = [
     "tuned_yaml_text",
     "validate_grid",
     "check_scheduler_address",
+    "check_task_timeout",
+    "collect_rows",
     "connect",
+    "probe_scheduler",
     "COLUMNS",
     "MAX_GRID_POINTS",
     "MAX_WORKERS",
@@ -70,6 +75,14 @@ MAX_WORKERS = 64
 """LocalCluster worker processes (each imports Drake and holds its own memory)."""
 DEFAULT_CONNECT_TIMEOUT_S = 5.0
 MAX_CONNECT_TIMEOUT_S = 120.0
+DEFAULT_TASK_TIMEOUT_S = 3600.0
+"""The longest wait for the next grid point to finish on a Dask cluster (``--task-timeout``):
+a simulated point of the largest budget takes tens of minutes; an hour without any result
+means a stuck worker or a scheduler that lost the task."""
+MAX_TASK_TIMEOUT_S = 86_400.0
+MAX_HANDSHAKE_BYTES = 1 << 20
+"""A Dask scheduler's first message (its handshake) is a few hundred bytes; a length prefix
+above this is not Dask (``HTTP/1.1 400`` read as a length is 3 EiB)."""
 SCHEDULER_SCHEMES = ("tcp", "tls", "ws", "wss")
 
 COLUMNS = (
@@ -129,7 +142,11 @@ def parse_grid(spec: str) -> GridAxis:
         )
     try:
         start, stop = float(parts[0]), float(parts[1])
-        count = int(parts[2]) if len(parts[2].strip()) <= 12 else MAX_GRID_POINTS + 1
+        count_text = parts[2].strip()
+        # a count of more than 12 digits is out of range unread (int() of 4 300 digits raises)
+        count = int(count_text) if len(count_text) <= 12 else None
+        if count is None and not re.fullmatch(r"[-+]?\d+", count_text):
+            raise ValueError(count_text)
     except ValueError as exc:
         raise ConfigError(
             f"expected numbers in {quote(rng)} (START:STOP:N, N a whole number)",
@@ -140,9 +157,10 @@ def parse_grid(spec: str) -> GridAxis:
             f"expected finite numbers for START and STOP, found {quote(rng)}",
             key=f"--grid {key}",
         )
-    if count < 1 or count > MAX_GRID_POINTS:
+    if count is None or count < 1 or count > MAX_GRID_POINTS:
+        found = quote(count_text) if count is None else count  # the value given, cut
         raise ConfigError(
-            f"expected 1 to {MAX_GRID_POINTS} values, found {count}", key=f"--grid {key}"
+            f"expected 1 to {MAX_GRID_POINTS} values, found {found}", key=f"--grid {key}"
         )
     if len(parts) == 4 and parts[3] == "log":
         if start <= 0 or stop <= 0:
@@ -261,15 +279,108 @@ def check_workers(workers: Any) -> int:
     return workers
 
 
+def check_task_timeout(timeout_s: Any) -> float:
+    """A per-point deadline in (0, :data:`MAX_TASK_TIMEOUT_S`] seconds."""
+    if (
+        isinstance(timeout_s, bool)
+        or not isinstance(timeout_s, (int, float))
+        or not 0 < timeout_s <= MAX_TASK_TIMEOUT_S
+    ):
+        raise ConfigError(
+            f"expected seconds in (0, {MAX_TASK_TIMEOUT_S:g}], found {clip(repr(timeout_s))}",
+            key="--task-timeout",
+        )
+    return float(timeout_s)
+
+
+def _not_a_scheduler(address: str, what: str) -> ConfigError:
+    return ConfigError(
+        f"{address!r} is not a Dask scheduler: {what}; check the address and port (a Dask "
+        "scheduler listens on 8786 by default; its dashboard, HTTP, on 8787), or leave out "
+        "--scheduler to use a LocalCluster",
+        key="--scheduler",
+    )
+
+
+def probe_scheduler(address: str, timeout_s: float) -> None:
+    """Check, within ``timeout_s`` seconds in all, that a Dask scheduler answers at the
+    ``tcp://`` ``address`` before ``distributed`` trusts any of its frames.
+
+    A scheduler writes its handshake as soon as it accepts a connection: a frame whose first
+    8 bytes are the message's length and the next 8 its number of frames (little-endian
+    ``uint64``, ``distributed.comm.tcp``). The probe connects, reads those 16 bytes and
+    closes. Raises :class:`ConfigError` (``--scheduler``) naming the address when nothing
+    listens, when the server stays silent past the deadline (Dask's own connect waits for the
+    handshake forever), when it closes the connection, or when the prefix is not a plausible
+    handshake (an HTTP server's ``HTTP/1.1 400`` would be read as a 3 EiB frame). Other
+    schemes (``tls``, ``ws``) are left to Dask's connection timeout."""
+    import socket
+    import struct
+
+    scheme, _, location = address.partition("://")
+    if scheme != "tcp":
+        return
+    host, _, port = location.rpartition(":")
+    host = host.removeprefix("[").removesuffix("]")
+    deadline = time.monotonic() + timeout_s
+    try:
+        sock = socket.create_connection((host, int(port)), timeout=timeout_s)
+    except OSError as exc:
+        raise ConfigError(
+            f"cannot reach a Dask scheduler at {address!r} within {timeout_s:g} s "
+            f"({clip(exc.strerror or str(exc) or type(exc).__name__, 120)}); is it running? "
+            "check the address and port, or leave out --scheduler to use a LocalCluster",
+            key="--scheduler",
+        ) from None
+    header = b""
+    with sock:
+        while len(header) < 16:
+            left = deadline - time.monotonic()
+            try:
+                if left <= 0:
+                    raise TimeoutError
+                sock.settimeout(left)
+                chunk = sock.recv(16 - len(header))
+            except TimeoutError:
+                raise ConfigError(
+                    f"the server at {address!r} accepted the connection but sent no Dask "
+                    f"handshake within {timeout_s:g} s (--connect-timeout covers the connection "
+                    "and the handshake); is it a Dask scheduler? check the address and port",
+                    key="--scheduler",
+                ) from None
+            except OSError as exc:
+                raise _not_a_scheduler(
+                    address, f"the connection failed during the handshake ({exc.strerror or exc})"
+                ) from None
+            if not chunk:
+                raise _not_a_scheduler(
+                    address,
+                    "it closed the connection without a handshake"
+                    + (f" after {len(header)} bytes" if header else ""),
+                )
+            header += chunk
+    total, frames = struct.unpack("<QQ", header)
+    if not (16 <= total <= MAX_HANDSHAKE_BYTES and 1 <= frames <= 64):
+        shown = header.decode("ascii", "replace")
+        shown = "".join(c if c.isprintable() else "." for c in shown)
+        raise _not_a_scheduler(
+            address, f"it answered {shown!r}, which is no Dask frame (another protocol)"
+        )
+
+
 def connect(address: str, timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S):
     """A ``distributed.Client`` to the scheduler at ``address``, or :class:`ConfigError`
-    (``--scheduler``) after ``timeout_s`` seconds if nothing answers."""
-    from distributed import Client
-
+    (``--scheduler``) after ``timeout_s`` seconds if nothing answers; the connection and the
+    handshake are both within ``timeout_s`` (:func:`probe_scheduler`)."""
     address = check_scheduler_address(address)
     timeout_s = check_connect_timeout(timeout_s)
+    started = time.monotonic()
+    probe_scheduler(address, timeout_s)
+    from distributed import Client
+
+    left = max(0.5, timeout_s - (time.monotonic() - started))
     try:
-        return Client(address, timeout=timeout_s)
+        return Client(address, timeout=left)
     except (OSError, ValueError) as exc:  # TimeoutError is an OSError
         raise ConfigError(
             f"cannot reach a Dask scheduler at {address!r} within {timeout_s:g} s "
@@ -457,10 +568,13 @@ def run_sweep(
     points: Iterable[dict[str, float]] | None = None,
     connect_timeout: float = DEFAULT_CONNECT_TIMEOUT_S,
     falsify_runs: int | None = None,
+    task_timeout: float = DEFAULT_TASK_TIMEOUT_S,
 ) -> SweepTable:
     """Evaluate every grid point. ``executor``: ``local`` (in this process) or ``dask`` (a
     ``LocalCluster`` with ``workers`` processes, or the cluster at ``scheduler``, reached
-    within ``connect_timeout`` seconds). ``falsify_runs``: the gate's full-arm falsification
+    within ``connect_timeout`` seconds, connection and handshake; each point's result must
+    come within ``task_timeout`` seconds of the previous one, or the points left become
+    error rows). ``falsify_runs``: the gate's full-arm falsification
     runs per point (``None``: :data:`SWEEP_FALSIFY_RUNS`). ``progress``: ``True`` for a
     :class:`SweepProgress` on stderr, a ``callable(done, total)``, or ``None``. Invalid input
     raises :class:`ConfigError` before any point runs."""
@@ -474,6 +588,7 @@ def run_sweep(
         )
     check_workers(workers)
     check_connect_timeout(connect_timeout)
+    check_task_timeout(task_timeout)
     if points is not None:
         grid = list(points)
         if len(grid) > MAX_GRID_POINTS:
@@ -493,7 +608,7 @@ def run_sweep(
     try:
         rows, used, wall = _evaluate_all(
             args, grid, executor, scheduler, workers, (simulate, samples, falsify_runs),
-            progress, connect_timeout,
+            progress, connect_timeout, task_timeout,
         )
     finally:
         if isinstance(progress, SweepProgress):
@@ -502,7 +617,8 @@ def run_sweep(
 
 
 def _evaluate_all(
-    args, grid, executor, scheduler, workers, gate_options, progress, connect_timeout
+    args, grid, executor, scheduler, workers, gate_options, progress, connect_timeout,
+    task_timeout=DEFAULT_TASK_TIMEOUT_S,
 ):
     started = time.perf_counter()
     rows: list[dict[str, Any]] = [None] * len(grid)  # type: ignore[list-item]
@@ -513,7 +629,7 @@ def _evaluate_all(
                 progress(index + 1, len(grid))
         used = 1
     elif executor == "dask":
-        from distributed import Client, LocalCluster, as_completed
+        from distributed import Client, LocalCluster
 
         cluster = None
         if scheduler is None:
@@ -533,21 +649,7 @@ def _evaluate_all(
                 client.submit(evaluate_point, *args, point, *gate_options, pure=False): index
                 for index, point in enumerate(grid)
             }
-            done = 0
-            for future in as_completed(futures):
-                index = futures[future]
-                try:
-                    rows[index] = future.result()
-                except Exception as exc:  # noqa: BLE001 — a lost worker is an error row too
-                    rows[index] = {
-                        **grid[index],
-                        **{c: None for c in COLUMNS},
-                        "verdict": "error",
-                        "error": f"{type(exc).__name__}: {exc}",
-                    }
-                done += 1
-                if progress:
-                    progress(done, len(grid))
+            collect_rows(futures, grid, rows, progress, task_timeout)
         finally:
             client.close()
             if cluster is not None:
@@ -555,6 +657,50 @@ def _evaluate_all(
     else:  # checked above
         raise AssertionError(executor)
     return rows, used, time.perf_counter() - started
+
+
+def _error_row(point: dict[str, float], message: str) -> dict[str, Any]:
+    return {**point, **{c: None for c in COLUMNS}, "verdict": "error", "error": message}
+
+
+def collect_rows(futures: dict, grid, rows: list, progress, task_timeout: float) -> None:
+    """Fill ``rows`` from Dask ``futures`` (future -> point index) as they finish.
+
+    The next result must come within ``task_timeout`` seconds: otherwise every point still
+    pending becomes an error row ("no result within … s") and is cancelled, so a stuck
+    worker or a scheduler that lost its tasks never makes the sweep wait forever. A point
+    whose future raised (a lost worker) is an error row with the exception."""
+    from distributed import wait
+
+    pending = set(futures)
+    done = 0
+    while pending:
+        try:
+            finished, pending = wait(
+                list(pending), timeout=task_timeout, return_when="FIRST_COMPLETED"
+            )
+        except TimeoutError:
+            message = (
+                f"TimeoutError: no point finished within --task-timeout {task_timeout:g} s "
+                "(a stuck worker, or a scheduler that lost the task); not evaluated"
+            )
+            for future in pending:
+                rows[futures[future]] = _error_row(grid[futures[future]], message)
+                with contextlib.suppress(Exception):
+                    future.cancel()
+            done += len(pending)
+            if progress:
+                progress(done, len(grid))
+            return
+        for future in finished:
+            index = futures[future]
+            try:
+                rows[index] = future.result()
+            except Exception as exc:  # noqa: BLE001 — a lost worker is an error row too
+                rows[index] = _error_row(grid[index], f"{type(exc).__name__}: {exc}")
+            done += 1
+            if progress:
+                progress(done, len(grid))
 
 
 OBJECTIVES = {
@@ -840,6 +986,7 @@ class _TunedText:
             raise ConfigError("expected a mapping at the top of the file", key="tune")
         self.edits: list[tuple[int, int, str]] = []
         self.replaced: list[_Node] = []  # nodes whose own text is replaced
+        self.newline = _newline(text)
 
     @staticmethod
     def lookup(mapping: _Node, name: str) -> _Node | None:
@@ -906,7 +1053,9 @@ class _TunedText:
         line_end = self.text.find("\n", mapping.content_end)
         if line_end < 0:
             line_end = len(self.text)
-        self.edits.append((line_end, line_end, f"\n{' ' * column}{name}: {text}"))
+        elif line_end > 0 and self.text[line_end - 1] == "\r":
+            line_end -= 1  # before the CRLF: the new line ends as the file's lines do
+        self.edits.append((line_end, line_end, f"{self.newline}{' ' * column}{name}: {text}"))
 
     def carry_anchors(self) -> None:
         """An anchor on a replaced value moves, with the value as first written, to the
@@ -961,6 +1110,7 @@ def tuned_yaml_text(
     keys: list[str],
     *,
     output: str | Path | None = None,
+    byte_order_mark: bool = False,
 ) -> str:
     """The gains.yaml ``text`` (read from ``file``) with the tuned values of ``best``, every
     other character as it was: comments, key order, layout, anchors and untouched values.
@@ -975,7 +1125,13 @@ def tuned_yaml_text(
 
     A relative URDF path in ``arm`` is rewritten to stay right from ``output``'s folder
     (absolute when ``output`` is not given); it is left alone when ``output`` sits beside
-    ``file``. A header comment names the source and the tuned values."""
+    ``file``. A header comment names the source and the tuned values; a header a previous
+    ``tune`` wrote is replaced, not kept (a second run on its own output stays one header,
+    with the values it wrote). The file's line endings (LF or CRLF) are kept for the lines
+    written, and ``byte_order_mark`` (the file started with a UTF-8 one, which
+    :func:`~qverify.safe_io.decode_utf8` drops) puts it back in front."""
+    text = _without_tune_header(text.removeprefix("\ufeff"))
+    newline = _newline(text)
     tuned = _TunedText(text)
     for key in keys:
         section, _, name = key.partition(".")
@@ -1006,12 +1162,35 @@ def tuned_yaml_text(
     objective = best.get("objective")
     by = f" (objective {objective})" if isinstance(objective, str) else ""
     header = (
-        f"# Tuned by `qverify tune` from {name}{by}.\n"
-        f"# Tuned values: {clip(values, 300)}; "
+        f"{TUNE_HEADER[0]}{name}{by}.{newline}"
+        f"{TUNE_HEADER[1]}{clip(values, 300)}; "
         + ("arm: the URDF path, rewritten for the new folder; " if path is not None else "")
-        + "nothing else changed.\n"
+        + f"nothing else changed.{newline}"
     )
-    return header + result
+    return ("\ufeff" if byte_order_mark else "") + header + result
+
+
+TUNE_HEADER = ("# Tuned by `qverify tune` from ", "# Tuned values: ")
+"""The starts of the two comment lines ``tune`` writes on top of a tuned file."""
+
+
+def _newline(text: str) -> str:
+    """The file's line ending: CRLF when its first line ends so, LF otherwise."""
+    first = text.find("\n")
+    return "\r\n" if first > 0 and text[first - 1] == "\r" else "\n"
+
+
+def _without_tune_header(text: str) -> str:
+    """``text`` without the two header lines a previous ``tune`` wrote on top (if any)."""
+    first = text.find("\n")
+    second = text.find("\n", first + 1) if first >= 0 else -1
+    if (
+        second >= 0
+        and text.startswith(TUNE_HEADER[0])
+        and text[first + 1 :].startswith(TUNE_HEADER[1])
+    ):
+        return text[second + 1 :]
+    return text
 
 
 def _check_tuned(before_text: str, after_text: str, expected: dict[str, float], arm_changed):

@@ -35,6 +35,7 @@ from qverify.quaternion import (
     quaternion_from_rpy,
     rpy_from_quaternion,
 )
+from qverify.safe_io import name_list, quote
 
 __all__ = ["load_urdf", "chain_to_urdf"]
 
@@ -254,8 +255,8 @@ def load_urdf(
         end_effector = leaves[0]
     if end_effector not in links:
         raise UnknownFrameError(
-            f"end_effector {end_effector!r} is not a link of {str(path)!r}; "
-            f"its links are {sorted(links)}"
+            f"end_effector {quote(end_effector)} is not a link of {quote(str(path), 120)}; "
+            f"its links are {name_list(sorted(links))}"
         )
     path_joints: list[_UrdfJoint] = []
     link = end_effector

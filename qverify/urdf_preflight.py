@@ -5,8 +5,9 @@ most :data:`~qverify.safe_io.MAX_URDF_FILE_BYTES`, its joints must not form a cy
 from a link to the root would otherwise never end), every number in an ``<origin>``,
 ``<axis>``, ``<limit>``, ``<mass>``, ``<inertia>`` or Drake transmission element must be a
 number that is not NaN, of magnitude at most :data:`MAX_URDF_MAGNITUDE` (infinite limits
-stay allowed). :mod:`qverify.config` also holds the chain to :data:`MAX_CHAIN_JOINTS` moving
-joints. Every message names the file and the joint or link.
+stay allowed), and no two links or two joints may share a name. :mod:`qverify.config` also
+holds the chain to :data:`MAX_CHAIN_JOINTS` moving joints. Every message names the file and
+the joint or link.
 """
 
 from __future__ import annotations
@@ -101,7 +102,25 @@ def check_urdf_file(path: str | Path) -> None:
                         f"urdf {shown}: {where} <{tag} {attribute}>: expected numbers of "
                         f"magnitude at most 1e6 (not NaN), found {quote(text)}"
                     )
+    _check_unique_names(root, shown)
     _check_joint_graph(root, shown)
+
+
+def _check_unique_names(root: ET.Element, shown: str) -> None:
+    """Two links (or two joints) of one name are refused: a frame named by ``end_effector``
+    or a joint named in a message would be ambiguous, and URDF readers differ on which one
+    they keep (the URDF specification requires distinct names)."""
+    for tag in ("link", "joint"):
+        seen: set[str] = set()
+        for element in root.findall(tag):
+            name = element.get("name", "")
+            if name in seen:
+                count = sum(e.get("name", "") == name for e in root.findall(tag))
+                raise ModelError(
+                    f"urdf {shown}: {count} <{tag}> elements are named {quote(name)}; "
+                    f"every {tag} needs its own name"
+                )
+            seen.add(name)
 
 
 def _check_joint_graph(root: ET.Element, shown: str) -> None:

@@ -392,3 +392,51 @@ def test_bundled_arms_poses_sizes_and_flanges_agree_with_the_models():
             assert matrix["minItems"] == matrix["items"]["maxItems"] == chain.dof
         if chain.dof < 6:
             assert "pose" not in properties["task"]["enum"] and then["required"] == ["task"]
+
+
+# ------------------------------------------- the schema and check accept the same documents
+
+
+def _accepted_by_qverify(text: str) -> bool:
+    try:
+        parse_config(text, "g.yaml", ROOT / "examples")
+    except ConfigError:
+        return False
+    return True
+
+
+def _suite_cases() -> list[tuple[str, str]]:
+    """Every gains text of the suite: the examples, each edit of the CLI and hostile-input
+    tests, and the edits of this file, with the round-two cases (issue 21)."""
+    cases = [(p.name, p.read_text()) for p in EXAMPLES]
+    cases += [(message, edit(SMALL_BASE)) for edit, _, _, message in INVALID_EDITS]
+    cases += [(f"{key}: {new[:30]}", EXAMPLE_BASE.replace(old, new))
+              for old, new, key, _ in OUT_OF_RANGE_EDITS]
+    rac = (ROOT / "examples" / "puma560_rac.yaml").read_text()
+    wrist = (ROOT / "examples" / "spherical_wrist.yaml").read_text()
+    cases += [
+        ("kv diagonal", rac.replace("kv: 20", "kv: [20, 21, 22]")),
+        ("kv matrix", rac.replace("kv: 20", "kv: [[20, 0, 0], [0, 20, 0], [0, 0, 20]]")),
+        ("Kn on the 6-joint PUMA, pose task", rac.replace("gains:\n", "gains:\n  Kn: 3\n", 1)),
+        ("Kn on the PUMA, position task",
+         rac.replace("gains:\n", "gains:\n  Kn: 3\n", 1).replace(
+             "controller: rac", "controller: rac\ntask: position")),
+        ("pose task on the wrist", wrist.replace("task: orientation", "task: pose")),
+    ]
+    return cases
+
+
+@pytest.mark.parametrize(("name", "text"), _suite_cases(), ids=[n for n, _ in _suite_cases()])
+def test_the_schema_and_check_accept_the_same_documents(name, text):
+    """Every example and every case of the suite: the schema accepts a document exactly when
+    qverify reads it, except where the reason lies beyond a JSON Schema (named in
+    BEYOND_THE_SCHEMA, NaN, integers beyond what a YAML loader reads)."""
+    document = _document(text)
+    accepted = _accepted_by_qverify(text)
+    if document is None:  # no YAML loader gets a document: nothing for a schema to say
+        assert not accepted
+        return
+    if name in BEYOND_THE_SCHEMA or ".nan" in text:
+        assert not accepted and _valid(document)
+        return
+    assert _valid(document) == accepted, (name, accepted)

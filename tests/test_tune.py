@@ -334,7 +334,8 @@ def test_a_key_added_to_a_flow_mapping_stays_in_it():
         ("{Kpp: 40, Kvp: 12, Kpo: 40, kv: 12}", "{Kpp: 40, Kvp: 12, Kpo: 40, kv: 12, Kn: 2.5}"),
         ("{Kpp: 40, Kvp: 12, Kpo: 40, kv: 12,}", "{Kpp: 40, Kvp: 12, Kpo: 40, kv: 12, Kn: 2.5}"),
     ):
-        text = f"arm: puma560\ncontroller: rac\ngains: {gains}\n{trajectory}"
+        # a position task leaves the 6-joint PUMA 3 joints of self-motion, where Kn acts
+        text = f"arm: puma560\ncontroller: rac\ntask: position\ngains: {gains}\n{trajectory}"
         body = _body(tuned_yaml_text(text, "rac.yaml", {"gains.Kn": 2.5}, ["gains.Kn"]))
         assert body == text.replace(gains, tuned)
         np.testing.assert_array_equal(
