@@ -343,7 +343,7 @@ def test_docs_examples_run(tmp_path):
 
     text = (Path(__file__).parent.parent / "docs" / "drake_api.md").read_text()
     blocks = re.findall(r"```python\n(.*?)```", text, flags=re.S)
-    assert len(blocks) == 2
+    assert len(blocks) == 3
     # One interpreter for both blocks (they share no names that clash): half the start-up.
     script = tmp_path / "examples.py"
     script.write_text("\n".join(blocks))
@@ -354,6 +354,9 @@ def test_docs_examples_run(tmp_path):
     outputs = [result.stdout]
     match = re.search(r"final position error: (\S+) m, eta~ = (\S+)", outputs[0])
     assert float(match.group(1)) < 1e-3 and float(match.group(2)) > 0.9999
+    # The whole loop's Linearize contains the reduced error dynamics' poles (square arm: equal).
+    distance = re.search(r"max distance to the reduced \(57\) poles: (\S+)", outputs[0])
+    assert float(distance.group(1)) < 1e-6
 
 
 def test_floating_base_is_refused_with_a_hint():
