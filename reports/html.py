@@ -12,6 +12,7 @@ from __future__ import annotations
 import datetime as _dt
 import html
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -31,6 +32,8 @@ SECTIONS = (
     "path",
     "torque",
     "joints",
+    "velocities",
+    "decay",
     "roa",
     "lyapunov",
     "unwinding",
@@ -45,6 +48,8 @@ FIGURES = (
     "torque",
     "torque-peaks",
     "joints",
+    "velocities",
+    "decay",
     "roa",
     "lyapunov",
     "unwinding",
@@ -69,6 +74,10 @@ figure{margin:1rem 0} figcaption{font-size:.85rem;color:#57606a} svg{max-width:1
 .note{color:#57606a;font-style:italic} .caption{font-size:.85rem;color:#57606a}
 ul.verdicts{list-style:none;padding:0;margin:.4rem 0;font-size:.88rem}
 ul.verdicts li{margin:.2rem 0} table.numbers td{font-variant-numeric:tabular-nums}
+.remedy{margin:.3rem 0 0;padding:.3rem .5rem;border-left:3px solid #cf222e;background:#fff5f5;
+font-size:.85rem}
+.premise-proved{color:#1a7f37}.premise-covered{color:#0969da}.premise-declared{color:#57606a}
+.premise-open,.premise-check_failed{color:#cf222e;font-weight:600}
 """
 
 
@@ -117,6 +126,7 @@ def render(result: GateResult) -> str:
         "marked <i>sampled</i> or <i>estimate</i> are estimates and are never used to certify."
         "</p>" + _not_applicable_note(result) + "</section>"
     )
+    remedies = what_to_change(result)
     rows = []
     for check in result.checks:
         details = dict(check.details or {})
@@ -125,6 +135,7 @@ def render(result: GateResult) -> str:
         rows.append(
             f"<tr><td><code>{html.escape(check.id)}</code></td><td>{_badge(check.status)}</td>"
             f"<td>{html.escape(str(check.reason or ''))}"
+            + _remedy(check.id, remedies)
             + (
                 f"<details><summary>evidence</summary><pre>{html.escape(evidence_text)}</pre>"
                 "</details>"
@@ -137,21 +148,7 @@ def render(result: GateResult) -> str:
         '<section id="checks"><h2>Checks</h2><table><tr><th>check</th><th>status</th>'
         f"<th>reason and evidence</th></tr>{''.join(rows)}</table></section>"
     )
-    assumption_rows = "".join(
-        f"<tr><td><code>{html.escape(item['name'])}</code></td>"
-        f"<td>{html.escape(item['state'])}</td>"
-        f"<td>{html.escape(item.get('by', ''))}"
-        + (f" ({html.escape(item['status'])})" if item.get("status") else "")
-        + f"</td><td>{html.escape(item.get('detail', ''))}</td></tr>"
-        for item in result.assumptions()
-    )
-    parts.append(
-        '<section id="assumptions"><h2>Assumptions every proved pass rests on</h2>'
-        "<p class='note'>Each is <b>proved</b>, <b>covered</b> by a named check (whose status "
-        "is shown; a sampled check is evidence, not a proof), <b>estimated</b>, or "
-        "<b>assumed</b> (nothing checks it).</p><table><tr><th>assumption</th><th>state</th>"
-        f"<th>covered by</th><th>what</th></tr>{assumption_rows}</table></section>"
-    )
+    parts.append(_assumption_chain(result))
     gain_rows = "".join(
         f"<tr><td><code>{html.escape(name)}</code></td><td>{_matrix(value)}</td></tr>"
         for name, value in (config.gains.items() if config else [])
@@ -188,13 +185,89 @@ def render(result: GateResult) -> str:
         f"<th>value</th></tr>{gain_rows}</table><h3>Certificate</h3><table>{derived}"
         "</table></section>"
     )
-    parts += _figure_sections(result)
+    parts += _figure_sections(result, remedies)
     parts.append(_timing_footer(result))
     parts.append("</body></html>")
     return "".join(parts)
 
 
-def _checks_for(result: GateResult, ids: tuple[str, ...]) -> str:
+def _remedy(check_id: str, remedies: dict[str, str]) -> str:
+    text = remedies.get(check_id)
+    if not text:
+        return ""
+    return f'<p class="remedy" data-remedy="{html.escape(check_id)}">{html.escape(text)}</p>'
+
+
+_PREMISE_WORDS = {
+    "proved": "proved",
+    "covered": "covered",
+    "declared": "declared",
+    "check_failed": "check failed",
+    "open": "open",
+}
+
+
+def _premise_state(record: dict) -> str:
+    """How one premise stands, in words: proved (by what), covered by a check (its kind),
+    declared by gains.yaml, or open / check failed with what closes it."""
+    state = str(record.get("state", "open"))
+    by = html.escape(str(record.get("by", "")))
+    if state == "proved":
+        text = f"proved: {by}"
+    elif state == "covered":
+        kind = str(record.get("kind", "proved"))
+        text = f"covered by <code>{by}</code> ({html.escape(kind)}" + (
+            ", evidence, not a proof)" if kind != "proved" else ")")
+    elif state == "declared":
+        text = f"declared by {by or 'gains.yaml'} (nothing checks it)"
+    else:
+        word = _PREMISE_WORDS.get(state, state)
+        text = f"{html.escape(word)}" + (f" ({by})" if by else "")
+        if record.get("closes"):
+            text += f": closes it: {html.escape(str(record['closes']))}"
+    return f'<span class="premise-{html.escape(state)}">{text}</span>'
+
+
+def _assumption_chain(result: GateResult) -> str:
+    """For every check with premises: what its result rests on and how each premise stands
+    in this run (the verdict rule's ``rests_on`` and ``basis``)."""
+    rows = []
+    for check in result.checks:
+        chain = list((check.details or {}).get("rests_on") or ())
+        if not chain:
+            continue
+        basis = str(check.details.get("basis", ""))
+        for number, record in enumerate(chain):
+            head = (
+                f'<td rowspan="{len(chain)}"><code>{html.escape(check.id)}</code><br>'
+                f"{_badge(check.status)}<br><span class='caption'>basis: "
+                f"{html.escape(basis)}</span></td>"
+                if number == 0 else ""
+            )
+            rows.append(
+                f'<tr data-check="{html.escape(check.id)}" '
+                f'data-premise="{html.escape(str(record.get("name", "")))}" '
+                f'data-state="{html.escape(str(record.get("state", "")))}">{head}'
+                f"<td><code>{html.escape(str(record.get('name', '')))}</code>: "
+                f"{html.escape(str(record.get('detail', '')))}</td>"
+                f"<td>{_premise_state(record)}</td></tr>"
+            )
+    table = (
+        "<table><tr><th>check</th><th>rests on</th><th>how it stands in this run</th></tr>"
+        f"{''.join(rows)}</table>" if rows
+        else "<p class='note'>No check of this run lists premises.</p>"
+    )
+    return (
+        '<section id="assumptions"><h2>What each result rests on</h2>'
+        "<p class='note'>A pass stands only on premises that hold in this run: each is "
+        "<b>proved</b> here, <b>covered</b> by a named check that ran and passed (a "
+        "<i>sampled</i> check is evidence, not a proof, and makes the pass's basis "
+        "<i>sampled</i>), <b>declared</b> by gains.yaml, or <b>open</b> (the pass becomes "
+        f"inconclusive; what closes it is said).</p>{table}</section>"
+    )
+
+
+def _checks_for(result: GateResult, ids: tuple[str, ...], remedies=None) -> str:
     """The verdict of each check a figure comes from, shown next to it."""
     by_id = {c.id: c for c in result.checks}
     items = []
@@ -204,7 +277,8 @@ def _checks_for(result: GateResult, ids: tuple[str, ...]) -> str:
             continue
         items.append(
             f'<li data-check="{html.escape(check_id)}">{_badge(check.status)} '
-            f"<code>{html.escape(check_id)}</code>: {html.escape(str(check.reason or ''))}</li>"
+            f"<code>{html.escape(check_id)}</code>: {html.escape(str(check.reason or ''))}"
+            f"{_remedy(check_id, remedies or {})}</li>"
         )
     if not items:
         return '<p class="note">No check of this run judges this figure.</p>'
@@ -220,6 +294,7 @@ def _figure(
     missing: str,
     checks: tuple[str, ...],
     extra: str = "",
+    remedies: dict | None = None,
 ) -> str:
     """A report section: the verdicts of ``checks``, then each ``(id, svg)`` figure."""
     shown = [(name, svg) for name, svg in figures if svg]
@@ -231,7 +306,7 @@ def _figure(
         body = f'<p class="note">{html.escape(missing)}</p>'
     return (
         f'<section id="{section}"><h2>{html.escape(title)}</h2>'
-        f"{_checks_for(result, checks)}{body}</section>"
+        f"{_checks_for(result, checks, remedies)}{body}</section>"
     )
 
 
@@ -279,7 +354,7 @@ def _complex(value: complex, spec: str) -> str:
     return f"{format(value.real, spec)} {sign} {format(abs(value.imag), spec)}j"
 
 
-def _figure_sections(result: GateResult) -> list[str]:
+def _figure_sections(result: GateResult, remedies: dict | None = None) -> list[str]:
     config = result.config
     evidence = result.evidence
     certificate = result.certificate
@@ -298,8 +373,12 @@ def _figure_sections(result: GateResult) -> list[str]:
             else config.trajectory.end_time
         )
     sections = []
+
+    def figure(*args, **kwargs) -> str:
+        return _figure(*args, remedies=remedies, **kwargs)
+
     sections.append(
-        _figure(
+        figure(
             result,
             "tracking",
             "Tracking errors in simulation",
@@ -334,7 +413,7 @@ def _figure_sections(result: GateResult) -> list[str]:
         )
     )
     sections.append(
-        _figure(
+        figure(
             result,
             "path",
             "Desired against actual end-effector path",
@@ -356,7 +435,7 @@ def _figure_sections(result: GateResult) -> list[str]:
     names = chain.joint_names if chain is not None else []
     revolute = chain.revolute_mask if chain is not None else None
     sections.append(
-        _figure(
+        figure(
             result,
             "torque",
             "Joint torques against the effort limits",
@@ -384,7 +463,7 @@ def _figure_sections(result: GateResult) -> list[str]:
     )
     path_q = evidence.get("path_q")
     sections.append(
-        _figure(
+        figure(
             result,
             "joints",
             "Joint positions against their limits",
@@ -413,6 +492,42 @@ def _figure_sections(result: GateResult) -> list[str]:
             ("joint_limits",),
         )
     )
+    path_q_dot = evidence.get("path_q_dot")
+    velocity_limits = chain.velocity_limits if chain is not None else None
+    has_velocity_limits = velocity_limits is not None and bool(
+        np.any(np.isfinite(velocity_limits))
+    )
+    sections.append(
+        figure(
+            result,
+            "velocities",
+            "Joint velocities against their limits",
+            [
+                (
+                    "velocities",
+                    _safe_plot(
+                        plots.joint_velocities,
+                        runs,
+                        velocity_limits,
+                        names,
+                        labels=labels,
+                        revolute=revolute,
+                        path_t=evidence.get("path_t") if path_q_dot is not None else None,
+                        path_q_dot=path_q_dot,
+                    )
+                    if chain is not None and (runs or path_q_dot is not None)
+                    else None,
+                )
+            ],
+            "Each joint's velocity q_dot in the Drake runs and along the desired path (inverse "
+            "kinematics, dashed) between its ± velocity limits (red dashed); the triangle marks "
+            "the peak |q_dot| and the title gives it as a share of the limit."
+            + ("" if has_velocity_limits else " The model gives no velocity limits."),
+            "Not available: neither a simulation nor a desired joint path.",
+            ("joint_limits", "falsification"),
+        )
+    )
+    sections.append(_decay_section(result, runs, labels, figure))
     region = evidence.get("region")
     if position_task:
         region = None  # global: nothing to draw
@@ -424,7 +539,7 @@ def _figure_sections(result: GateResult) -> list[str]:
     empirical = evidence.get("empirical_samples")
     skipped = (evidence.get("empirical_roa") or {}).get("skipped")
     sections.append(
-        _figure(
+        figure(
             result,
             "roa",
             "Region of attraction: certified against empirical",
@@ -439,14 +554,19 @@ def _figure_sections(result: GateResult) -> list[str]:
                         controller,
                         certificate.get("largest_envelope_scale"),
                         evidence.get("falsification_samples"),
+                        _error_reach(chain),
                     )
                     if isinstance(region, (RmrcRegion, RacRegion))
                     else None,
                 )
             ],
+            "The reduced error model's coordinates (not joint space), in degrees, mm and rad/s; "
+            "the vertical axes end at the largest error the arm can have (twice its sampled "
+            "workspace radius, twice the norm of its velocity limits). "
             "Black: boundary of the certified sublevel set V = V(E2) in a slice (a proof). "
-            "Dots: sampled initial states of the error dynamics (an estimate), each at its own "
-            "magnitudes, projected onto the slice; dotted grey: how far the samples reach. Blue "
+            "Dots: sampled initial states of the error dynamics (an estimate); on the RMRC's "
+            "slices each is drawn at the coordinate with its own V, so it lies inside the "
+            "boundary exactly when it is certified; dotted grey: how far the samples reach. Blue "
             "box: the requested envelope; purple: the largest certified envelope; diamonds "
             "(when the gate gives them): the starts of the full-arm falsification runs. Right: the "
             "converged and certified fractions by envelope scale, with the certified scale."
@@ -464,7 +584,7 @@ def _figure_sections(result: GateResult) -> list[str]:
         "alpha_max" in certificate if controller == "rmrc" else "beta_max" in certificate
     )
     sections.append(
-        _figure(
+        figure(
             result,
             "lyapunov",
             "λ_min(Q) against " + ("α" if controller == "rmrc" else "β"),
@@ -484,7 +604,7 @@ def _figure_sections(result: GateResult) -> list[str]:
     )
     e2_run = evidence.get("e2_run")
     sections.append(
-        _figure(
+        figure(
             result,
             "unwinding",
             "E2 is unstable: the unwinding run",
@@ -506,7 +626,7 @@ def _figure_sections(result: GateResult) -> list[str]:
     )
     path_t = evidence.get("path_t")
     sections.append(
-        _figure(
+        figure(
             result,
             "singularity",
             "Singularity margin sigma_min(J) along the motion",
@@ -534,7 +654,7 @@ def _figure_sections(result: GateResult) -> list[str]:
     rate = requirements.control_rate_hz if requirements else None
     has_poles = z is not None and np.size(z) > 0 and rate
     sections.append(
-        _figure(
+        figure(
             result,
             "poles",
             "Sampled-data pole locations",
@@ -548,6 +668,67 @@ def _figure_sections(result: GateResult) -> list[str]:
         )
     )
     return sections
+
+
+def _error_reach(chain) -> dict | None:
+    if chain is None:
+        return None
+    try:
+        return plots.error_reach(chain)
+    except Exception:  # noqa: BLE001 - the axes are then not limited
+        return None
+
+
+def _decay_section(result: GateResult, runs, labels, figure) -> str:
+    """V(t) of every run against the certified V(0) e^(-γt), the proved settle time and the
+    tolerance level (the settle_time check's certificate)."""
+    config = result.config
+    certificate = result.certificate
+    by_id = {c.id: c for c in result.checks}
+    settle = by_id.get("settle_time")
+    details = dict(settle.details or {}) if settle is not None else {}
+    loop = certificate.get("decay_loop")
+    rate = certificate.get("certified_decay_rate")
+    parameter = certificate.get("decay_parameter")
+    region = result.evidence.get("region")
+    svg = None
+    missing = "Not available: no decay rate was certified (settle_time did not run or pass)."
+    if loop == "rac_position":
+        missing = ("Not drawn: the slowest certified loop is the RAC's linear position loop, "
+                   "whose Lyapunov matrix the report does not hold.")
+    elif rate and parameter and loop in ("rmrc", "rac_orientation"):
+        if not runs:
+            missing = "Not available: the simulation was disabled (--no-sim) or did not run."
+        else:
+            svg = _safe_plot(
+                plots.lyapunov_decay,
+                runs,
+                result.controller,
+                config.task if config else "pose",
+                rate=float(rate),
+                parameter=float(parameter),
+                initial_level=float(certificate.get("decay_initial_level")
+                                    or details.get("initial_level") or 1.0),
+                target_level=details.get("target_level"),
+                settle_time_s=certificate.get("proved_settle_time_s"),
+                required_settle_s=config.requirements.settle_time_s if config else None,
+                kpo=getattr(region, "Kpo", None),
+                labels=labels,
+            )
+    return figure(
+        result,
+        "decay",
+        "V(t) against its certified decay V(0) e^(−γt)",
+        [("decay", svg)],
+        "The settle_time certificate: V(t) ≤ V(0) e^(−γt) from every state of the envelope, "
+        "for the reduced error dynamics (ideal model, continuous time). Each solid line is V "
+        "rebuilt from a Drake run's logged errors with the certificate's parameter "
+        f"({'α' if result.controller == 'rmrc' else 'β'}); its dashed line is that run's own "
+        "bound. Green: the level of V below which the tolerance holds; purple: the proved "
+        "settle time. A run above its bound is the full arm departing from the reduced model.",
+        missing,
+        ("settle_time", "simulation"),
+    )
 
 
 _TIMING_LABELS = {
@@ -606,3 +787,228 @@ def write_report(result: GateResult, path: str | Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(render(result), encoding="utf-8")
     return path
+
+
+# ------------------------------------------------------------------- why, and what to change
+
+
+def velocity_demand(config, gains, q, q_dot, t: float, lift_sign: float = 1.0) -> dict:
+    """The RMRC's joint velocity split into its terms, Eq. (50) of Campa & Camarillo (2008):
+    ``q_dot = J^+ [p_d_dot; w_d] + J^+ [Kp p~; 0] + J^+ [0; Ko h eps~] - v~`` at one state
+    (``v~ = v_d - q_dot``). Returns the four terms (arrays, one entry per joint)."""
+    from qverify.control_laws import orientation_error, task_pseudoinverse
+    from qverify.kinematics import TASK_ROWS
+
+    q, q_dot = np.asarray(q, dtype=float), np.asarray(q_dot, dtype=float)
+    rows = TASK_ROWS[config.task]
+    desired = config.trajectory.evaluate(np.array([float(t)]))
+    p, xi = config.chain.forward_kinematics(q)
+    p_err = desired.p[0] - p
+    _, eps_err = orientation_error(desired.xi[0], xi)
+    inverse = task_pseudoinverse(config.chain.jacobian(q)[rows])
+    zero = np.zeros(3)
+
+    def joint(position_part, orientation_part):
+        return inverse @ np.concatenate([position_part, orientation_part])[rows]
+
+    feedforward = joint(desired.p_dot[0], desired.w[0])
+    kp_term = joint(gains.Kp @ p_err, zero)
+    ko_term = joint(zero, gains.Ko @ (lift_sign * eps_err))
+    v_err = feedforward + kp_term + ko_term - q_dot
+    return {"feedforward": feedforward, "Kp p~": kp_term, "Ko eps~": ko_term, "-v~": -v_err}
+
+
+def _largest_factor(fixed: float, scaled: float, limit: float) -> float | None:
+    """Largest ``s`` in [0, 1] with ``|fixed + s scaled| <= limit`` (None if ``s = 0`` fails)."""
+    if abs(fixed) > limit:
+        return None
+    if scaled == 0 or abs(fixed + scaled) <= limit:
+        return 1.0
+    side = math.copysign(limit, fixed + scaled)
+    return max(0.0, min(1.0, (side - fixed) / scaled))
+
+
+def _gain_text(value, factor: float) -> str:
+    array = np.atleast_1d(np.asarray(value, dtype=float))
+    diagonal = np.diag(array) if array.ndim == 2 else array
+    shown = ", ".join(f"{v * factor:.3g}" for v in np.unique(np.round(diagonal, 12)))
+    return shown
+
+
+def _velocity_remedy(result, joint: str, limit: float, q, q_dot, t: float, lift: float,
+                     near_start: bool) -> str | None:
+    """Why a joint velocity limit broke (the dominant term of (50)) and by how much to lower
+    the gains or the envelope so that it holds at that instant (a linear estimate)."""
+    config = result.config
+    gains = result.evidence.get("gains_object")
+    if config is None or config.controller != "rmrc" or gains is None:
+        return None
+    names = list(config.chain.joint_names)
+    if joint not in names:
+        return None
+    i = names.index(joint)
+    terms = velocity_demand(config, gains, q, q_dot, t, lift)
+    parts = {name: float(value[i]) for name, value in terms.items()}
+    total = sum(parts.values())
+    limit = abs(float(limit))
+    driver = max(parts, key=lambda name: abs(parts[name]))
+    listed = ", ".join(f"{name} {value:+.3g}" for name, value in parts.items())
+    text = (f"why: at t = {t:.3g} s joint {joint!r} moves at {total:+.3g} rad/s against its limit "
+            f"{limit:.3g}; by Eq. (50) that is {listed} rad/s, driven by the {driver} term")
+    feedback = parts["Kp p~"] + parts["Ko eps~"]
+    fix = []
+    gain_factor = _largest_factor(parts["feedforward"] + parts["-v~"], feedback, limit)
+    if driver in ("Kp p~", "Ko eps~") and gain_factor is not None and gain_factor < 1:
+        gain = "Ko" if driver == "Ko eps~" else "Kp"
+        fix.append(f"scale Kp and Ko by {gain_factor:.3g} ({gain} "
+                   f"{_gain_text(config.gains[gain], 1)} → "
+                   f"{_gain_text(config.gains[gain], gain_factor)})")
+    if near_start and driver != "feedforward":
+        envelope_factor = _largest_factor(parts["feedforward"], feedback + parts["-v~"], limit)
+        if envelope_factor is not None and envelope_factor < 1:
+            req = config.requirements
+            fix.append(
+                f"shrink initial_error by {envelope_factor:.3g} (position_m ≤ "
+                f"{req.position_m * envelope_factor:.3g}, orientation_deg ≤ "
+                f"{req.orientation_deg * envelope_factor:.3g}, velocity ≤ "
+                f"{req.velocity * envelope_factor:.3g})"
+            )
+    if driver == "feedforward" and abs(parts["feedforward"]) > 0:
+        fix.append(f"slow the path: lengthen the waypoint durations by at least "
+                   f"{abs(parts['feedforward']) / limit:.3g}× (the feed-forward alone is "
+                   f"{abs(parts['feedforward']):.3g} rad/s)")
+    change = ("what to change: " + " or ".join(fix) +
+              " (holds at that instant with the rest of the motion unchanged; re-run the check)"
+              ) if fix else "what to change: no single gain scale closes it at that instant"
+    return f"{text}. {change}."
+
+
+def _joint_limits_remedy(result, check) -> str | None:
+    details = check.details or {}
+    runs = list(result.evidence.get("simulation_runs") or [])
+    for record in details.get("path") or []:
+        if record.get("violated"):
+            if record["kind"] == "velocity":
+                return (f"why: the desired path alone (inverse kinematics) moves joint "
+                        f"{record['joint']!r} at {record['value']:.3g} rad/s at t = "
+                        f"{record['time']:.3g} s, beyond its limit {record['limit']:.3g}. what to "
+                        f"change: lengthen the waypoint durations by at least "
+                        f"{abs(record['value'] / record['limit']):.3g}×.")
+            return (f"why: the desired path alone takes joint {record['joint']!r} to "
+                    f"{record['value']:.4g} rad at t = {record['time']:.3g} s, "
+                    f"{-record['margin']:.3g} rad beyond its limit {record['limit']:.4g}. what to "
+                    "change: the waypoints or start_q (no gain changes the desired path).")
+    for record in details.get("runs") or []:
+        if not record.get("violated"):
+            continue
+        index = int(record.get("run", 0)) - 1
+        if record["kind"] == "velocity" and 0 <= index < len(runs):
+            run = runs[index]
+            k = int(np.argmin(np.abs(np.asarray(run.t) - record["time"])))
+            lift = float(run.lift_sign[k]) if run.lift_sign is not None else 1.0
+            text = _velocity_remedy(result, record["joint"], record["limit"], run.q[k],
+                                    run.q_dot[k], float(run.t[k]), lift,
+                                    near_start=record["time"] <= 0.05 * float(run.t[-1]))
+            if text:
+                return f"run {index + 1}: {text}"
+        if record["kind"] == "position":
+            return (f"why: run {index + 1} overshoots joint {record['joint']!r} to "
+                    f"{record['value']:.4g} rad, {-record['margin']:.3g} rad beyond its limit "
+                    f"{record['limit']:.4g}, while the desired path stays inside. what to "
+                    "change: shrink initial_error (the overshoot comes from the start's error).")
+    return None
+
+
+def _falsification_remedy(result, check) -> str | None:
+    details = check.details or {}
+    worst = details.get("worst_limits") or {}
+    envelope_worst = (details.get("worst_limits_by_family") or {}).get("envelope") or {}
+    velocity = envelope_worst.get("velocity") or worst.get("velocity")
+    if velocity and velocity.get("exceeded") and velocity.get("run"):
+        run = velocity["run"]
+        if float(velocity.get("t", 1.0)) == 0.0 and run.get("q0") is not None:
+            # Only a start drawn from the envelope is moved by shrinking the envelope.
+            text = _velocity_remedy(result, velocity["joint"], velocity["limit"], run["q0"],
+                                    run["q_dot0"], 0.0, 1.0,
+                                    near_start=run.get("family") == "envelope")
+            if text:
+                return f"{run.get('family', '')} start {run.get('index', '')}: {text}"
+    effort = worst.get("effort")
+    if effort and effort.get("exceeded"):
+        scale = result.certificate.get("largest_envelope_scale")
+        return (f"why: a full-arm run commands {effort['ratio']:.3g}× joint "
+                f"{effort['joint']!r}'s effort limit at t = {effort['t']:.3g} s. what to change: "
+                "the feedback torque grows with the start's error; shrink initial_error by "
+                f"about {1 / effort['ratio']:.3g} (linear estimate)"
+                + (f"; the certified set holds {scale:.3g}× the envelope" if scale else "")
+                + ".")
+    return None
+
+
+def what_to_change(result) -> dict[str, str]:
+    """For each failing check, a line computed from its evidence: why it failed (the term
+    that drove it) and what to change, by how much."""
+    found: dict[str, str] = {}
+    certificate = result.certificate or {}
+    config = result.config
+    for check in result.checks:
+        if check.status is not Status.FAIL:
+            continue
+        details = check.details or {}
+        text = None
+        try:
+            if check.id == "sampled_data":
+                lowest = details.get("lowest_stable_rate_hz",
+                                     certificate.get("lowest_stable_rate_hz"))
+                rate = details.get("control_rate_hz")
+                if lowest is not None and np.isfinite(lowest):
+                    text = (f"why: sampled with a zero-order hold at {rate or '?'} Hz the loop "
+                            f"linearised at E1 has a pole of radius "
+                            f"{details.get('spectral_radius', float('nan')):.4g} > 1. what to "
+                            f"change: control_rate_hz ≥ {math.ceil(lowest)} Hz (the lowest "
+                            "stable rate), or softer gains.")
+            elif check.id == "roa_envelope":
+                scale = details.get("scale", certificate.get("largest_envelope_scale"))
+                largest = details.get("largest_envelope") or {}
+                if scale is not None:
+                    text = (f"why: the worst V over the envelope, {details.get('worst_V', 0):.4g}, "
+                            f"is not below the certified level {details.get('level', 0):.4g}. "
+                            f"what to change: shrink initial_error to {scale:.3g}× (position_m ≤ "
+                            f"{largest.get('position_m', 0):.3g}, orientation_deg ≤ "
+                            f"{largest.get('orientation_deg', 0):.3g}, velocity ≤ "
+                            f"{largest.get('velocity', 0):.3g}).")
+            elif check.id == "settle_time":
+                rate, v0 = details.get("rate"), details.get("initial_level")
+                target, proved = details.get("target_level"), details.get("settle_time_s")
+                required = config.requirements.settle_time_s if config else None
+                if rate and v0 and target and required:
+                    needed = math.log(v0 / target) / required
+                    text = (f"why: V falls from {v0:.3g} to the tolerance level {target:.3g} at "
+                            f"the certified rate {rate:.4g} 1/s, which takes {proved:.3g} s > "
+                            f"{required:g} s. what to change: settle_time_s ≥ {proved:.3g} s, "
+                            f"or gains whose certified rate is ≥ {needed:.4g} 1/s, or an "
+                            f"envelope with V_0 ≤ {target * math.exp(rate * required):.3g}.")
+            elif check.id == "singularity_margin":
+                sigma = details.get("min_sigma_min")
+                required = config.requirements.min_singularity_margin if config else None
+                if sigma is not None and required:
+                    text = (f"why: σ_min(J) along the desired path falls to {sigma:.3g} < the "
+                            f"required {required:g}. what to change: min_singularity_margin ≤ "
+                            f"{sigma:.3g}, or waypoints that keep the arm away from the "
+                            "singular configuration.")
+            elif check.id == "joint_limits":
+                text = _joint_limits_remedy(result, check)
+            elif check.id == "falsification":
+                text = _falsification_remedy(result, check)
+            elif check.id == "torque_limits":
+                ratio = details.get("peak_torque_ratio")
+                if ratio:
+                    text = (f"why: the commanded torque peaks at {ratio:.3g}× an effort limit. "
+                            f"what to change: shrink initial_error by about {1 / ratio:.3g} or "
+                            "lower Kv (the feedback torque grows with the start's error; a "
+                            "linear estimate).")
+        except Exception as exc:  # noqa: BLE001 - a report shows what it can
+            text = f"(the cause could not be computed: {type(exc).__name__}: {exc})"
+        if text:
+            found[check.id] = text
+    return found

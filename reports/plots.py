@@ -467,8 +467,23 @@ def _rac_boundary(region: RacRegion, theta: np.ndarray) -> np.ndarray:
     return (-region.beta * s + np.sqrt(disc)) / lam
 
 
+def error_reach(chain, samples: int = 4000, seed: int = 0) -> dict[str, float]:
+    """How large the errors of the reduced model can be on this arm: ``|v~| <= 2 ||q_dot_max||``
+    (the desired and the actual joint velocity each within the limits; inf without limits)
+    and ``|p~| <= 2 max |p(q)|`` over ``samples`` joint configurations in the joint box
+    (revolute joints without limits: ±π), a sampled estimate of the workspace's radius."""
+    limits = np.asarray(chain.velocity_limits, dtype=float)
+    velocity = 2.0 * float(np.linalg.norm(limits)) if np.all(np.isfinite(limits)) else np.inf
+    lower = np.where(np.isfinite(chain.lower_limits), chain.lower_limits, -np.pi)
+    upper = np.where(np.isfinite(chain.upper_limits), chain.upper_limits, np.pi)
+    q = np.random.default_rng(seed).uniform(lower, upper, size=(samples, chain.dof))
+    position = 2.0 * float(np.max(np.linalg.norm(chain.forward_kinematics(q)[0], axis=1)))
+    return {"velocity": velocity, "position_m": position}
+
+
 def roa_slices(
-    region, empirical, envelope, controller: str, certified_scale=None, full_arm=None
+    region, empirical, envelope, controller: str, certified_scale=None, full_arm=None,
+    reach=None,
 ) -> str:
     """Certified boundary ``V = V(E2)`` against the sampled initial states, in slices, and the
     converged fraction by envelope scale out to (and past) the certified scale.
@@ -476,6 +491,14 @@ def roa_slices(
     Each sample is drawn at its own magnitudes (projected onto the slice); it is coloured by
     whether it converged and whether it lies in the certified set. Where the samples stop
     short of the boundary, the extent they reach is drawn and said.
+
+    The axes are the reduced model's error coordinates in a user's units (θ in degrees,
+    ``|p~|`` in mm, velocities in rad/s). For the RMRC every point is drawn at the slice
+    coordinate with its own value of ``V`` (``|v~|_eq = sqrt(|v~|² + α |p~|²)`` on the
+    ``p~ = 0`` slice, ``|p~|_eq = sqrt(|p~|² + |v~|²/α)`` on the ``v~ = 0`` one), so a point is
+    inside the drawn boundary exactly when it is in the certified set; the envelope boxes
+    use the same coordinate for their worst corner. ``reach`` (:func:`error_reach`) limits
+    the vertical axes to errors the arm can have.
 
     ``full_arm``: the starts of the full-arm falsification runs, if the gate gives them: a dict
     of equal-length sequences ``theta_rad``, ``position_m`` (``|p~(0)|``), ``velocity``
@@ -498,11 +521,29 @@ def roa_slices(
         np.array([c.get("sample", -1) for c in empirical.counterexamples], dtype=int)
         if empirical is not None and empirical.counterexamples else np.arange(0)
     )
-    slices = [("velocity", velocity_name)] + ([("position", "|p~(0)| (m)")] if is_rmrc else [])
+    if is_rmrc:
+        velocity_name = "|v~(0)|_eq = sqrt(|v~|² + α|p~|²) (rad/s)"
+    slices = [("velocity", velocity_name)] + (
+        [("position", "|p~(0)|_eq = sqrt(|p~|² + |v~|²/α) (mm)")] if is_rmrc else []
+    )
+    arm_reach = reach or {}
+
+    def to_slice(along: str, position_m, velocity):
+        """A state's coordinate on the slice ``along`` (rad/s, or mm for the position)."""
+        position_m = np.asarray(position_m, dtype=float)
+        velocity = np.asarray(velocity, dtype=float)
+        if not is_rmrc:
+            return velocity
+        if along == "velocity":
+            return np.sqrt(velocity**2 + region.alpha * position_m**2)
+        return 1000.0 * np.sqrt(position_m**2 + velocity**2 / region.alpha)
+
     for axis, (along, ylabel) in zip(axes, slices, strict=False):
         boundary = (
             _rmrc_boundary(region, theta, along) if is_rmrc else _rac_boundary(region, theta)
         )
+        if along == "position":
+            boundary = 1000.0 * boundary
         if is_rmrc:
             other = "p~ = 0" if along == "velocity" else "v~ = 0"
             name = f"certified boundary V = V(E2) at {other}"
@@ -512,8 +553,14 @@ def roa_slices(
                   gid=f"roa-boundary-{along}")
         top = float(np.max(boundary))
         values = None
-        if empirical is not None:
-            values = empirical.velocity if along == "velocity" else empirical.position
+        if empirical is not None and empirical.velocity is not None and (
+            empirical.position is not None or not is_rmrc
+        ):
+            values = to_slice(
+                along,
+                empirical.position if empirical.position is not None else 0.0,
+                empirical.velocity,
+            )
         # Samples far inside the boundary would be a flat smear on a linear axis: use a log one.
         reach = float(np.max(values, initial=0.0)) if values is not None else 0.0
         positive = values[values > 0] if values is not None else np.arange(0)
@@ -561,11 +608,10 @@ def roa_slices(
                     textcoords="axes fraction", ha="right", fontsize=7, color="0.25",
                     arrowprops=dict(arrowstyle="->", color="0.45"), gid=f"roa-samples-stop-{along}",
                 )
-        _full_arm_starts(axis, full_arm, along, floor)
+        _full_arm_starts(axis, full_arm, along, floor, to_slice)
         if envelope is not None:
-            extent = (
-                envelope.velocity * velocity_factor if along == "velocity" else envelope.position_m
-            )
+            extent = float(to_slice(along, envelope.position_m, envelope.velocity)) if is_rmrc \
+                else envelope.velocity * velocity_factor
             axis.add_patch(
                 plt.Rectangle(
                     (0, floor), math.degrees(envelope.orientation_rad), extent - floor,
@@ -588,14 +634,24 @@ def roa_slices(
         axis.set_xlabel("orientation error angle θ (deg)")
         axis.set_ylabel(ylabel)
         axis.set_xlim(0, 360)
+        cap = _slice_cap(along, arm_reach, is_rmrc, region, velocity_factor)
+        ceiling = min(top * 2 if log_axis else top * 1.08 if top > 0 else 1.0, cap)
         if log_axis:
             axis.set_yscale("log")
-            axis.set_ylim(floor, top * 2)
+            axis.set_ylim(floor, max(ceiling, floor * 10))
         else:
-            axis.set_ylim(0, top * 1.08 if top > 0 else 1.0)
+            axis.set_ylim(0, ceiling)
+        clipped = cap < (top * 2 if log_axis else top * 1.08)
+        if clipped:
+            axis.axhline(cap, color="0.3", lw=0.8, ls="-", gid=f"roa-reach-{along}",
+                         label="largest error the arm can have")
+            axis.annotate(f"axis ends at the arm's largest error {cap:.3g}\n(the certified "
+                          f"boundary reaches {top:.3g})", xy=(0.02, 0.985),
+                          xycoords="axes fraction", va="top", fontsize=6.5, color="0.3")
         axis.set_title(
-            (f"slice at {other}, samples projected" if is_rmrc
-             else "orientation part V_o (the position loop is global)")
+            "reduced model: "
+            + (f"{other} slice, each point at its own V" if is_rmrc
+               else "orientation part V_o (the position loop is global)")
             + (", log axis" if log_axis else ""), fontsize=8
         )
     # Last panel: the fraction by envelope scale, against the certified scale.
@@ -642,14 +698,30 @@ def roa_slices(
     return _svg(figure, rect=(0, (rows * 13 + 14) / height_px, 1, 0.97))
 
 
-def _full_arm_starts(axis, full_arm, along: str, floor: float) -> None:
+def _slice_cap(along: str, reach: dict, is_rmrc: bool, region, velocity_factor: float) -> float:
+    """The largest slice coordinate the arm's errors can have (inf if unknown): the
+    largest ``|v~|`` and ``|p~|`` of :func:`error_reach` combined as the slice combines them."""
+    velocity = float(reach.get("velocity", np.inf))
+    position = float(reach.get("position_m", np.inf))
+    if not is_rmrc:
+        return velocity * velocity_factor if along == "velocity" else np.inf
+    if along == "velocity":
+        return math.sqrt(velocity**2 + region.alpha * position**2)
+    return 1000.0 * math.sqrt(position**2 + velocity**2 / region.alpha)
+
+
+def _full_arm_starts(axis, full_arm, along: str, floor: float, to_slice=None) -> None:
     """The falsification runs' starts on a slice, by outcome (skipped if malformed)."""
     if not isinstance(full_arm, dict):
         return
     try:
         theta = np.asarray(full_arm["theta_rad"], dtype=float)
-        values = np.asarray(full_arm["velocity" if along == "velocity" else "position_m"],
-                            dtype=float)
+        position = np.asarray(full_arm["position_m"], dtype=float)
+        velocity = np.asarray(full_arm["velocity"], dtype=float)
+        if to_slice is not None:
+            values = np.asarray(to_slice(along, position, velocity), dtype=float)
+        else:
+            values = velocity if along == "velocity" else position
         outcome = np.asarray(full_arm.get("outcome", ["ok"] * theta.size), dtype=str)
     except (KeyError, TypeError, ValueError):
         return
@@ -877,4 +949,167 @@ def poles(z: np.ndarray, rate_hz: float) -> str:
                    fontsize=8)
     _legend(ax_s, "poles-legend-s", loc="best", fontsize=7)
     figure.suptitle("Sampled-data closed-loop poles (zero-order hold)")
+    return _svg(figure)
+
+
+# ------------------------------------------------------------------- joint velocities
+
+
+def joint_velocities(
+    runs: list,
+    velocity_limits: np.ndarray,
+    joint_names: list[str],
+    *,
+    labels: list[str] | None = None,
+    revolute=None,
+    path_t=None,
+    path_q_dot=None,
+) -> str:
+    """Each joint's velocity ``q_dot_i(t)`` in the runs and along the desired path (dashed)
+    against its ``±`` velocity limit; the peak ``|q_dot_i|`` is marked and given as a share of
+    the limit in the panel's title."""
+    labels = run_labels(runs, labels)
+    limits = np.asarray(velocity_limits, dtype=float)
+    figure, axes = _grid(len(joint_names))
+    motions = [(labels[k], run.t, run.q_dot, RUN_COLORS[k % 10], "-")
+               for k, run in enumerate(runs)]
+    if path_t is not None and path_q_dot is not None:
+        motions.append(("desired path (IK)", np.asarray(path_t), np.asarray(path_q_dot), "k",
+                        "--"))
+    worst = (0.0, "")
+    for i, (axis, name) in enumerate(zip(axes, joint_names, strict=False)):
+        unit = _joint_unit(revolute, i, "rad/s", "m/s")
+        peak = (-1.0, 0.0, 0.0, "")
+        for label, t, q_dot, color, style in motions:
+            t_kept, v_kept = _peaks_kept(t, q_dot[:, i])
+            axis.plot(t_kept, v_kept, color=color, ls=style, lw=0.9, label=label)
+            if len(t):
+                k = int(np.nanargmax(np.abs(q_dot[:, i])))
+                if abs(q_dot[k, i]) > peak[0]:
+                    peak = (abs(float(q_dot[k, i])), float(t[k]), float(q_dot[k, i]), label)
+        limit = limits[i] if i < limits.size else np.inf
+        has_limit = bool(np.isfinite(limit) and limit > 0)
+        if has_limit:
+            axis.axhline(limit, **LIMIT_STYLE, label="velocity limit ±",
+                         gid=f"velocities-limit-{i + 1}-upper")
+            axis.axhline(-limit, **LIMIT_STYLE, gid=f"velocities-limit-{i + 1}-lower")
+        title = f"{name}\n" + (f"limit {limit:.4g} {unit}" if has_limit else "no velocity limit")
+        if peak[0] >= 0:
+            ratio = peak[0] / limit if has_limit else None
+            axis.plot([peak[1]], [peak[2]], "v" if peak[2] >= 0 else "^", color="k", ms=6,
+                      label="peak |q_dot|", gid=f"velocities-peak-{i + 1}")
+            text = f"{100 * ratio:.0f}%" if ratio is not None else f"{peak[0]:.3g} {unit}"
+            title += f", peak {peak[0]:.3g} {unit}" + (f" ({text})" if ratio is not None else "")
+            if ratio is not None and ratio > worst[0]:
+                worst = (ratio, f"{name}, {_short(peak[3])}, t = {peak[1]:.3g} s")
+            axis.set_title(title, fontsize=8,
+                           color="tab:red" if ratio is not None and ratio > 1 else "k")
+        else:
+            axis.set_title(title, fontsize=8)
+        axis.set_ylabel(f"q_dot ({unit})")
+    rect = _runs_legend(figure, axes[0], None, "velocities-legend")
+    figure.suptitle(
+        "Joint velocities against their limits"
+        + (f" — peak {100 * worst[0]:.0f}% of a limit ({worst[1]})" if worst[0] > 0 else "")
+    )
+    return _svg(figure, rect=rect)
+
+
+# ------------------------------------------------------------------- V(t) and its decay
+
+
+def run_lyapunov(run, controller: str, task: str, parameter: float, kpo=None) -> np.ndarray:
+    """``V(t)`` of a run rebuilt from its logged errors, with the decay certificate's
+    parameter: the RMRC's ``V = α [eps~^T eps~ + (eta~ - 1)^2 + 1/2 p~^T p~] + 1/2 v~^T v~``
+    (Section 5.2; a partial task keeps its own rows), or the RAC's orientation part
+    ``V_o`` with β (Section 5.3). The hybrid lift's sign multiplies ``eta~`` and ``eps~``."""
+    from qverify.error_dynamics import rac_orientation_lyapunov, rmrc_lyapunov
+
+    sign = np.asarray(getattr(run, "lift_sign", None) if getattr(run, "lift_sign", None)
+                      is not None else np.ones(len(run.t)), dtype=float).reshape(-1)
+    eta = sign * np.asarray(run.eta_err, dtype=float)
+    eps = sign[:, None] * np.asarray(run.eps_err, dtype=float)
+    if controller == "rmrc":
+        p = np.asarray(run.p_err, dtype=float)
+        if task == "position":
+            eta, eps = np.ones_like(eta), np.zeros_like(eps)
+        elif task == "orientation":
+            p = np.zeros_like(p)
+        return rmrc_lyapunov(parameter, p, eta, eps, np.asarray(run.v_err, dtype=float))
+    return rac_orientation_lyapunov(parameter, eta, eps, np.asarray(run.w_err, dtype=float),
+                                    np.linalg.inv(np.asarray(kpo, dtype=float)))
+
+
+def lyapunov_decay(
+    runs: list,
+    controller: str,
+    task: str,
+    *,
+    rate: float,
+    parameter: float,
+    initial_level: float,
+    target_level: float | None,
+    settle_time_s: float | None,
+    required_settle_s: float | None = None,
+    kpo=None,
+    labels: list[str] | None = None,
+) -> str:
+    """``V(t)`` of every run (log axis) against its certified bound ``V(0) e^(-γt)`` (dashed,
+    same colour), the envelope's worst ``V_0 e^(-γt)`` (black), the level below which the
+    tolerance holds and the proved settle time."""
+    labels = run_labels(runs, labels)
+    figure, axis = plt.subplots(figsize=(10, 4.4))
+    t_end = max((float(run.t[-1]) for run in runs if len(run.t)), default=1.0)
+    lowest = np.inf
+    worst_ratio = (0.0, "")
+    # Where the bound has fallen far below the tolerance level the runs sit at round-off;
+    # the ratio is taken while the bound is above 1% of that level.
+    judged_floor = 0.01 * target_level if target_level else 0.0
+    for index, run in enumerate(runs):
+        value = run_lyapunov(run, controller, task, parameter, kpo)
+        t = np.asarray(run.t, dtype=float)
+        bound = value[0] * np.exp(-rate * (t - t[0]))
+        judged = bound >= judged_floor  # above the integrator's noise: see the title
+        ratio = float(np.max(value[judged] / bound[judged])) if np.any(judged) else 0.0
+        if ratio > worst_ratio[0]:
+            worst_ratio = (ratio, labels[index])
+        color = RUN_COLORS[index % 10]
+        t_kept, v_kept = _thin(t, np.maximum(value, 1e-14))
+        axis.semilogy(t_kept, v_kept, color=color, lw=1.0, label=labels[index],
+                      gid=f"decay-run-{index + 1}")
+        t_kept, b_kept = _thin(t, np.maximum(bound, 1e-14))
+        axis.semilogy(t_kept, b_kept, color=color, lw=0.9, ls="--",
+                      gid=f"decay-bound-{index + 1}")
+        lowest = min(lowest, float(np.min(np.maximum(value, 1e-14))))
+    grid = np.linspace(0.0, t_end, 400)
+    axis.semilogy(grid, initial_level * np.exp(-rate * grid), "k-", lw=1.6,
+                  label=f"envelope's worst V_0 e^(-γt), γ = {rate:.4g} 1/s (proved)",
+                  gid="decay-envelope-bound")
+    axis.plot([], [], color="0.4", ls="--", label="each run's V(0) e^(-γt) (its bound)")
+    if target_level is not None and target_level > 0:
+        axis.axhline(target_level, color="tab:green", ls="-.", lw=1.2,
+                     label=f"V = {target_level:.3g}: the tolerance holds below it",
+                     gid="decay-target")
+        lowest = min(lowest, target_level)
+    if settle_time_s is not None and np.isfinite(settle_time_s):
+        axis.axvline(settle_time_s, color="tab:purple", ls=":", lw=1.4,
+                     label=f"proved settle time {settle_time_s:.3g} s", gid="decay-settle")
+    if required_settle_s is not None:
+        axis.axvline(required_settle_s, color="k", ls=":", lw=1.0,
+                     label=f"settle_time_s = {required_settle_s:g} s (required)",
+                     gid="decay-required")
+    floor = max(lowest / 3, 1e-14, 1e-4 * target_level if target_level else 0.0)
+    axis.set_ylim(floor, max(initial_level, 1e-12) * 3)
+    axis.set_xlim(0.0, t_end)
+    axis.set_xlabel("time (s)")
+    name = "V" if controller == "rmrc" else "V_o"
+    axis.set_ylabel(f"{name}(t) (-)")
+    worst = (f"; max V(t) / (V(0) e^(-γt)) = {worst_ratio[0]:.4g} ({_short(worst_ratio[1])}) "
+             "while the bound is above 1% of the tolerance level" if runs else "")
+    axis.set_title(
+        f"{name} of each Drake run (rebuilt from its errors) against the certified decay"
+        + worst, fontsize=8)
+    _legend(axis, "decay-legend", outside=True)
+    figure.suptitle("Lyapunov function against its proved bound V(0) e^(-γt) "
+                    "(proved for the reduced error dynamics; the runs are the full arm)")
     return _svg(figure)

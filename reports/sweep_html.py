@@ -33,11 +33,11 @@ VERDICT_COLORS = {
 VERDICT_CODE = {verdict: index for index, verdict in enumerate(VERDICTS)}
 METRICS = (
     ("largest_envelope_scale", "largest certified envelope (× requested)"),
-    ("certified_decay_rate", "certified decay rate (1/s)"),
-    ("decay_margin", "decay margin at E1 (1/s)"),
+    ("certified_decay_rate", "V's certified decay rate γ over the envelope (1/s)"),
+    ("decay_margin", "linearised loop's slowest decay rate at E1, −max Re λ (1/s)"),
     ("peak_torque_ratio", "peak |τ| / effort limit"),
     ("spectral_radius", "sampled-data spectral radius"),
-    ("rate_margin", "rate margin 1 − f_min / f"),
+    ("rate_margin", "control-rate margin 1 − f_min / f"),
     ("balanced", "balanced objective J"),
 )
 LIMITS = {"peak_torque_ratio": (1.0, "effort limit (100 %)")}

@@ -117,7 +117,7 @@ def test_every_listed_plot_is_present_with_its_lines_and_legend(passing, passing
         "torque": ["(N·m)", "time (s)"],
         "joints": ["(rad)", "time (s)"],
         "poles": ["Re z", "Im z", "Re s (1/s)", "Im s (rad/s)"],
-        "roa": ["(deg)", "(rad/s)", "(m)"],
+        "roa": ["(deg)", "(rad/s)", "(mm)"],
     }
     for name, words in units.items():
         text = _texts(figures[name])
