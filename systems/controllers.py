@@ -69,7 +69,6 @@ plant, or an ``ArmPlant`` of another chain); in the ideal case it is a copy of t
 
 from __future__ import annotations
 
-import math
 import warnings
 
 import numpy as np
@@ -438,7 +437,7 @@ class _TaskSpaceController:
                 "control",
                 ValueProducer(
                     allocate=lambda: AbstractValue.Make(np.zeros(size)),
-                    calc=self._CalcControlCache,
+                    calc=self._make_control_cache(),
                 ),
                 {self.all_input_ports_ticket(), lift_ticket},
             )
@@ -559,24 +558,41 @@ class _TaskSpaceController:
         set_state = plant.SetPositionsAndVelocities
         force_elements = plant.CalcForceElementsContribution
         inverse_dynamics = plant.CalcInverseDynamics
-        dot, isfinite = np.dot, math.isfinite
+        last = n - 1
         chain, rows, law = self.chain, self.rows, self.law_name
 
         def evaluate(context, lift_sign: float, out: np.ndarray) -> None:
             state = state_eval(context)
             kernel(state, desired_eval(context), lift_sign, setup, chain_data, revolute, gains3,
                    gn, kv, out)  # fmt: skip  (out = [a, errors, h])
-            acceleration = out[:n]
-            if not isfinite(dot(acceleration, acceleration)):  # a zero pivot: J singular
+            # A zero pivot (J singular) makes the whole solve non-finite: two entries tell.
+            probe = out[0] + out[last]
+            if probe - probe != 0.0:
                 raise _singular_error(chain, rows, state[:n], law)
             set_state(model_context, state)
             force_elements(model_context, forces)
-            out[:n] = inverse_dynamics(model_context, acceleration, forces)  # (38)
+            out[:n] = inverse_dynamics(model_context, out[:n], forces)  # (38)
 
         return evaluate
 
-    def _CalcControlCache(self, context, value) -> None:  # noqa: N802 (Drake callback naming)
-        self._evaluate(context, self._lift_sign(context), value.get_mutable_value())
+
+    def _make_control_cache(self):
+        """The cache's calc: ``h`` read inline (a parameter, or the one discrete group)."""
+        evaluate = self._evaluate
+        if self._lift_in_state:
+
+            def calc(context, value) -> None:
+                lift_sign = context.get_discrete_state_vector().GetAtIndex(0)
+                evaluate(context, lift_sign, value.get_mutable_value())
+
+        else:
+            index = self._parameter_index
+
+            def calc(context, value) -> None:
+                lift_sign = context.get_numeric_parameter(index).GetAtIndex(0)
+                evaluate(context, lift_sign, value.get_mutable_value())
+
+        return calc
 
     def _CalcErrors(self, context, output) -> None:  # noqa: N802
         output.SetFromVector(self._cache.Eval(context)[self.dof :])
