@@ -933,15 +933,19 @@ def _falsification_remedy(result, check) -> str | None:
                                     near_start=run.get("family") == "envelope")
             if text:
                 return f"{run.get('family', '')} start {run.get('index', '')}: {text}"
-    effort = worst.get("effort")
+    effort = envelope_worst.get("effort") or worst.get("effort")
     if effort and effort.get("exceeded"):
-        scale = result.certificate.get("largest_envelope_scale")
-        return (f"why: a full-arm run commands {effort['ratio']:.3g}× joint "
-                f"{effort['joint']!r}'s effort limit at t = {effort['t']:.3g} s. what to change: "
+        family = (effort.get("run") or {}).get("family", "")
+        if family != "envelope":
+            return (f"why: a full-arm run started from the {family or 'certified'} set, beyond "
+                    f"the requested envelope, commands {effort['ratio']:.3g}× the effort limit "
+                    f"of joint {effort['joint']!r} at t = {effort['t']:.3g} s. what to "
+                    "change: the envelope's own runs stay within the limits; the certified "
+                    "set is larger than the torques allow, which the envelope does not need.")
+        return (f"why: a run from the envelope commands {effort['ratio']:.3g}× the effort "
+                f"limit of joint {effort['joint']!r} at t = {effort['t']:.3g} s. what to change: "
                 "the feedback torque grows with the start's error; shrink initial_error by "
-                f"about {1 / effort['ratio']:.3g} (linear estimate)"
-                + (f"; the certified set holds {scale:.3g}× the envelope" if scale else "")
-                + ".")
+                f"about {1 / effort['ratio']:.3g} (a linear estimate).")
     return None
 
 

@@ -181,3 +181,15 @@ def test_report_content_in_headless_chromium(stiff_ko, tmp_path):
                 "decay-envelope-bound", "roa-boundary-position", "assumptions"):
         assert f'id="{gid}"' in dom, gid
     assert 'data-remedy="joint_limits"' in dom
+
+
+def test_sampled_data_failure_names_the_rate_it_needs():
+    """The too-stiff PUMA at 500 Hz: the line gives the check's own lowest stable rate."""
+    result = run_gate(load_config(ROOT / "examples" / "puma560_rmrc_too_stiff.yaml"),
+                      simulate=False, empirical_samples=0, falsify=False)
+    check = {c.id: c for c in result.checks}["sampled_data"]
+    assert check.status.value == "fail"
+    lowest = check.details["lowest_stable_rate_hz"]
+    remedy = report_html.what_to_change(result)["sampled_data"]
+    assert f"control_rate_hz ≥ {int(np.ceil(lowest))} Hz" in remedy
+    assert f"{check.details['spectral_radius']:.4g} > 1" in remedy
