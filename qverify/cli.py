@@ -37,6 +37,7 @@ from qverify.safe_io import OutputPlan, clip, quote
 
 EXIT_OK, EXIT_FAIL, EXIT_INVALID, EXIT_INCONCLUSIVE, EXIT_INTERNAL = 0, 1, 2, 3, 4
 EXIT_INTERRUPTED = 130  # Ctrl-C, as shells report SIGINT
+EXIT_TERMINATED = 143  # SIGTERM (kill, a CI job cancelled), as shells report it
 EXIT_CODES = {
     EXIT_OK: "every check passes",
     EXIT_FAIL: "a check fails",
@@ -57,6 +58,39 @@ VERSION_PACKAGES = ("drake", "numpy", "scipy", "cvxpy", "clarabel", "control")
 
 class UsageError(QverifyError, ValueError):
     """A command-line option has a value outside its range."""
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread like Ctrl-C's KeyboardInterrupt, so that every
+    ``finally`` (Dask clusters closed, temporary files removed) runs and exit is 143."""
+
+
+def _raise_terminated(signum, frame) -> None:
+    raise Terminated()
+
+
+def _interruption(exc: BaseException) -> KeyboardInterrupt | None:
+    """The KeyboardInterrupt behind ``exc``, if any: a signal that arrives inside a compiled
+    kernel surfaces as ``SystemError: CPUDispatcher(rk4_batch) returned a result with an
+    exception set``, the interrupt its cause or context."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return exc
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return None
+
+
+def _interrupted(exc: KeyboardInterrupt) -> int:
+    terminated = isinstance(exc, Terminated)
+    with contextlib.suppress(OSError, ValueError):
+        _say(
+            "qverify: terminated (SIGTERM); no output of this run was written"
+            if terminated
+            else "qverify: interrupted; no output of this run was written"
+        )
+    return EXIT_TERMINATED if terminated else EXIT_INTERRUPTED
 
 
 ASCII_FALLBACKS = {
@@ -521,7 +555,8 @@ def _run_sweep(args, tuning: bool, debug: bool) -> int:
         if debug and row.get("traceback"):
             print(row["traceback"], file=sys.stderr)
 
-    # 3. The outputs, each written atomically.
+    # 3. The outputs, all or none (safe_io.OutputPlan.write_all).
+    writes = []
     if args.report is not None:
         from qverify.reports.sweep_html import write_sweep_report
 
@@ -539,13 +574,25 @@ def _run_sweep(args, tuning: bool, debug: bool) -> int:
             comparison = (old, best)
         title = f"qverify {'tune' if tuning else 'sweep'}: {Path(args.file).name}"
         current = _current_values(config, keys)
-        plan.write_with(
-            args.report,
-            lambda temporary: write_sweep_report(table, current, temporary, title, comparison),
+        writes.append(
+            (
+                args.report,
+                lambda temporary: write_sweep_report(table, current, temporary, title, comparison),
+            )
         )
     if not tuning:
-        plan.write_text(f"{prefix}.csv", table.to_csv())
-        plan.write_text(f"{prefix}.json", table.to_json())
+        plan.write_all(
+            [
+                *writes,
+                *(
+                    (path, _text_writer(text))
+                    for path, text in (
+                        (f"{prefix}.csv", table.to_csv()),
+                        (f"{prefix}.json", table.to_json()),
+                    )
+                ),
+            ]
+        )
         counts = {
             v: sum(r["verdict"] == v for r in table.rows)
             for v in ("pass", "fail", "inconclusive", "error")
@@ -556,6 +603,8 @@ def _run_sweep(args, tuning: bool, debug: bool) -> int:
         )
         return EXIT_OK if not table.errors else EXIT_FAIL
     if best is None:
+        if writes:
+            plan.write_all(writes)
         _say("qverify tune: no grid point passes every check")
         return EXIT_FAIL
     column, label = OBJECTIVES[args.objective]
@@ -569,7 +618,7 @@ def _run_sweep(args, tuning: bool, debug: bool) -> int:
         output=output,
         byte_order_mark=has_byte_order_mark(args.file),
     )
-    plan.write_text(output, tuned)
+    plan.write_all([*writes, (output, _text_writer(tuned))])
     point = {k: best[k] for k in keys}
     wrote = f"{output} in place" if in_place else output
     terms = ", ".join(
@@ -580,6 +629,12 @@ def _run_sweep(args, tuning: bool, debug: bool) -> int:
     terms_text = f" (terms: {terms})" if terms else ""
     print(f"best point {point}: {label} = {best[column]:.4g}{terms_text}; wrote {wrote}")
     return EXIT_OK
+
+
+def _text_writer(text: str):
+    """A ``write(temporary)`` for :meth:`OutputPlan.write_all`: ``text`` as UTF-8."""
+    data = text.encode("utf-8", errors="backslashreplace")
+    return lambda temporary: temporary.write_bytes(data)
 
 
 def _labels(files: list[str]) -> list[str]:
@@ -714,26 +769,25 @@ def _run_check(
             text = json_line(result) if as_json else human_table(result, output_width(sys.stdout))
             progress.write(text)
 
-    # Write each output atomically; a failed write is reported and the others still written.
-    failed = False
-    writes = []
+    # The outputs of the run, all or none (safe_io.OutputPlan.write_all): a failed write or
+    # an interruption leaves every previous file as it was.
+    texts = []
     if junit is not None:
-        writes.append((junit, lambda: junit_xml(results)))
+        texts.append((junit, junit_xml(results)))
     if report_paths:
         from qverify.reports.html import render
 
         for result, path in zip(results, report_paths, strict=True):
-            writes.append((path, lambda result=result: render(result)))
-    for path, text in writes:
-        try:
-            plan.write_text(path, text())
-        except QverifyError as exc:
-            _say(f"qverify: error: {exc}")
-            failed = True
-            continue
-        if path in report_paths and not as_json:
+            texts.append((path, render(result)))
+    try:
+        plan.write_texts(texts)
+    except QverifyError as exc:
+        _say(f"qverify: error: {exc}")
+        return EXIT_INVALID
+    if not as_json:
+        for path in report_paths:
             _say(f"report written to {path}")
-    return EXIT_INVALID if failed else exit_code(results)
+    return exit_code(results)
 
 
 def _dispatch(args, debug: bool) -> int:
@@ -845,6 +899,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     if problem is not None:
         _say(f"qverify: error: {problem}")
         return EXIT_INVALID
+    import signal
+    import threading
+
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, _raise_terminated)
+    try:
+        return _main(args, debug)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _main(args, debug: bool) -> int:
     try:
         with _warnings_shown_on_one_line(debug):
             code = _dispatch(args, debug)
@@ -866,10 +934,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             "are readable"
         )
         return EXIT_INVALID
-    except KeyboardInterrupt:
-        _say("qverify: interrupted")
-        return EXIT_INTERRUPTED
+    except KeyboardInterrupt as exc:
+        return _interrupted(exc)
     except Exception as exc:  # noqa: BLE001 — anything else is a bug of ours
+        interrupt = _interruption(exc)
+        if interrupt is not None:  # Ctrl-C inside a compiled kernel (numba's SystemError)
+            return _interrupted(interrupt)
         if debug:
             traceback.print_exc(file=sys.stderr)
         _say(

@@ -429,5 +429,73 @@ class OutputPlan:
     def write_text(self, path: str | Path, text: str) -> None:
         self._announce(path, atomic_write_text(path, text))
 
+    def write_all(self, writes: list[tuple[str | Path, Callable[[Path], object]]]) -> None:
+        """Write every ``(path, write)`` of one run, all or none.
+
+        Each ``write(temporary)`` fills a temporary file beside its target (flushed to disk);
+        only when every one is written are they renamed onto their targets, one after the
+        other with SIGINT and SIGTERM held back, so that an interruption or a failed write
+        (a full disk) leaves every previous file as it was and no temporary behind. A
+        signal held back is delivered after the renames. Raises :class:`OutputError`."""
+        import signal
+        import threading
+
+        staged: list[tuple[str, Path, Path, bool, int]] = []
+        try:
+            for path, write in writes:
+                name = str(path)
+                try:
+                    target = Path(os.path.realpath(name))
+                    existed = target.exists()
+                    mode = stat.S_IMODE(target.stat().st_mode) if existed else 0o666 & ~_umask()
+                    target.parent.mkdir(parents=True, exist_ok=True)
+                    handle, temporary = tempfile.mkstemp(
+                        prefix=".qverify-", suffix=".tmp", dir=target.parent
+                    )
+                    os.close(handle)
+                except OSError as exc:
+                    raise OutputError(f"cannot write {name!r}: {exc.strerror or exc}") from None
+                staged.append((name, target, Path(temporary), existed, mode))
+                try:
+                    write(Path(temporary))
+                    with open(temporary, "rb+") as stream:
+                        os.fsync(stream.fileno())
+                    os.chmod(temporary, mode)
+                except OSError as exc:
+                    kept = " (the existing file is unchanged)" if existed else ""
+                    others = "; no output of this run was written" if len(writes) > 1 else ""
+                    raise OutputError(
+                        f"cannot write {name!r}: {exc.strerror or exc}{kept}{others}"
+                    ) from None
+            held = {signal.SIGINT, signal.SIGTERM}
+            main_thread = threading.current_thread() is threading.main_thread()
+            if main_thread:
+                signal.pthread_sigmask(signal.SIG_BLOCK, held)
+            try:
+                replaced = []
+                for name, target, temporary, existed, _ in staged:
+                    os.replace(temporary, target)
+                    replaced.append((name, existed))
+            except OSError as exc:
+                raise OutputError(f"cannot write {name!r}: {exc.strerror or exc}") from None
+            finally:
+                if main_thread:
+                    signal.pthread_sigmask(signal.SIG_UNBLOCK, held)
+        finally:
+            for _, _, temporary, _, _ in staged:
+                if os.path.exists(temporary):
+                    os.unlink(temporary)
+        for name, existed in replaced:
+            self._announce(name, existed)
+
+    def write_texts(self, texts: list[tuple[str | Path, str]]) -> None:
+        """:meth:`write_all` for texts (UTF-8, see :func:`atomic_write_text`)."""
+
+        def writer(text: str) -> Callable[[Path], object]:
+            data = text.encode("utf-8", errors="backslashreplace")
+            return lambda temporary: temporary.write_bytes(data)
+
+        self.write_all([(path, writer(text)) for path, text in texts])
+
     def write_with(self, path: str | Path, write: Callable[[Path], object]) -> None:
         self._announce(path, atomic_write(path, write))

@@ -448,6 +448,11 @@ def evaluate_point(
         )
         row["balanced"] = balanced_score(row)
     except Exception as exc:  # noqa: BLE001 — a failing point is data, not a crash
+        interrupt = exc
+        while interrupt is not None and not isinstance(interrupt, KeyboardInterrupt):
+            interrupt = interrupt.__cause__ or interrupt.__context__
+        if interrupt is not None:  # Ctrl-C inside a compiled kernel: the run stops, not a row
+            raise interrupt from None
         row.update({column: None for column in COLUMNS})
         row["verdict"] = "error"
         row["error"] = f"{type(exc).__name__}: {exc}"

@@ -499,3 +499,127 @@ def test_task_timeout_out_of_range_is_a_usage_error(value, capsys, no_checks_may
     code, out, err = _run(capsys, "sweep", RRR, "--grid", "gains.Kv=30:40:2",
                           "--task-timeout", value)
     assert code == EXIT_INVALID and "--task-timeout" in _error_lines(err)[0]
+
+
+# ---------------------------------- item 2: interruption is an outcome; outputs all or none
+
+
+def _interrupt_in_the_gate(monkeypatch, how: str):
+    """The gate interrupted: by Ctrl-C inside a compiled kernel (numba turns it into a
+    SystemError whose context is the KeyboardInterrupt), or by a real SIGTERM."""
+    import signal
+
+    def gate(*args, **kwargs):
+        if how == "sigterm":
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(5)  # the handler raises before this ends
+            raise AssertionError("SIGTERM was not delivered")
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt:
+            raise SystemError(  # noqa: B904 — numba keeps the interrupt as the context
+                "CPUDispatcher(rk4_batch) returned a result with an exception set"
+            )
+
+    monkeypatch.setattr(qverify.gate, "run_gate", gate)
+
+
+@pytest.mark.parametrize(("how", "code"), [("numba", 130), ("sigterm", 143)])
+def test_an_interrupted_check_is_130_or_143_and_writes_nothing(how, code, tmp_path, capsys,
+                                                               monkeypatch):
+    _interrupt_in_the_gate(monkeypatch, how)
+    junit, report = tmp_path / "j.xml", tmp_path / "r.html"
+    got, out, err = _run(capsys, "check", RRR, *QUICK, "--junit", junit, "--report", report)
+    assert got == code, err
+    assert "internal error" not in err and "Traceback" not in err
+    assert "no output of this run was written" in err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_an_interrupt_between_outputs_leaves_every_previous_file_as_it_was(
+    tmp_path, capsys, monkeypatch
+):
+    """Ctrl-C while the second output is written: neither the JUnit nor the report changes
+    (the first is staged, not yet renamed), and no temporary file stays behind."""
+    import qverify.reports.html
+
+    junit, report = tmp_path / "j.xml", tmp_path / "r.html"
+    junit.write_text("previous junit")
+    report.write_text("previous report")
+    real_write_bytes = pathlib.Path.write_bytes
+
+    def write_bytes(self, data):
+        if self.parent == tmp_path and b"<html" in data[:200].lower():
+            raise KeyboardInterrupt  # Ctrl-C while the report is written
+        return real_write_bytes(self, data)
+
+    monkeypatch.setattr(pathlib.Path, "write_bytes", write_bytes)
+    assert qverify.reports.html.render  # the report is rendered, then staged
+    code, out, err = _run(capsys, "check", RRR, *QUICK, "--junit", junit, "--report", report)
+    assert code == 130, err
+    assert junit.read_text() == "previous junit" and report.read_text() == "previous report"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["j.xml", "r.html"]
+
+
+def test_a_failed_write_of_one_output_writes_none_of_them(tmp_path, monkeypatch):
+    from qverify.safe_io import OutputPlan
+
+    plan = OutputPlan([])
+    first, second = tmp_path / "a.csv", tmp_path / "a.json"
+    plan.add(first, "-o")
+    plan.add(second, "-o")
+
+    def full(temporary):
+        raise OSError(28, "No space left on device")
+
+    with pytest.raises(OutputError, match="a.json.*No space left.*no output of this run"):
+        plan.write_all([(first, lambda t: t.write_text("csv")), (second, full)])
+    assert list(tmp_path.iterdir()) == []
+    plan.write_texts([(first, "csv"), (second, "json")])  # and both, when both can be
+    assert first.read_text() == "csv" and second.read_text() == "json"
+
+
+def test_ctrl_c_inside_a_compiled_kernel_stops_a_local_sweep_not_an_error_row(
+    tmp_path, capsys, monkeypatch
+):
+    _interrupt_in_the_gate(monkeypatch, "numba")
+    prefix = tmp_path / "out"
+    code, out, err = _run(capsys, "sweep", RRR, "--grid", "gains.Kv=30:40:2", "--executor",
+                          "local", "-o", prefix)
+    assert code == 130, err
+    assert "internal error" not in err and "failed:" not in err
+    assert list(tmp_path.iterdir()) == []  # neither the CSV nor the JSON
+
+
+@pytest.mark.parametrize(
+    ("signal_name", "phase", "code"),
+    [("SIGTERM", "falsification", 143), ("SIGTERM", "proofs", 143)],
+    ids=["SIGTERM in the compiled falsification", "SIGTERM in the proofs"],
+)
+def test_a_real_signal_at_a_phase_is_its_exit_code_and_writes_nothing(
+    signal_name, phase, code, tmp_path
+):
+    """The installed command, signalled once its progress names the phase (a CI log: one
+    line per step on stderr)."""
+    import signal
+    import subprocess
+
+    junit = tmp_path / "j.xml"
+    process = subprocess.Popen(
+        [sys.executable, "-m", "qverify.cli", "check", str(RRR), "--no-sim", "--samples", "0",
+         "--junit", str(junit)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    seen = []
+    for line in process.stderr:
+        seen.append(line)
+        if phase in line:
+            time.sleep(0.5)  # inside the phase
+            process.send_signal(getattr(signal, signal_name))
+            break
+    out, err = process.communicate(timeout=60)
+    err = "".join(seen) + err
+    assert process.returncode == code, err
+    assert "internal error" not in err and "Traceback" not in err and "Warning" not in err
+    assert "no output of this run was written" in err
+    assert not junit.exists() and list(tmp_path.iterdir()) == []
