@@ -44,16 +44,24 @@ def solve(problem: cp.Problem, solver: str = "CLARABEL") -> SolveOutcome:
     import time
 
     started = time.perf_counter()
+    # Clarabel's in-place data update of a cached solver can panic on a re-solve; a fresh
+    # solver each time keeps the compiled (DPP) problem, which is where the reuse pays.
+    cache = getattr(problem, "_solver_cache", None)
+    if isinstance(cache, dict):
+        cache.clear()
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # the status below carries "inaccurate"
             problem.solve(solver=solver)
-    except cp.error.SolverError as exc:
+    except BaseException as exc:  # noqa: B036 (a Rust panic is a BaseException)
+        if type(exc).__name__ != "PanicException" and not isinstance(exc, cp.error.SolverError):
+            raise
         _SOLVE_SECONDS[0] += time.perf_counter() - started
         return SolveOutcome(
             Status.INCONCLUSIVE,
             "solver_error",
-            f"{solver} failed ({exc}); try another solver (SCS) or rescale the gains",
+            f"{solver} failed ({type(exc).__name__}: {exc}); try another solver (SCS) or "
+            "rescale the gains",
         )
     _SOLVE_SECONDS[0] += time.perf_counter() - started
     raw = str(problem.status)

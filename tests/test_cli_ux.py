@@ -320,7 +320,7 @@ def test_progress_on_a_terminal_is_a_tqdm_bar_with_an_estimate(monkeypatch):
     monkeypatch.setenv("COLUMNS", "120")
     (config,) = _configs("puma560_rmrc.yaml")
     stream = _Terminal()
-    with CheckProgress([config], simulate=False, stream=stream) as progress:
+    with CheckProgress([config], simulate=False, stream=stream, falsify=False) as progress:
         assert progress.bar is not None
         progress.step(0, "proofs: gain conditions")
         progress.done(0)

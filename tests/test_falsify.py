@@ -166,7 +166,9 @@ def test_the_gate_fails_on_a_confirmed_counterexample(wrist_singularity):
     config, _, _ = wrist_singularity
     result = run_gate(replace(config, simulation_runs=1), empirical_samples=0, falsify_runs=400)
     by_id = {c.id: c for c in result.checks}
-    assert by_id["roa_envelope"].status is Status.PASS
+    # The certificate's pass does not stand on the premise the counterexample contradicts.
+    assert by_id["roa_envelope"].status is Status.INCONCLUSIVE
+    assert "falsification, which fails" in by_id["roa_envelope"].reason
     assert by_id["falsification"].status is Status.FAIL
     assert result.verdict is Status.FAIL
     assert result.certificate["falsification"]["counterexample_count"] >= 1

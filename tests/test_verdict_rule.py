@@ -183,7 +183,7 @@ def test_model_error_without_mismatch_is_skipped_with_its_margin(wrist_no_sim):
 
 
 def test_singular_start_fails_singularity_margin_naming_the_configuration():
-    wrist_singular = "start_q: [0, 0.7854, 3.1416, 0, 0, 0]"  # qn with q5 = 0
+    wrist_singular = "start_q: [0, 0.7854, -3.1416, 0, 0, 0]"  # qn with q5 = 0
     config = _config("puma560_rmrc.yaml", **{"start_q: qn": wrist_singular})
     result = run_gate(config, simulate=False, empirical_samples=0, falsify=False)
     margin = next(c for c in result.checks if c.id == "singularity_margin")
@@ -209,7 +209,8 @@ def test_placement_bound_holds_for_continuation_starts():
     q0 = chain.named_pose("qn")
     sigma0 = float(np.linalg.svd(chain.jacobian(q0), compute_uv=False)[-1])
     lipschitz = jacobian_lipschitz(chain)
-    position, angle = 0.02, math.radians(5.0)
+    # Inside the bound's reach: D < σ_0² / (2L) (about 5 mm here).
+    position, angle = 0.002, math.radians(0.2)
     bound = placement_deviation_bound(sigma0, lipschitz, position, angle)
     assert math.isfinite(bound)
     rng = np.random.default_rng(7)
