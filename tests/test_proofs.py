@@ -436,8 +436,9 @@ def test_prove_suite_on_puma_with_squad_decides_condition_64(puma):
     # the closed form of (64) at that bound.
     c64 = rac.check("condition_64")
     assert c64.status is Status.PASS, c64.reason
-    from qverify.gains import build_gains
     from qverify.proofs.gain_conditions import condition_64_bound
+
+    from qverify.gains import build_gains
 
     gains = build_gains("rac", "pose", {"Kpp": 100, "Kvp": 20, "Kpo": 100, "kv": 20}, 6)
     assert rac.certificate["beta_max"] == pytest.approx(
