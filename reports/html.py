@@ -121,10 +121,12 @@ def render(result: GateResult) -> str:
         f"<p>Verdict: {_badge(result.verdict)} &nbsp; arm <b>{html.escape(result.arm)}</b>, "
         f"controller <b>{controller.upper()}</b>"
         + (f", task <b>{config.task}</b>, orientation lift <b>{config.lift}</b>" if config else "")
-        + "</p><p class='note'>A <b>pass</b> is proved (certificate re-checked independently of "
-        "the solver) or, for torque_limits and simulation, observed in Drake runs; figures "
-        "marked <i>sampled</i> or <i>estimate</i> are estimates and are never used to certify."
-        "</p>" + _not_applicable_note(result) + "</section>"
+        + "</p><p class='note'>A <b>pass</b> of a proof is a certificate re-checked independently "
+        "of the solver, standing on premises that hold in this run; where a premise is covered "
+        "only by sampled evidence (the falsification, the Drake runs) its basis says "
+        "<i>sampled</i>, and <a href='#assumptions'>What each result rests on</a> names it. "
+        "torque_limits, simulation and falsification are observed in runs. Figures marked "
+        "<i>sampled</i> or <i>estimate</i> are estimates and are never used to certify.</p>" + _not_applicable_note(result) + "</section>"
     )
     remedies = what_to_change(result)
     rows = []
