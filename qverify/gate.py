@@ -58,6 +58,23 @@ class GateResult:
     def verdict(self) -> Status:
         return combine([c.status for c in self.checks])
 
+    def __repr__(self) -> str:
+        counts: dict[str, int] = {}
+        for check in self.checks:
+            counts[check.status.value] = counts.get(check.status.value, 0) + 1
+        summary = ", ".join(f"{n} {status}" for status, n in counts.items())
+        return (f"GateResult(file={self.file!r}, arm={self.arm!r}, "
+                f"controller={self.controller!r}, verdict={self.verdict.value!r}: {summary})")
+
+    def _repr_html_(self) -> str:
+        """The HTML report, inline in a notebook (an iframe keeps its styles apart)."""
+        import html as html_text
+
+        from qverify.reports.html import render
+
+        return ("<iframe style='width:100%;height:900px;border:1px solid #ddd' srcdoc=\""
+                + html_text.escape(render(self), quote=True) + "\"></iframe>")
+
     def as_json(self) -> dict[str, Any]:
         return {
             "file": self.file,

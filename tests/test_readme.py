@@ -14,3 +14,4 @@ def test_readme_python_blocks_run():
     exec(compile("\n".join(blocks), "README.md", "exec"), namespace)  # noqa: S102
     assert namespace["report"].verdict.value == "pass"
     assert namespace["result"].eta_err[-1] > 0.999
+    assert namespace["gate"].verdict.value == "pass"  # the notebook session
