@@ -4,12 +4,15 @@ Checks, in order: ``gains_valid``, ``condition_59`` (RMRC) or ``condition_63`` a
 ``condition_64`` (RAC), ``jacobian_bounds``, ``roa_envelope``, ``e2_unstable``,
 ``settle_time``, ``singularity_margin``, ``joint_limits``, ``sampled_data``, ``torque_limits``,
 ``simulation``, ``model_error``, ``falsification``. The proofs come from
-:mod:`qverify.proofs.suite`; ``torque_limits``, ``simulation`` and ``model_error`` from Drake
-runs (:mod:`qverify.systems.simulation`), ``falsification`` from compiled full-arm runs
-(:mod:`qverify.proofs.falsify`), all three only when simulation is requested.
+:mod:`qverify.proofs.suite`; ``torque_limits`` and ``simulation`` from Drake runs
+(:mod:`qverify.systems.simulation`, skipped by ``simulate=False``), ``model_error`` from
+:mod:`qverify.proofs.model_error` (with the Drake runs as its evidence when they ran), and
+``falsification`` from compiled full-arm runs (:mod:`qverify.proofs.falsify`, in every mode
+unless ``falsify=False``). Last, the verdict rule (:mod:`qverify.proofs.verdict`) resolves
+what each pass rests on (:func:`premises_of`): a pass with an open premise is inconclusive.
 
 Exit codes of :func:`exit_code`: 0 every check passes (skipped ones do not count), 1 a check
-fails, 3 inconclusive with nothing failed. (2, invalid input, is the CLI's.)
+fails in any file, 3 inconclusive with nothing failed. (2, invalid input, is the CLI's.)
 """
 
 from __future__ import annotations
