@@ -31,9 +31,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-import control
 import numpy as np
 
+from qverify import lti
 from qverify.gains import RacGains, RmrcGains, smallest_eigenvalue
 
 __all__ = ["DecayCertificate", "rmrc_decay", "rac_decay", "rac_decay_parts", "settle_time"]
@@ -239,8 +239,9 @@ def _rac_position(gains: RacGains, kjp, position_m, velocity, tolerance_m) -> De
 
     def evaluate(sigma: float) -> DecayCertificate | None:
         shifted = a + sigma * np.eye(6)
-        # python-control: lyap(A, Q) solves A X + X A^T + Q = 0; we need shifted^T P + P shifted.
-        p = control.lyap(shifted.T, np.eye(6))
+        # lti.lyap(A, Q) solves A X + X A^T + Q = 0 (python-control's convention); we need
+        # shifted^T P + P shifted.
+        p = lti.lyap(shifted.T, np.eye(6))
         p = 0.5 * (p + p.T)
         values = np.linalg.eigvalsh(p)
         residual = a.T @ p + p @ a + 2.0 * sigma * p  # = -I exactly in exact arithmetic

@@ -23,8 +23,8 @@ check is ``inconclusive`` and names ``sigma_min``; it never raises.
 A Chetaev function ``W(x) = x^T P x`` with ``A^T P + P A ≻ 0`` and ``P`` having a positive
 eigenvalue proves instability (Lyapunov's instability theorem via the linearisation, whose
 remainder is of second order). ``P`` is found by an SDP (cvxpy + Clarabel) and, as a second
-independent route, from python-control's Lyapunov solver; both are re-checked by numpy.
-python-control's ``lyap(A, Q)`` solves ``A X + X A^T + Q = 0``, so ``A^T P + P A = I`` is
+independent route, from a Lyapunov solver (:func:`qverify.lti.lyap`, scipy); both are re-checked
+by numpy. ``lyap(A, Q)`` solves ``A X + X A^T + Q = 0``, so ``A^T P + P A = I`` is
 ``lyap(A.T, -I)``.
 """
 
@@ -33,12 +33,12 @@ from __future__ import annotations
 import warnings
 from dataclasses import dataclass
 
-import control
 import cvxpy as cp
 import numpy as np
 from qverify.proofs.sdp import solve
 from qverify.proofs.status import CheckResult, Status
 
+from qverify import lti
 from qverify.gains import RacGains, RmrcGains
 from qverify.kinematics import task_rows
 from qverify.quaternion import skew
@@ -93,7 +93,7 @@ def rac_linearization(gains: RacGains, w_d, sign: float) -> np.ndarray:
 
 @dataclass
 class Linearization:
-    """Poles of a linearisation, computed by python-control."""
+    """Poles of a linearisation (eigenvalues of ``A``)."""
 
     poles: np.ndarray
 
@@ -107,10 +107,8 @@ class Linearization:
 
 
 def poles(a: np.ndarray) -> Linearization:
-    """Poles of ``x' = A x`` via ``control.ss`` (no inputs or outputs needed)."""
-    n = a.shape[0]
-    system = control.ss(a, np.zeros((n, 1)), np.zeros((1, n)), np.zeros((1, 1)))
-    return Linearization(np.asarray(control.poles(system)))
+    """Poles of ``x' = A x`` (:func:`qverify.lti.poles`)."""
+    return Linearization(np.asarray(lti.poles(a)))
 
 
 @dataclass
@@ -153,7 +151,7 @@ def chetaev_certificate(
         with warnings.catch_warnings():
             # A near-singular Lyapunov operator is fine here: the answer is re-checked.
             warnings.simplefilter("ignore", RuntimeWarning)
-            lyap_certificate = _recheck(a, control.lyap(a.T, -np.eye(n)), "lyap")
+            lyap_certificate = _recheck(a, lti.lyap(a.T, -np.eye(n)), "lyap")
     except Exception:  # noqa: BLE001 — singular Lyapunov operator: no certificate this way
         lyap_certificate = None
     if outcome.status is Status.PASS and sdp_certificate is not None and sdp_certificate.valid:

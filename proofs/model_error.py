@@ -39,7 +39,6 @@ import math
 from dataclasses import dataclass, field, replace
 from typing import Any
 
-import control
 import numpy as np
 from qverify.proofs.decay import rac_orientation_rate_matrices, rmrc_rate_matrices
 from qverify.proofs.full_rank import jacobian_lipschitz
@@ -47,6 +46,7 @@ from qverify.proofs.jacobian_bounds import certify_jacobian_bounds
 from qverify.proofs.roa import Envelope
 from qverify.proofs.status import CheckResult, Status
 
+from qverify import lti
 from qverify.errors import ModelError, QverifyError
 from qverify.gains import RacGains, RmrcGains, build_gains, smallest_eigenvalue
 from qverify.kinematics import SerialChain
@@ -722,7 +722,8 @@ class _RmrcAnalysis(_Analysis):
 def _position_candidates(a: np.ndarray) -> list[np.ndarray]:
     """Lyapunov matrices ``P`` of the position loop (61), ``x' = A x``:
     ``(A + σI)ᵀP + P(A + σI) = -Q`` for a few ``σ`` and ``Q ∈ {I, blkdiag(Kpp, I)}``
-    (python-control's ``lyap(Aᵀ, Q)``: note the transpose) and the most robust one, which
+    (``lti.lyap(Aᵀ, Q)``, python-control's convention: note the transpose) and the most
+    robust one, which
     maximises ``λ_min(-(AᵀP + PA))`` subject to ``||P B|| <= 1`` (an SDP, Clarabel). Any
     ``P ≻ 0`` with ``AᵀP + PA ≺ 0`` serves: the caller re-checks every one by eigenvalues."""
     import cvxpy as cp
@@ -731,7 +732,7 @@ def _position_candidates(a: np.ndarray) -> list[np.ndarray]:
     abscissa = -float(np.max(np.linalg.eigvals(a).real))
     stiffness = np.block([[-a[3:, :3], np.zeros((3, 3))], [np.zeros((3, 3)), np.eye(3)]])
     candidates = [
-        control.lyap((a + sigma * np.eye(6)).T, weight)
+        lti.lyap((a + sigma * np.eye(6)).T, weight)
         for sigma in (0.0, 0.5 * abscissa, 0.8 * abscissa)
         for weight in (np.eye(6), 0.5 * (stiffness + stiffness.T))
     ]

@@ -10,7 +10,7 @@ joint deviation ``δq`` from the desired configuration: ``δq'' = a``. The contr
   ``K_D = J_r^+ blkdiag(Kvp, kv I)_r J_r + N Kn`` (``Kn``: self-motion damping).
 
 The torque is held over each period ``T`` (zero-order hold), so the plant is discretised
-with ``control.c2d(..., method="zoh")`` and the sampled loop is
+(:func:`qverify.lti.zoh`, as ``control.c2d(..., method="zoh")``) and the sampled loop is
 ``x_{k+1} = (Φ - Γ [K_P, K_D]) x_k``. For the velocity loop alone (``G = 0``) this is
 ``|1 - Kv T| < 1``, i.e. ``Kv T < 2``.
 
@@ -39,7 +39,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import control
 import numpy as np
 from qverify.proofs.status import CheckResult, Status
 
@@ -47,6 +46,7 @@ from qverify.control_laws import task_pseudoinverse
 from qverify.errors import ModelError
 from qverify.gains import RmrcGains
 from qverify.kinematics import task_rows
+from qverify.lti import zoh
 
 __all__ = [
     "joint_space_feedback",
@@ -95,22 +95,21 @@ def task_basis(task_jacobian: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _sampled_closed_loop(k_p, k_d, period: float, v_r: np.ndarray | None) -> np.ndarray:
-    """The sampled closed loop in ``x = [V_r^T δq, δq']`` (ZOH via ``control.c2d``)."""
+    """The sampled closed loop in ``x = [V_r^T δq, δq']`` (ZOH, :func:`qverify.lti.zoh`)."""
     n = k_p.shape[0]
     v_r = np.eye(n) if v_r is None else v_r
     m = v_r.shape[1]
     a = np.block([[np.zeros((m, m)), v_r.T], [np.zeros((n, m)), np.zeros((n, n))]])
     b = np.vstack([np.zeros((m, n)), np.eye(n)])
-    plant = control.ss(a, b, np.eye(m + n), np.zeros((m + n, n)))
-    discrete = control.c2d(plant, period, method="zoh")
+    phi, gamma = zoh(a, b, period)
     # K_P V_n = 0 by construction, so the feedback reads δq only through V_r^T δq.
-    return discrete.A - discrete.B @ np.hstack([k_p @ v_r, k_d])
+    return phi - gamma @ np.hstack([k_p @ v_r, k_d])
 
 
 def sampled_poles(
     k_p: np.ndarray, k_d: np.ndarray, period: float, v_r: np.ndarray | None = None
 ) -> np.ndarray:
-    """Poles of the sampled loop: double-integrator plant (ZOH, ``control.c2d``), state
+    """Poles of the sampled loop: double-integrator plant (ZOH), state
     feedback ``a_k = -[K_P, K_D] x_k``, in the task-relevant coordinates ``V_r`` (all
     joints when ``V_r`` is omitted)."""
     return np.linalg.eigvals(_sampled_closed_loop(k_p, k_d, period, v_r))
@@ -133,9 +132,8 @@ def _round_off_tolerance(closed: np.ndarray, feedback_error: float = 0.0) -> flo
 def velocity_loop_poles(kv: np.ndarray, period: float) -> np.ndarray:
     """Velocity loop alone: ``v_{k+1} = v_k - T Kv v_k``, via ``c2d`` of ``v' = a``."""
     n = kv.shape[0]
-    plant = control.ss(np.zeros((n, n)), np.eye(n), np.eye(n), np.zeros((n, n)))
-    discrete = control.c2d(plant, period, method="zoh")
-    return np.linalg.eigvals(discrete.A - discrete.B @ kv)
+    phi, gamma = zoh(np.zeros((n, n)), np.eye(n), period)
+    return np.linalg.eigvals(phi - gamma @ kv)
 
 
 @dataclass
