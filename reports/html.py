@@ -126,7 +126,8 @@ def render(result: GateResult) -> str:
         "only by sampled evidence (the falsification, the Drake runs) its basis says "
         "<i>sampled</i>, and <a href='#assumptions'>What each result rests on</a> names it. "
         "torque_limits, simulation and falsification are observed in runs. Figures marked "
-        "<i>sampled</i> or <i>estimate</i> are estimates and are never used to certify.</p>" + _not_applicable_note(result) + "</section>"
+        "<i>sampled</i> or <i>estimate</i> are estimates and are never used to certify.</p>"
+        + _not_applicable_note(result) + "</section>"
     )
     remedies = what_to_change(result)
     rows = []
