@@ -88,8 +88,13 @@ def resolve(premise: Premise, checks: dict[str, CheckResult]) -> dict:
         f"{c} ({checks[c].status.value})" if c in checks else f"{c} (absent)"
         for c in premise.covered_by
     ]
+    undecided = [c for c in premise.covered_by
+                 if c in checks and checks[c].status is Status.INCONCLUSIVE]
+    closes = premise.closes
+    if undecided:
+        closes = f"{undecided[0]} ran but did not decide (see its reason); or {closes}"
     return {**record, "state": PremiseState.OPEN.value,
-            "by": ", ".join(tried) if tried else "", "kind": "open", "closes": premise.closes}
+            "by": ", ".join(tried) if tried else "", "kind": "open", "closes": closes}
 
 
 def apply_rule(checks: list[CheckResult], premises: dict[str, list[Premise]]) -> list[CheckResult]:

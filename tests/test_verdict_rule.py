@@ -275,3 +275,12 @@ def test_sampled_sigma_above_the_margin_but_unproved_is_inconclusive():
     margin = next(c for c in result.checks if c.id == "singularity_margin")
     assert margin.status is Status.INCONCLUSIVE, margin.reason
     assert "proved lower bound" in margin.reason
+
+
+def test_an_undecided_covering_check_is_named_in_what_closes_the_premise():
+    claim = _check("roa_envelope")
+    runs = _check("falsification", Status.INCONCLUSIVE, kind="sampled")
+    apply_rule([claim, runs], {"roa_envelope": [Premise(
+        "full_rank", "J", covered_by=("falsification",), closes="shrink the envelope")]})
+    assert claim.status is Status.INCONCLUSIVE
+    assert "falsification ran but did not decide" in claim.details["rests_on"][0]["closes"]
