@@ -201,6 +201,19 @@ def _falsify_runs(text: str) -> int:
     return runs
 
 
+def _port(text: str) -> int:
+    """``--port N``: a TCP port, a whole number from 1 to 65535."""
+    try:
+        port = int(text.strip())
+    except ValueError:
+        port = None
+    if port is None or not 1 <= port <= 65535:
+        raise argparse.ArgumentTypeError(
+            f"expected a TCP port, a whole number from 1 to 65535, found {quote(text)}"
+        )
+    return port
+
+
 def _check_samples(samples: int) -> int:
     if not 0 <= samples <= MAX_SAMPLES:
         raise UsageError(
@@ -329,12 +342,18 @@ def build_parser() -> argparse.ArgumentParser:
     formats = check.add_mutually_exclusive_group()
     formats.add_argument(
         "--format",
-        choices=("text", "json"),
+        choices=("text", "json", "github"),
         help="text (the default): a table per file; json: one JSON object per file, also "
-        "for an invalid file (its validation errors)",
+        "for an invalid file (its validation errors); github: the table followed by GitHub "
+        "Actions '::error file=...,line=...::' annotations (automatic under GITHUB_ACTIONS=true)",
     )
     formats.add_argument("--json", action="store_true", help="the same as --format json")
-    check.add_argument("--junit", metavar="PATH", help="write JUnit XML (one case per check)")
+    check.add_argument(
+        "--junit",
+        metavar="PATH",
+        help="write JUnit XML (one suite per file, one case per check; for invalid input, "
+        "one error case per problem at its file and line)",
+    )
     check.add_argument(
         "--report",
         metavar="PATH",
@@ -440,6 +459,17 @@ def build_parser() -> argparse.ArgumentParser:
         "--in-place",
         action="store_true",
         help="write the tuned gains onto FILE itself (atomically; comments and layout kept)",
+    )
+
+    replay = sub.add_parser(
+        "replay",
+        help="replay a run of a `qverify check --format json` result in MeshCat",
+        parents=[debug],
+    )
+    replay.add_argument("result", metavar="RESULT.json", help="a result JSON written by check")
+    replay.add_argument("--run", metavar="ID", help="the run to replay (default: the worst)")
+    replay.add_argument(
+        "--port", type=_port, metavar="N", help="MeshCat's port (1 to 65535; default: Drake's)"
     )
 
     schema = sub.add_parser(
@@ -717,6 +747,39 @@ def _invalid_json_lines(exc, files: list[str]) -> list[str]:
     ]
 
 
+def _report_invalid(
+    exc, files: list[str], *, as_json: bool, junit: str | None, annotations: bool | None
+) -> None:
+    """What CI reads when the input cannot be checked (exit 2): the JSON lines (``--json``),
+    a JUnit file with one error case per problem at its file and line (``--junit``, written
+    atomically; the outputs are validated first, and a path that cannot be written is one
+    more error line), and one ``::error`` annotation per problem (``--format github`` or
+    ``GITHUB_ACTIONS=true``). The errors themselves are then said on stderr as always."""
+    from qverify import output
+
+    if as_json:
+        for line in _invalid_json_lines(exc, files):
+            print(line, flush=True)
+    if annotations or (annotations is None and not as_json and output.in_github_actions()):
+        for line in output.github_invalid(exc.errors):
+            print(line, flush=True)
+    if junit is not None:
+        inputs = [f for f in files if _is_file(f)]
+        try:
+            plan = OutputPlan(inputs, notify=_say)
+            plan.add(junit, "--junit")
+            plan.write_texts([(junit, output.junit_invalid(exc.errors))])
+        except QverifyError as error:
+            _say(f"qverify: error: {error}")
+
+
+def _is_file(path: str) -> bool:
+    try:
+        return os.path.isfile(path)
+    except (OSError, ValueError):
+        return False
+
+
 def _run_check(
     files: list[str],
     *,
@@ -728,7 +791,10 @@ def _run_check(
     falsify_runs: int | None = None,
     report_option: str = "--report",
     falsify: bool = True,
+    annotations: bool | None = None,
 ) -> int:
+    """``qverify check``: ``annotations`` True (``--format github``) appends GitHub Actions
+    annotations to the table; None: when ``GITHUB_ACTIONS=true``."""
     from qverify.config import ConfigError
 
     # Validate every file, option and output before running anything (and before the gate's
@@ -737,9 +803,7 @@ def _run_check(
     try:
         configs = _load_all(files, simulate=not no_sim)
     except ConfigError as exc:
-        if as_json:
-            for line in _invalid_json_lines(exc, files):
-                print(line, flush=True)
+        _report_invalid(exc, files, as_json=as_json, junit=junit, annotations=annotations)
         raise
     from qverify.gate import exit_code, run_gate
     from qverify.output import CheckProgress, human_table, json_line, junit_xml, output_width
@@ -753,7 +817,11 @@ def _run_check(
 
     results = []
     with CheckProgress(
-        configs, simulate=not no_sim, enabled=not as_json, falsify=falsify
+        configs,
+        simulate=not no_sim,
+        enabled=not as_json,
+        falsify=falsify,
+        falsify_runs=falsify_runs,
     ) as progress:
         for index, config in enumerate(configs):
             result = run_gate(
@@ -766,7 +834,11 @@ def _run_check(
             )
             progress.done(index)
             results.append(result)
-            text = json_line(result) if as_json else human_table(result, output_width(sys.stdout))
+            text = (
+                json_line(result)
+                if as_json
+                else human_table(result, output_width(sys.stdout), annotations=annotations)
+            )
             progress.write(text)
 
     # The outputs of the run, all or none (safe_io.OutputPlan.write_all): a failed write or
@@ -790,6 +862,19 @@ def _run_check(
     return exit_code(results)
 
 
+def _run_replay(result: str, run: str | None, port: int | None) -> int:
+    """``qverify replay``: :func:`qverify.replay.replay_command`, imported only when asked
+    for (it brings Drake and MeshCat); a build without it says so, exit 2."""
+    try:
+        from qverify.replay import replay_command
+    except ImportError as exc:
+        if exc.name not in ("qverify.replay",):
+            raise  # a library replay needs does not load: said as any other (exit 2)
+        _say("qverify: error: replay is not available in this build")
+        return EXIT_INVALID
+    return replay_command(result, run, port)
+
+
 def _dispatch(args, debug: bool) -> int:
     if args.command == "arm":
         summary = _arm_summary(args.name, args.end_effector, args.pose)
@@ -802,6 +887,7 @@ def _dispatch(args, debug: bool) -> int:
         return _run_check(
             args.files,
             as_json=args.json or args.format == "json",
+            annotations=True if args.format == "github" else None,
             junit=args.junit,
             report=args.report,
             no_sim=args.no_sim,
@@ -815,6 +901,8 @@ def _dispatch(args, debug: bool) -> int:
         path = schema_path()
         sys.stdout.write(f"{path}\n" if args.path else path.read_text(encoding="utf-8"))
         return EXIT_OK
+    if args.command == "replay":
+        return _run_replay(args.result, args.run, args.port)
     if args.command in ("sweep", "tune"):
         return _run_sweep(args, tuning=args.command == "tune", debug=debug)
     if args.command == "report":
