@@ -36,7 +36,9 @@ trajectory:
 """Two problems: ``Kv`` (line 8) is text, the duration (line 13) is negative."""
 PROBLEMS = {8: "gains.Kv", 13: "trajectory.waypoints[0].duration"}
 
-ANNOTATION = re.compile(r"^::(error|warning) file=(?P<file>[^,]+),line=(?P<line>\d+),title=[^:]*::.+$")
+ANNOTATION = re.compile(
+    r"^::(error|warning) file=(?P<file>[^,]+),line=(?P<line>\d+),title=[^:]*::.+$"
+)
 
 
 def _line_of(text: str, needle: str) -> int:
