@@ -37,7 +37,7 @@ from qverify.quaternion import (
 )
 from qverify.safe_io import name_list, quote
 
-__all__ = ["load_urdf", "chain_to_urdf"]
+__all__ = ["chain_to_urdf", "inertia_problem", "load_urdf"]
 
 _DRAKE_NS = "http://drake.mit.edu"
 _MOVING = {"revolute": "revolute", "continuous": "revolute", "prismatic": "prismatic"}
@@ -118,8 +118,42 @@ def _link_inertia(link: ET.Element, source: str) -> LinkInertia | None:
             [values["ixz"], values["iyz"], values["izz"]],
         ]
     )
+    problem = inertia_problem(mass, local)
+    if problem is not None:
+        raise ModelError(
+            f"urdf {source!r}: {where}: {problem}; Drake's URDF parser would replace it by a "
+            "solid sphere (with a warning), so qverify and Drake would simulate different arms. "
+            "Correct the figures (qverify.arms.puma560 shows how the PUMA 560's published link 3 "
+            "was corrected)"
+        )
     rotation = _matrix(quat)
     return LinkInertia(mass, xyz, rotation @ local @ rotation.T)
+
+
+def inertia_problem(mass: float, central: np.ndarray) -> str | None:
+    """Why ``mass`` and the central inertia ``central`` (3×3) are no rigid body, or None.
+
+    The test is Drake's ``RotationalInertia::CouldBePhysicallyValid`` (the one its URDF parser
+    applies): principal moments ``p0 <= p1 <= p2`` with ``p0 >= -ε`` and ``p0 + p1 + ε >= p2``,
+    ``ε = 16 · machine epsilon · max(1, trace / 2)``; and a mass that is not negative.
+    """
+    if mass < 0.0:
+        return f"expected a mass >= 0, found {mass:g} kg"
+    principal = np.linalg.eigvalsh(0.5 * (central + central.T))
+    epsilon = 16.0 * np.finfo(float).eps * max(1.0, 0.5 * float(np.trace(central)))
+    if principal[0] < -epsilon:
+        return (
+            "expected principal moments of inertia >= 0, found "
+            f"{', '.join(f'{p:.6g}' for p in principal)} kg m²"
+        )
+    if principal[0] + principal[1] + epsilon < principal[2]:
+        return (
+            "the principal moments of inertia "
+            f"{', '.join(f'{p:.6g}' for p in principal)} kg m² break the triangle inequality "
+            f"({principal[0]:.6g} + {principal[1]:.6g} < {principal[2]:.6g}): "
+            "no rigid body has them"
+        )
+    return None
 
 
 def _merge(
@@ -459,6 +493,12 @@ def chain_to_urdf(chain: SerialChain, *, comment: str | None = None) -> str:
         lines.append(f'  <link name="{_name(joint.child_link)}">')
         if inertia is not None:
             i = inertia.inertia
+            problem = inertia_problem(inertia.mass, i)
+            if problem is not None:
+                raise ModelError(
+                    f"chain_to_urdf: link {joint.child_link!r} inertia: {problem}; no URDF "
+                    "reader (qverify's or Drake's) would read it back as written"
+                )
             lines += [
                 "    <inertial>",
                 f'      <origin xyz="{_fmt(inertia.com)}" rpy="0 0 0"/>',

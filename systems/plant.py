@@ -39,6 +39,7 @@ from pydrake.systems.framework import DiagramBuilder
 from qverify.errors import ModelError
 from qverify.kinematics import Joint, LinkInertia, SerialChain
 from qverify.quaternion import matrix_from_quaternion
+from qverify.urdf import inertia_problem
 
 # A massless link still needs a valid spatial inertia in Drake; this one is negligible.
 _NEGLIGIBLE_MASS = 1e-9
@@ -86,8 +87,10 @@ def _spatial_inertia(chain_joint) -> SpatialInertia:
     )
     if spatial is not None:
         return spatial
-    # Published data can break the triangle inequality (the PUMA 560's link 3 does:
-    # 0.066 + 0.0125 < 0.086). Keep the published numbers; skip Drake's validity check.
+    # A chain built in Python can carry an inertia that is no rigid body (its principal moments
+    # break the triangle inequality). Keep the given numbers and skip Drake's validity check:
+    # the plant then has the chain's M(q). qverify.urdf refuses such an inertia in a URDF, since
+    # Drake's URDF parser would replace it by a sphere (the bundled arms have none).
     about_origin = moments + mass * (com @ com * np.eye(3) - np.outer(com, com))
     unit = UnitInertia(
         *(about_origin[i, i] / mass for i in range(3)),
@@ -99,8 +102,8 @@ def _spatial_inertia(chain_joint) -> SpatialInertia:
 
 
 def _is_physical(moments: np.ndarray) -> bool:
-    principal = np.linalg.eigvalsh(moments)
-    return bool(principal[0] >= 0.0 and principal[0] + principal[1] >= principal[2] * (1 - 1e-12))
+    """Drake's own validity test, as the URDF reader applies it (see ``inertia_problem``)."""
+    return inertia_problem(1.0, moments) is None
 
 
 def add_arm_to_plant(

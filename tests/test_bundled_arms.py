@@ -4,7 +4,6 @@ published figures against closed forms, and their named poses against their limi
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET
-from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -131,11 +130,6 @@ def test_fk_and_jacobian_of_parsed_file_match_the_chain(parsed_arm, rng):
     assert worst < 1e-12
 
 
-def _is_physical(moments: np.ndarray) -> bool:
-    principal = np.linalg.eigvalsh(moments)
-    return bool(principal[0] >= 0.0 and principal[0] + principal[1] >= principal[2])
-
-
 def _parsed_link_inertia(plant, link: str) -> LinkInertia:
     """The inertia Drake's parser gave ``link``, about its centre of mass, in the link frame."""
     spatial = plant.GetBodyByName(link).default_spatial_inertia()
@@ -149,26 +143,19 @@ def test_mass_matrix_and_gravity_of_parsed_file_match_make_arm_plant(parsed_arm,
     """M(q) and g(q) of Drake's parser on the shipped file against make_arm_plant on the Python
     model, both with reflected rotor inertia, to 1e-12 relative, at 200 configurations.
 
-    Like with like: Drake's parser replaces an inertia that breaks the triangle inequality
-    (the PUMA 560's published link 3 does; it warns), while make_arm_plant keeps it. Such a
-    link is given the parser's inertia in the reference; every other link must have come
-    through the file unchanged."""
+    Every link's inertia comes through the file unchanged: Drake's parser replaces an inertia
+    that breaks the triangle inequality by a sphere, and no bundled link has one any more (the
+    PUMA 560's link 3 did; see :mod:`qverify.arms.puma560`)."""
     chain, plant, positions, velocities = parsed_arm
-    joints = list(chain.joints)
-    replaced = []
-    for k, joint in enumerate(joints):
+    for joint in chain.joints:
         parsed = _parsed_link_inertia(plant, joint.child_link)
-        if _is_physical(joint.inertia.inertia):
-            assert parsed.mass == pytest.approx(joint.inertia.mass, rel=1e-15)
-            assert np.allclose(parsed.com, joint.inertia.com, rtol=0, atol=1e-15)
-            assert np.allclose(parsed.inertia, joint.inertia.inertia, rtol=0, atol=1e-14)
-        else:
-            replaced.append(joint.child_link)
-            joints[k] = replace(joint, inertia=parsed)
-    assert replaced == (["link3"] if chain.name == "puma560" else [])
-    like = replace(chain, joints=joints)
-    reference = make_arm_plant(like)
-    without_rotors = make_arm_plant(like, reflected_inertia=False)
+        assert parsed.mass == pytest.approx(joint.inertia.mass, rel=1e-15), joint.child_link
+        assert np.allclose(parsed.com, joint.inertia.com, rtol=0, atol=1e-15), joint.child_link
+        assert np.allclose(parsed.inertia, joint.inertia.inertia, rtol=0, atol=1e-14), (
+            joint.child_link
+        )
+    reference = make_arm_plant(chain)
+    without_rotors = make_arm_plant(chain, reflected_inertia=False)
     context = plant.CreateDefaultContext()
     reference_context = reference.plant.CreateDefaultContext()
     without_context = without_rotors.plant.CreateDefaultContext()

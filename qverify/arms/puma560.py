@@ -23,6 +23,15 @@ and the inertia ``diag(0, 0.35, 0)``, which is not a physical rigid body and whi
 rejects. Link 1 turns about the fixed vertical axis through its centre of mass, so only its
 moment about that axis (``Iyy = 0.35`` in DH frame 1) enters the joint-space dynamics. We use
 mass 1 kg at the axis and ``diag(0.175, 0.35, 0.175)``; ``M(q)``, ``C`` and ``g`` are unchanged.
+
+Second deviation: link 3's published inertia ``diag(0.066, 0.086, 0.0125)`` (DH frame 3) breaks
+the triangle inequality (``0.066 + 0.0125 < 0.086``), so no rigid body has it. Drake's URDF
+parser replaces such an inertia by a solid sphere (with a warning), which made Drake's reading
+of the bundled URDF disagree with qverify's. We raise the moment about the forearm's own axis
+(DH ``z3``, joint 4's axis) from 0.0125 to 0.020 = 0.086 - 0.066, the smallest value a body with
+the two published moments about the other axes can have; the moments about joint 2 and 3's axis
+(0.086) and about ``x3`` (0.066) are the published ones. ``M(q)`` changes by at most 0.0075 kg m²
+in the joint-1 entries (test: ``tests/test_bundled_arms.py``).
 """
 
 from __future__ import annotations
@@ -54,7 +63,7 @@ CENTRES_OF_MASS = [
 INERTIA_DIAGONALS = [
     [0.175, 0.35, 0.175],  # link 1: see the module note
     [0.13, 0.524, 0.539],
-    [0.066, 0.086, 0.0125],
+    [0.066, 0.086, 0.020],  # link 3: Izz raised from 0.0125, see the module note
     [1.8e-3, 1.3e-3, 1.8e-3],
     [0.3e-3, 0.4e-3, 0.3e-3],
     [0.15e-3, 0.15e-3, 0.04e-3],
