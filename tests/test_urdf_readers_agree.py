@@ -162,7 +162,7 @@ def test_the_puma_link3_difference_was_drakes_sphere(tmp_path):
     [
         ('ixx="0.01" iyy="0.01" izz="-0.001"', "1", r"expected principal moments of inertia >= 0"),
         ('ixx="0.01" iyy="0.01" izz="0.01"', "-1", r"expected a mass >= 0, found -1"),
-        ('ixx="0.001" iyy="0.001" izz="0.01"', "1", r"principal moments .* break the triangle"),
+        ('ixx="0.001" iyy="0.001" izz="0.01"', "1", r"the principal moments .* break the triangle"),
     ],
 )
 def test_non_physical_inertia_in_a_user_urdf_is_refused(tmp_path, inertia, mass, message):
