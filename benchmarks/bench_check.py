@@ -22,10 +22,15 @@ EXAMPLE = "examples/puma560_rmrc.yaml"
 
 REAL_ARMS = ["examples/ur5e_rmrc.yaml", "examples/panda_rac.yaml", "examples/rrr_position.yaml"]
 
+# The proof path no longer imports python-control (qverify.lti); the reference is kept as it
+# was, so figures compare across rounds.
 IMPORTS = "import cvxpy, control, numpy, scipy, yaml"
 COMMANDS = {
     "python -c 'import pydrake.all'": [sys.executable, "-c", "import pydrake.all"],
     f"python -c '{IMPORTS}'": [sys.executable, "-c", IMPORTS],
+    f"qverify check {EXAMPLE} --no-sim --no-falsify": [
+        QVERIFY, "check", EXAMPLE, "--no-sim", "--no-falsify"
+    ],
     f"qverify check {EXAMPLE} --no-sim": [QVERIFY, "check", EXAMPLE, "--no-sim"],
     f"qverify check {EXAMPLE} (with simulation)": [QVERIFY, "check", EXAMPLE],
 }

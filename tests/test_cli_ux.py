@@ -29,7 +29,7 @@ from tests.test_gate_cli import BASE
 
 ROOT = pathlib.Path(__file__).parents[1]
 EXAMPLES = ROOT / "examples"
-QUICK = ["--no-sim", "--samples", "0"]
+QUICK = ["--no-sim", "--samples", "0", "--falsify", "20"]  # a few compiled runs: seconds
 
 # The small file of tests/test_gate_cli.py (BASE, imported), and single edits of it that are
 # each invalid.
@@ -393,8 +393,9 @@ def test_falsify_is_passed_to_the_gate(real_result, capsys, monkeypatch):
 
     monkeypatch.setattr(qverify.gate, "run_gate", gate)
     path = EXAMPLES / "rrr_position.yaml"
-    assert _run(capsys, "check", path, *QUICK, "--falsify", "7")[0] == EXIT_OK
-    assert _run(capsys, "check", path, *QUICK)[0] == EXIT_OK
+    bare = ["--no-sim", "--samples", "0"]
+    assert _run(capsys, "check", path, *bare, "--falsify", "7")[0] == EXIT_OK
+    assert _run(capsys, "check", path, *bare)[0] == EXIT_OK
     assert seen == [7, None]
 
 

@@ -31,7 +31,7 @@ EXAMPLES = ROOT / "examples"
 BASE = (EXAMPLES / "puma560_rmrc.yaml").read_text()
 RRR_URDF = (EXAMPLES / "urdf" / "rrr_position_arm.urdf").read_text()
 
-QUICK = ["--no-sim", "--samples", "0"]
+QUICK = ["--no-sim", "--samples", "0", "--falsify", "20"]  # a few compiled runs: seconds
 
 
 def _digest(path: pathlib.Path) -> str:
