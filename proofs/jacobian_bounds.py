@@ -83,17 +83,20 @@ __all__ = [
 ]
 
 #: Version of the method; part of the cache key.
-METHOD_VERSION = "multiaffine-bnb-2-interval"
+METHOD_VERSION = "multiaffine-bnb-3-apriori"
 #: Default relative tolerance of the branch and bound: it stops when every box bound is within
 #: this fraction of the best configuration evaluated.
 DEFAULT_TOLERANCE = 0.012
 #: Default budget of vertex evaluations per norm (about 0.4 µs each). When it runs out the
 #: bound stays proved (the largest box bound left), only looser, and ``converged`` is False.
 DEFAULT_MAX_EVALUATIONS = 40_000_000
-#: Vertex tuples the interval confirmation evaluates at most per norm (about 5 µs each):
-#: the boxes with the largest float bounds go first, and a norm whose boxes do not all fit
-#: is reported unconfirmed, with the relative slack of the largest box left.
-DEFAULT_INTERVAL_BUDGET = 60_000
+#: Vertex tuples the interval confirmation evaluates at most per norm (about 5 µs each).
+#: Every final box is first tested against the a-priori round-off bound of the float search
+#: (:func:`_search_error_bound`, microseconds for all boxes); vertex-by-vertex intervals then
+#: go to the boxes that test leaves open and to the boxes with the largest float values (an
+#: independent check where the bound is decided). A box confirmed by neither leaves the norm
+#: unconfirmed, with the relative slack of the largest such box.
+DEFAULT_INTERVAL_BUDGET = 20_000
 _RELATIVE_MARGIN = 1e-9
 _ABSOLUTE_MARGIN = 1e-10
 #: While a norm's search has cost fewer vertex evaluations than this, its tolerance is halved
@@ -140,6 +143,11 @@ class ProvedNorm:
     #: / bound`` (1 when every box was): how far round-off would have to go to matter there.
     interval_leaves_total: int = 0
     interval_slack: float = 1.0
+    #: Final boxes confirmed by the a-priori round-off bound of the float search (their float
+    #: value plus ``float_error_bound``, an absolute bound on ``||J||^2``, proved in interval
+    #: arithmetic, below ``bound²``) rather than vertex by vertex; the two sets may overlap.
+    interval_covered: int = 0
+    float_error_bound: float = 0.0
 
     @property
     def ratio(self) -> float:
@@ -163,6 +171,8 @@ class ProvedNorm:
             "interval_s": self.interval_seconds,
             "interval_leaves_total": self.interval_leaves_total,
             "interval_slack": self.interval_slack,
+            "interval_covered": self.interval_covered,
+            "float_error_bound": self.float_error_bound,
         }
 
 
@@ -490,9 +500,12 @@ def _skew(a: Array) -> Array:
     return np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
 
 
-def _vertex_norms_squared(problem: _Problem, options: list[Array], certified: bool = True) -> Array:
+def _vertex_norms_squared(
+    problem: _Problem, options: list[Array], certified: bool = True, gram: bool = False
+) -> Array:
     """``||J(w)||_2^2`` at every tuple of options, shape (B, K): certified upper bounds, or
-    (``certified=False``) the values by LAPACK, for lower bounds.
+    (``certified=False``) the values by LAPACK, for lower bounds; with ``gram=True``, the
+    computed Gram matrices ``J Jᵀ`` themselves, (B, K, 3, 3).
 
     ``options[i]`` holds joint ``i``'s options for each of B boxes: shape (B, k, 2) of points
     ``w = (c, s)`` standing for ``(cos q, sin q)`` (revolute), or (B, k) of ``q`` (prismatic).
@@ -538,7 +551,7 @@ def _vertex_norms_squared(problem: _Problem, options: list[Array], certified: bo
                 ell = ell + option[:, :, None] * a
             ell = problem.positions[i] + ell @ problem.rotations[i].T
     # Prefix pass, with the Gram matrix J Jᵀ accumulated entry by entry on (B, K).
-    gram = [np.zeros((batch, total)) for _ in range(6)]
+    entries = [np.zeros((batch, total)) for _ in range(6)]
     prefix = np.broadcast_to(np.eye(3), (batch, 1, 3, 3))
     p_count = 1
     for i in range(m):
@@ -558,12 +571,12 @@ def _vertex_norms_squared(problem: _Problem, options: list[Array], certified: bo
             )
         if components is not None:
             x, y, z = components
-            gram[0] += x * x
-            gram[1] += y * y
-            gram[2] += z * z
-            gram[3] += x * y
-            gram[4] += x * z
-            gram[5] += y * z
+            entries[0] += x * x
+            entries[1] += y * y
+            entries[2] += z * z
+            entries[3] += x * y
+            entries[4] += x * z
+            entries[5] += y * z
         if i + 1 < m:
             k = counts[i]
             if revolute[i]:
@@ -584,11 +597,13 @@ def _vertex_norms_squared(problem: _Problem, options: list[Array], certified: bo
                 prefix = np.repeat(prefix, k, axis=1)
             p_count *= k
             prefix = prefix @ problem.rotations[i + 1]
-    if not certified:
-        g00, g11, g22, g01, g02, g12 = gram
+    if not certified or gram:
+        g00, g11, g22, g01, g02, g12 = entries
         matrix = np.stack([g00, g01, g02, g01, g11, g12, g02, g12, g22], axis=-1)
+        if gram:
+            return matrix.reshape(*g00.shape, 3, 3)
         return np.linalg.eigvalsh(matrix.reshape(*g00.shape, 3, 3))[..., -1]
-    return _lambda_max_upper(gram)
+    return _lambda_max_upper(entries)
 
 
 def _options(problem: _Problem, lower: Array, upper: Array, centre: bool) -> list[Array]:
@@ -943,7 +958,7 @@ def _prove_norm(
         lower = math.sqrt(max(lower_squared, 0.0))
     searched = time.perf_counter()
     charge = _interval_reduction_charge(problem)
-    slack = 1.0
+    slack, covered, error_bound = 1.0, 0, 0.0
     if method == fallback[1]:
         confirmed, checked = fallback[2] <= bound, 0
         bound = max(bound, fallback[2])
@@ -951,12 +966,16 @@ def _prove_norm(
         confirmed, checked = charge <= bound, 0
         bound = max(bound, float(_up(np.float64(charge))) if charge > 0 else 0.0)
     else:  # branch_and_bound, or exact / zero at the single configuration
+        error = None
+        if leaf_values is not None and problem.variables.size:
+            error = _search_error_bound(problem, leaves[0], leaves[1])
         outcome = _confirm_boxes(
-            problem, leaves[0], leaves[1], leaf_values, bound, charge, interval_budget
+            problem, leaves[0], leaves[1], leaf_values, bound, charge, interval_budget, error
         )
         confirmed, bound, checked, slack = (
             outcome.confirmed, outcome.bound, outcome.boxes, outcome.slack
         )
+        covered, error_bound = outcome.covered, outcome.error
     return ProvedNorm(
         bound,
         lower,
@@ -969,8 +988,10 @@ def _prove_norm(
         interval_confirmed=confirmed,
         interval_leaves=checked,
         interval_seconds=time.perf_counter() - searched,
-        interval_leaves_total=int(leaves[0].shape[0]) if checked else 0,
+        interval_leaves_total=int(leaves[0].shape[0]) if checked or covered else 0,
         interval_slack=slack,
+        interval_covered=covered,
+        float_error_bound=error_bound,
     )
 
 
@@ -1023,7 +1044,10 @@ def _lever_bound(chain: SerialChain) -> float:
 # final box, the same vertex bound in interval arithmetic whose every operation is rounded
 # outwards, and checks that the reported bound dominates it: "proved" then rests on IEEE 754
 # (+, -, *, /, sqrt correctly rounded) and on numpy's cos/sin being within 4 ulp (widened by
-# 8), not on the margin argument.
+# 8), not on the margin argument. Vertex-by-vertex intervals on every final box would cost
+# seconds, so every box is first confirmed by an a-priori bound on the float search's round-off
+# (:func:`_search_error_bound`, proved once per norm with every bound rounded up), and the
+# interval vertices go to the boxes that decide the bound (docs/jacobian_bounds.md).
 _TRIG_WIDENING = 2.0**-49  # 8 ulp of the result: a generous bound on libm's cos/sin error
 _TINY = 2.0**-1000  # an absolute widening far below every quantity here
 _CONFIRM_CHUNK = 1 << 15  # vertex tuples per interval batch
@@ -1420,8 +1444,10 @@ def _interval_reduction_charge(problem: _Problem) -> float:
 class _Confirmation:
     confirmed: bool  # every box confirmed, and no vertex tuple raised the bound
     bound: float  # the bound, raised where the intervals proved more
-    boxes: int  # boxes evaluated in interval arithmetic
-    slack: float  # 1 - sqrt(largest float box value left unevaluated) / bound (1 if none)
+    boxes: int  # boxes evaluated vertex by vertex in interval arithmetic
+    slack: float  # 1 - sqrt(largest float box value left unconfirmed) / bound (1 if none)
+    covered: int = 0  # boxes confirmed by the a-priori round-off bound of the float search
+    error: float = 0.0  # that bound (absolute, on ||J||^2), 0 when not used
 
 
 def _confirm_boxes(
@@ -1432,12 +1458,20 @@ def _confirm_boxes(
     bound: float,
     charge: float,
     budget: int,
+    error: float | None = None,
 ) -> _Confirmation:
-    """Whether ``sup ||J|| <= bound`` on the boxes, by the vertex bound in interval arithmetic
-    (``charge`` is the interval reduction charge): ``μ I - G ≻ 0`` with ``μ = (bound -
-    charge)²`` (rounded down) for every enclosed Gram matrix. Boxes are taken by decreasing
-    float value (``values``) while ``budget`` vertex tuples last. When a tuple fails, the
-    bound is raised to one the intervals prove."""
+    """Whether ``sup ||J|| <= bound`` on the boxes (``charge`` is the interval reduction
+    charge), so that ``μ = (bound - charge)²`` (rounded down) must dominate ``||J||²`` at
+    every exact vertex tuple of every box.
+
+    Two proofs, per box: (i) the box's float value (``values``, the search's certified
+    ``λ_max`` of its computed Gram matrices) plus ``error``, the a-priori bound of
+    :func:`_search_error_bound` on how far round-off moves ``λ_max`` at any vertex, is at most
+    ``μ`` (rounded up); (ii) ``μ I - G ≻ 0`` for every vertex Gram matrix ``G`` enclosed in
+    interval arithmetic. (ii) runs on every box that (i) leaves open and, as an independent
+    check of (i) where it matters most, on the boxes with the largest values, while
+    ``budget`` vertex tuples last. When a tuple fails (ii), the bound is raised to one the
+    intervals prove. With ``error=None`` (or no ``values``) only (ii) is used."""
     count = lower.shape[0]
     if count == 0:
         return _Confirmation(True, bound, 0, 1.0)
@@ -1447,10 +1481,15 @@ def _confirm_boxes(
     per_box = max(1, _vertex_count(problem))
     order = np.argsort(-values) if values is not None else np.arange(count)
     taken = min(count, max(1, budget // per_box))
-    chosen = order[:taken]
+    covered = np.zeros(count, dtype=bool)
+    if values is not None and error is not None and math.isfinite(error):
+        covered = _up(np.asarray(values, dtype=float) + error) <= mu
+    # The open boxes first (largest first), then the largest covered ones, within the budget.
+    ranked = np.concatenate([order[~covered[order]], order[covered[order]]])
+    chosen = ranked[:taken]
     step = max(1, _CONFIRM_CHUNK // per_box)
     worst, raised = 0.0, False
-    for start in range(0, taken, step):
+    for start in range(0, chosen.size, step):
         rows = chosen[start : start + step]
         gram = _interval_gram(problem, chain, _interval_options(problem, lower[rows], upper[rows]))
         ok = _interval_dominated(gram, mu)
@@ -1466,10 +1505,269 @@ def _confirm_boxes(
         worst = max(worst, float(np.max(best)))
     if raised:
         bound = float(_up(np.float64(max(float(_Interval(worst).sqrt().hi) + charge, bound))))
+    done = covered.copy()
+    done[chosen] = True
     slack = 1.0
-    if taken < count and values is not None and bound > 0:
-        slack = 1.0 - math.sqrt(max(float(values[order[taken]]), 0.0)) / bound
-    return _Confirmation(not raised and taken == count, bound, taken, slack)
+    if not done.all() and values is not None and bound > 0:
+        slack = 1.0 - math.sqrt(max(float(np.max(values[~done])), 0.0)) / bound
+    return _Confirmation(
+        not raised and bool(done.all()),
+        bound,
+        int(chosen.size),
+        slack,
+        int(np.count_nonzero(covered)),
+        float(error) if error is not None and values is not None else 0.0,
+    )
+
+
+# ------------------------------------------------- a-priori round-off bound of the search
+def _uadd(*terms: float) -> float:
+    """The sum of non-negative floats, rounded up at every step."""
+    total = np.float64(0.0)
+    for term in terms:
+        total = _up_exact_small(total + np.float64(term))
+    return float(total)
+
+
+def _umul(*factors: float) -> float:
+    """The product of non-negative floats, rounded up at every step."""
+    total = np.float64(1.0)
+    for factor in factors:
+        total = _up(total * np.float64(factor))
+    return float(total)
+
+
+def _gamma(k: int) -> float:
+    """``γ_k = k u / (1 - k u)`` rounded up (Higham, *Accuracy and Stability of Numerical
+    Algorithms*, Lemma 3.1): a dot product of length ``k`` computed in floating point in any
+    order, with or without fused multiply-adds, is within ``γ_k |x|ᵀ|y|`` of the exact one."""
+    ku = _umul(float(k), _UNIT_ROUNDOFF)
+    return float(_up(np.float64(ku) / _down(np.float64(1.0) - np.float64(ku))))
+
+
+@dataclass(frozen=True)
+class _Tracked:
+    """A quantity of the float search: ``norm`` bounds the spectral (Euclidean) norm of the
+    exact value, ``error`` the Frobenius norm of (computed - exact), ``frob`` is the factor
+    from the spectral to the Frobenius norm of the exact value (1 for a vector, √3 for 3×3)."""
+
+    norm: float
+    error: float
+    frob: float
+
+    @property
+    def computed_frobenius(self) -> float:
+        """A bound on the Frobenius norm of the computed value."""
+        return _uadd(_umul(self.frob, self.norm), self.error)
+
+    @property
+    def computed_norm(self) -> float:
+        return _uadd(self.norm, self.error)
+
+
+def _track_matmul(x: _Tracked, matrix_error: float, matrix_norm: float, matrix_frob: float,
+                  exact_norm: float) -> _Tracked:
+    """``fl(X̃ Ã)`` against ``X A`` with ``A`` exact of spectral norm at most ``exact_norm``,
+    ``Ã`` its float copy (``||Ã - A||_F <= matrix_error``, ``||Ã||_2 <= matrix_norm``,
+    ``||Ã||_F <= matrix_frob``), inner dimension 3: ``X̃Ã - XA = ΔX Ã + X ΔA`` and the
+    rounding ``<= γ_3 |X̃||Ã|``."""
+    error = _uadd(
+        _umul(x.error, matrix_norm),
+        _umul(x.norm, matrix_error),
+        _umul(_gamma(3), x.computed_frobenius, matrix_frob),
+    )
+    return _Tracked(_umul(x.norm, exact_norm), error, x.frob)
+
+
+def _track_sum(x: _Tracked, y: _Tracked, norm: float) -> _Tracked:
+    """``fl(x̃ ± ỹ)`` elementwise (``norm`` bounds the exact result): each entry is within
+    ``u |x̃ ± ỹ|`` of the exact sum of the computed operands."""
+    rounding = _umul(_UNIT_ROUNDOFF, _uadd(x.computed_frobenius, y.computed_frobenius))
+    return _Tracked(norm, _uadd(x.error, y.error, rounding), x.frob)
+
+
+def _track_scale(x: _Tracked, size: float, size_error: float) -> _Tracked:
+    """``fl(c̃ x̃)`` against ``c x`` with ``|c| <= size`` and ``|c̃ - c| <= size_error``."""
+    frobenius = x.computed_frobenius
+    error = _uadd(
+        _umul(size_error, frobenius),
+        _umul(size, x.error),
+        _umul(_UNIT_ROUNDOFF, _uadd(size, size_error), frobenius),
+    )
+    return _Tracked(_umul(size, x.norm), error, x.frob)
+
+
+def _track_motion(
+    x: _Tracked, w: float, dw: float, outer_gap: float, axis_gap: float
+) -> tuple[_Tracked, _Tracked]:
+    """The float code's motion by a revolute joint of a point ``ℓ`` (row vector) or of the
+    prefix ``A`` (rows turned alike), and the local column ``a × (M ℓ)``:
+
+        o = fl(x̃ Õ),  d = fl(x̃ - o),  k = fl(x̃ S̃ᵀ) (``fl(x̃ S̃)`` for the prefix),
+        M x = fl(fl(o + fl(c̃ d)) + fl(s̃ k)),   a × M x = fl(fl(c̃ k) - fl(s̃ d)),
+
+    with ``Õ = fl(ã ãᵀ)`` (``||Õ - a aᵀ||_F <= outer_gap``), ``S̃ = S(ã)``
+    (``|ã - a| <= axis_gap``), ``|w| <= w`` and ``|w̃ - w| <= dw``. The error splits as
+    ``M(w)(x̃ - x)`` (``||M(w)||_2 = max(1, |w|)``, ``||a × M(w) ·||_2 <= |w|``), plus
+    ``(M̃ - M) x̃`` (the data: float axis and vertex), plus the roundings, each carried through
+    the operations after it."""
+    size = _uadd(w, dw)  # bounds |c̃|, |s̃|
+    # 2u, not u, for the elementwise roundings: it also covers the second-order terms that
+    # the magnitudes below leave out (a rounded operand is up to (1 + u) times its bound).
+    twice_u = 2.0 * _UNIT_ROUNDOFF
+    magnitude = x.computed_frobenius
+    outer_norm = _uadd(1.0, outer_gap)
+    skew_frob = _umul(math.sqrt(2.0) * (1 + 1e-15), _uadd(1.0, axis_gap))
+    gamma3 = _gamma(3)
+    r_outer = _umul(gamma3, magnitude, outer_norm)
+    r_cross = _umul(gamma3, magnitude, skew_frob)
+    outer = _uadd(_umul(magnitude, outer_norm), r_outer)
+    r_difference = _umul(twice_u, _uadd(magnitude, outer))
+    difference = _uadd(magnitude, outer, r_difference)
+    cross = _uadd(_umul(magnitude, _uadd(1.0, axis_gap)), r_cross)
+    scaled_difference, scaled_cross = _umul(size, difference), _umul(size, cross)
+    r_scaled = _umul(twice_u, _uadd(scaled_difference, scaled_cross))
+    # M x: o + c̃ d + s̃ k
+    first = _uadd(outer, scaled_difference)
+    r_sums = _umul(twice_u, _uadd(first, first, scaled_cross))
+    rounding = _uadd(
+        _umul(r_outer, _uadd(1.0, size)), _umul(size, r_difference), _umul(size, r_cross),
+        r_scaled, r_sums,
+    )
+    root2 = math.sqrt(2.0) * (1 + 1e-15)
+    data = _uadd(
+        _umul(outer_gap, _uadd(1.0, size)), dw, _umul(dw, _uadd(1.0, axis_gap)),
+        _umul(size, root2, axis_gap),
+    )
+    moved = _Tracked(
+        _umul(x.norm, max(1.0, w)),
+        _uadd(_umul(max(1.0, w), x.error), _umul(data, magnitude), rounding),
+        x.frob,
+    )
+    # a × M x: c̃ k - s̃ d
+    r_local = _umul(twice_u, _uadd(scaled_cross, scaled_difference))
+    rounding = _uadd(_umul(size, r_cross), _umul(size, _uadd(r_outer, r_difference)),
+                     r_scaled, r_local)
+    data = _uadd(_umul(dw, _uadd(1.0, axis_gap)), _umul(w, math.sqrt(2.0) * (1 + 1e-15),
+                                                          axis_gap),
+                 _umul(dw, outer_norm), _umul(w, outer_gap))
+    local = _Tracked(
+        _umul(x.norm, w),
+        _uadd(_umul(w, x.error), _umul(data, magnitude), rounding),
+        x.frob,
+    )
+    return moved, local
+
+
+def _geometry_deviation(problem: _Problem) -> tuple[Array, Array]:
+    """Per joint ``|ã - a|`` (float axis against the exact unit axis) and ``||R̃ - R||_F``
+    (float origin rotation against the exact rotation of the normalised quaternion), both
+    from interval enclosures of the exact values, rounded up."""
+    chain = _interval_chain(problem, problem.quaternions)
+    axis_gap = np.zeros(problem.size)
+    rotation_gap = np.zeros(problem.size)
+
+    def gap(value: float, enclosure: _Interval) -> float:
+        return float(np.maximum(_up_exact_small(np.abs(value - enclosure.lo)),
+                                _up_exact_small(np.abs(enclosure.hi - value))))
+
+    for i in range(problem.size):
+        axis_gap[i] = math.sqrt(_uadd(*[_umul(g, g) for g in
+                                        (gap(float(problem.axes[i][j]), chain.axes[i][j])
+                                         for j in range(3))]))
+        rotation_gap[i] = math.sqrt(_uadd(*[
+            _umul(g, g) for g in (gap(float(problem.rotations[i][r, t]), chain.rotations[i][r][t])
+                                  for r in range(3) for t in range(3))
+        ]))
+    return _up_exact_small(axis_gap), _up_exact_small(rotation_gap)
+
+
+def _vertex_deviation(problem: _Problem, lower: Array, upper: Array) -> tuple[Array, float]:
+    """Per joint the largest ``|w|`` over the exact vertices of the boxes (1 for a fixed
+    joint, the largest ``|q|`` for a prismatic one), and the largest ``|w̃ - w|`` between the
+    float vertices the search evaluates (:func:`_options`) and the exact ones (enclosed by
+    :func:`_interval_options`), with an allowance for a libm path other than this one's
+    (the search's ``cos``/``sin`` of the same argument, within 8 ulp of the exact values)."""
+    radius = np.ones(problem.size)
+    deviation = 0.0
+    if lower.shape[0] == 0:
+        return radius, 0.0
+    exact = _interval_options(problem, lower, upper)
+    computed = _options(problem, lower, upper, False)
+    for i in range(problem.size):
+        if not problem.revolute[i]:
+            radius[i] = float(np.max(np.abs(computed[i]))) if problem.variable[i] else abs(
+                float(problem.fixed[i]))
+            continue
+        c, s = exact[i]
+        top = np.max(c.abs_upper() ** 2 + s.abs_upper() ** 2)
+        radius[i] = float(_up_exact_small(np.sqrt(_up(np.float64(top)))))
+        gaps = [np.maximum(np.abs(computed[i][..., j] - e.lo), np.abs(e.hi - computed[i][..., j]))
+                for j, e in enumerate((c, s))]
+        worst = float(np.max(np.hypot(gaps[0], gaps[1])))
+        deviation = max(deviation, _uadd(worst, _umul(4.0, _TRIG_WIDENING, radius[i])))
+    return radius, float(_up(np.float64(deviation)))
+
+
+def _search_error_bound(problem: _Problem, lower: Array, upper: Array) -> float:
+    """An upper bound, valid at every vertex tuple of every box ``lower..upper``, on
+    ``λ_max(G) - λ_max(G̃)``, ``G`` the exact Gram matrix ``J Jᵀ`` of the exact multi-affine
+    extension at the exact vertex and ``G̃`` the one :func:`_vertex_norms_squared` computes in
+    floating point (docs/jacobian_bounds.md, "A-priori round-off bound"). It follows the float
+    code operation by operation with worst-case magnitudes, every bound rounded up."""
+    axis_gap, rotation_gap = _geometry_deviation(problem)
+    radius, input_error = _vertex_deviation(problem, lower, upper)
+    root3 = math.sqrt(3.0) * (1 + 1e-15)
+    m = problem.size
+    axes_outer = [  # ||fl(ã ãᵀ) - a aᵀ||_F
+        _uadd(_umul(d, _uadd(2.0, d)), _umul(_UNIT_ROUNDOFF, _uadd(1.0, d), _uadd(1.0, d)))
+        for d in axis_gap
+    ]
+    unit = [_uadd(1.0, d) for d in axis_gap]
+    rotation_norm = [_uadd(1.0, d) for d in rotation_gap]
+    rotation_frob = [_uadd(root3, d) for d in rotation_gap]
+    local: list[_Tracked | None] = [None] * m
+    if problem.columns == "p":
+        ell = _Tracked(float(np.linalg.norm(problem.tool)) * (1 + 1e-15), 0.0, 1.0)
+        for i in range(m - 1, -1, -1):
+            if problem.revolute[i]:
+                ell, local[i] = _track_motion(ell, radius[i], input_error, axes_outer[i],
+                                              axis_gap[i])
+            else:
+                travel = radius[i]
+                step = _Tracked(travel, _uadd(_umul(travel, axis_gap[i]),
+                                              _umul(_UNIT_ROUNDOFF, travel, unit[i])), 1.0)
+                ell = _track_sum(ell, step, _uadd(ell.norm, travel))
+            moved = _track_matmul(ell, rotation_gap[i], rotation_norm[i], rotation_frob[i], 1.0)
+            offset = float(np.linalg.norm(problem.positions[i])) * (1 + 1e-15)
+            ell = _track_sum(moved, _Tracked(offset, 0.0, 1.0), _uadd(moved.norm, offset))
+    prefix = _Tracked(1.0, 0.0, root3)
+    columns: list[_Tracked] = []
+    for i in range(m):
+        if problem.columns == "p" and problem.revolute[i]:
+            vector = local[i]
+            assert vector is not None
+            error = _uadd(_umul(prefix.error, vector.computed_norm),
+                          _umul(prefix.norm, vector.error),
+                          _umul(_gamma(3), prefix.computed_frobenius, vector.computed_norm))
+            columns.append(_Tracked(_umul(prefix.norm, vector.norm), error, 1.0))
+        elif problem.columns == "p" or problem.revolute[i]:
+            error = _uadd(_umul(prefix.error, unit[i]), _umul(prefix.norm, axis_gap[i]),
+                          _umul(_gamma(3), prefix.computed_frobenius, unit[i]))
+            columns.append(_Tracked(prefix.norm, error, 1.0))
+        if i + 1 < m:
+            if problem.revolute[i]:
+                prefix = _track_motion(prefix, radius[i], input_error, axes_outer[i],
+                                       axis_gap[i])[0]
+            prefix = _track_matmul(prefix, rotation_gap[i + 1], rotation_norm[i + 1],
+                                   rotation_frob[i + 1], 1.0)
+    if not columns:
+        return 0.0
+    size = math.sqrt(_uadd(*[_umul(c.norm, c.norm) for c in columns])) * (1 + 1e-15)
+    error = math.sqrt(_uadd(*[_umul(c.error, c.error) for c in columns])) * (1 + 1e-15)
+    computed = _uadd(size, error)
+    return _uadd(_umul(error, _uadd(size, size, error)),
+                 _umul(_gamma(len(columns)), computed, computed))
 
 
 def _interval_axis_partition_bound(chain: SerialChain) -> float:

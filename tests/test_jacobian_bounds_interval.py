@@ -9,12 +9,13 @@ kinematics module's Jacobian on the circle.
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 from qverify.proofs import jacobian_bounds as jb
 
-from qverify.arms import load_arm
+from qverify.arms import BUNDLED_ARMS, load_arm
 
 mpmath = pytest.importorskip("mpmath")
 mp = mpmath.mp
@@ -262,3 +263,123 @@ def test_fallback_bounds_recomputed_in_intervals_agree():
             (jb._lever_bound(chain), jb._interval_lever_bound(chain)),
         ):
             assert interval_bound <= float_bound <= interval_bound * (1 + 1e-11) + 1e-11
+
+
+# ------------------------------------------------ the a-priori round-off bound of the search
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples" / "urdf"
+_ARMS = [(name, None) for name in BUNDLED_ARMS] + [
+    (str(EXAMPLES / "rrpr_arm.urdf"), "tool_flange"),
+    (str(EXAMPLES / "rrr_position_arm.urdf"), "tool"),
+]
+
+
+def _load(path, end_effector):
+    return load_arm(path, end_effector) if end_effector else load_arm(path)
+
+
+def _mp_spectral_gap(computed, exact):
+    """Frobenius norm of ``computed - exact`` (an upper bound on the spectral norm), and the
+    gap of the largest eigenvalues, in mpmath."""
+    difference = mpmath.matrix([[_exact(computed[r, t]) - exact[r, t] for t in range(3)]
+                                for r in range(3)])
+    frobenius = mpmath.sqrt(sum(difference[r, t] ** 2 for r in range(3) for t in range(3)))
+    top = max(mpmath.eigsy(mpmath.matrix([[exact[r, t] for t in range(3)] for r in range(3)]),
+                           eigvals_only=True))
+    return frobenius, abs(_exact(np.linalg.eigvalsh(computed)[-1]) - top)
+
+
+def _check_error_bound_at_vertices(problem, lower, upper, rng, boxes=3, tuples=4):
+    error = jb._search_error_bound(problem, lower, upper)
+    shape = jb._tensor_shape(problem)
+    rows = rng.choice(lower.shape[0], size=min(boxes, lower.shape[0]), replace=False)
+    gram = jb._vertex_norms_squared(
+        problem, jb._options(problem, lower[rows], upper[rows], False), gram=True
+    )
+    worst = mpmath.mpf(0)
+    for b, row in enumerate(rows):
+        options, column = [], 0
+        for i in range(problem.size):
+            if problem.variable[i] and problem.revolute[i]:
+                options.append(_exact_triangle(lower[row, column], upper[row, column]))
+            elif problem.variable[i]:
+                options.append([_exact(lower[row, column]), _exact(upper[row, column])])
+            else:
+                options.append([(mpmath.mpf(1), mpmath.mpf(0))] if problem.revolute[i]
+                               else [mpmath.mpf(0)])
+            column += bool(problem.variable[i])
+        for flat in rng.choice(int(np.prod(shape)), size=tuples, replace=False):
+            digits = np.unravel_index(flat, shape)
+            exact = _mp_gram(problem, [options[i][d] for i, d in enumerate(digits)])
+            frobenius, eigen_gap = _mp_spectral_gap(gram[b, flat], exact)
+            assert frobenius <= error and eigen_gap <= error, (frobenius, eigen_gap, error)
+            worst = max(worst, frobenius)
+    return error, float(worst)
+
+
+@pytest.mark.parametrize("path,end_effector", _ARMS[:1] + _ARMS[3:4] + _ARMS[5:6] + _ARMS[7:8])
+def test_search_error_bound_covers_the_round_off_of_real_vertices(path, end_effector):
+    """At vertices of real final boxes, the float Gram matrix the search computed is within
+    the a-priori bound of the exact one (mpmath), and the bound is far below the 1e-9
+    margin it must fit in (so every box is confirmed by it)."""
+    chain = _load(path, end_effector)
+    problem = jb._position_problem(chain)
+    search = jb._branch_and_bound(problem, 0.05, 2_000_000, math.inf)
+    error, worst = _check_error_bound_at_vertices(
+        problem, search.leaves_lower, search.leaves_upper, np.random.default_rng(7)
+    )
+    assert 0 < worst <= error < 1e-10 * max(search.bound_squared, 1.0)
+
+
+def test_search_error_bound_grows_with_a_float_model_that_is_off():
+    """Axes 1e-9 longer than unit and rotations 1e-9 from orthogonal (the search uses the
+    float data, the exact reference their normalisations): the bound must cover a round-off
+    of order 1e-9, which it can only do through its geometry terms."""
+    import dataclasses
+
+    chain = load_arm("ur5e")
+    problem = jb._position_problem(chain)
+    skewed = dataclasses.replace(
+        problem, axes=problem.axes * (1 + 1e-9), rotations=problem.rotations * (1 + 1e-9)
+    )
+    search = jb._branch_and_bound(problem, 0.05, 2_000_000, math.inf)
+    error, worst = _check_error_bound_at_vertices(
+        skewed, search.leaves_lower, search.leaves_upper, np.random.default_rng(8)
+    )
+    assert worst > 1e-10 and error >= worst
+    assert error > 100 * jb._search_error_bound(problem, search.leaves_lower,
+                                                search.leaves_upper)
+
+
+@pytest.mark.parametrize("path,end_effector", _ARMS)
+def test_every_final_box_of_every_bundled_arm_is_confirmed(path, end_effector):
+    """Goal: no box left to the margin argument. Fails if any final box of either norm is
+    confirmed neither by the a-priori bound nor vertex by vertex."""
+    chain = _load(path, end_effector)
+    certificate = jb.certify_jacobian_bounds(chain, use_cache=False)
+    for norm in (certificate.kJp, certificate.kJo):
+        assert norm.interval_confirmed, (path, norm)
+        assert norm.interval_slack == 1.0
+        if norm.method == "branch_and_bound":
+            assert norm.interval_covered == norm.interval_leaves_total > 0
+            assert 0 < norm.float_error_bound < 1e-9 * norm.bound**2
+            assert norm.interval_leaves > 0  # the leading boxes also vertex by vertex
+        assert norm.interval_seconds < 0.5  # measured <= 0.25 s (docs/jacobian_bounds.md)
+
+
+def test_without_the_a_priori_bound_a_small_budget_leaves_boxes_unconfirmed(monkeypatch):
+    """The confirmation flag is not vacuous: with the a-priori bound disabled, the UR5e's
+    6 000 boxes do not fit a 60 000-tuple budget and the norm is reported unconfirmed."""
+    chain = load_arm("ur5e")
+    problem = jb._position_problem(chain)
+    search = jb._branch_and_bound(problem, 0.012, 4_000_000, math.inf)
+    bound = jb._outward(math.sqrt(search.bound_squared), problem)
+    args = (problem, search.leaves_lower, search.leaves_upper, search.leaves_values, bound,
+            jb._interval_reduction_charge(problem), 60_000)
+    without = jb._confirm_boxes(*args)
+    assert not without.confirmed and without.covered == 0 and without.slack < 1.0
+    error = jb._search_error_bound(problem, search.leaves_lower, search.leaves_upper)
+    with_bound = jb._confirm_boxes(*args, error)
+    assert with_bound.confirmed and with_bound.covered == search.leaves_lower.shape[0]
+    # A bound of the wrong size confirms nothing by itself.
+    wrong = jb._confirm_boxes(*args[:-1], 900, 1.0)
+    assert not wrong.confirmed and wrong.covered == 0
