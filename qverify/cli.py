@@ -453,6 +453,17 @@ def build_parser() -> argparse.ArgumentParser:
         "+ ln rate margin (docs/sweeps.md); envelope: largest certified envelope; "
         "decay: fastest decay at E1",
     )
+    from qverify.sweep import DEFAULT_TIE_TOLERANCE, MAX_TIE_TOLERANCE
+
+    tune.add_argument(
+        "--tie-tolerance",
+        type=float,
+        default=DEFAULT_TIE_TOLERANCE,
+        metavar="REL",
+        help="keep the current gains unless a grid point beats them by more than this, "
+        f"relative (default {DEFAULT_TIE_TOLERANCE:g}, 0.1 %%; 0 to {MAX_TIE_TOLERANCE:g}; "
+        "docs/sweeps.md)",
+    )
     target = tune.add_mutually_exclusive_group(required=True)
     target.add_argument("-o", "--output", metavar="PATH", help="the tuned gains.yaml to write")
     target.add_argument(
@@ -523,6 +534,7 @@ def _run_sweep(args, tuning: bool, debug: bool) -> int:
         check_connect_timeout,
         check_scheduler_address,
         check_task_timeout,
+        check_tie_tolerance,
         check_workers,
         evaluate_point,
         parse_grid,
@@ -537,6 +549,8 @@ def _run_sweep(args, tuning: bool, debug: bool) -> int:
     check_workers(args.workers)
     check_connect_timeout(args.connect_timeout)
     check_task_timeout(args.task_timeout)
+    if tuning:
+        check_tie_tolerance(args.tie_tolerance)
     if args.scheduler is not None:
         if args.executor != "dask":
             raise UsageError("--scheduler needs --executor dask")
@@ -576,7 +590,9 @@ def _run_sweep(args, tuning: bool, debug: bool) -> int:
     )
     keys = [a.key for a in axes]
     if tuning:
-        table, best = tune(args.file, axes, args.objective, **options)
+        table, best = tune(
+            args.file, axes, args.objective, tie_tolerance=args.tie_tolerance, **options
+        )
     else:
         table, best = run_sweep(args.file, axes, **options), None
     for row in table.errors:
@@ -592,15 +608,17 @@ def _run_sweep(args, tuning: bool, debug: bool) -> int:
 
         comparison = None
         if tuning and best is not None:
-            path = Path(args.file)
-            old = evaluate_point(
-                read_config_text(path),
-                str(path),
-                str(path.parent.resolve()),
-                {},
-                simulate,
-                args.samples,
-            )
+            old = table.incumbent
+            if old is None:  # the current gains did not evaluate: their error row
+                path = Path(args.file)
+                old = evaluate_point(
+                    read_config_text(path),
+                    str(path),
+                    str(path.parent.resolve()),
+                    {},
+                    simulate,
+                    args.samples,
+                )
             comparison = (old, best)
         title = f"qverify {'tune' if tuning else 'sweep'}: {Path(args.file).name}"
         current = _current_values(config, keys)
@@ -640,6 +658,43 @@ def _run_sweep(args, tuning: bool, debug: bool) -> int:
     column, label = OBJECTIVES[args.objective]
     from qverify.safe_io import has_byte_order_mark
 
+    grid_best = best.get("grid_best")
+    for key, value, side in (grid_best or {}).get("edges", []):
+        _say(
+            f"qverify tune: warning: the best grid point lies on the grid's edge: {key} = "
+            f"{value:.6g} is the {side} value swept; a better point may lie beyond it "
+            "(widen the grid past it)"
+        )
+    terms = ", ".join(
+        f"{name} {value:.3g}"
+        for name, value in (best.get("objective_terms") or {}).items()
+        if value is not None
+    )
+    terms_text = f" (terms: {terms})" if terms else ""
+    if best.get("kept_incumbent"):
+        # The current gains win: the output is the input as it is (nothing is rewritten).
+        if in_place:
+            if writes:
+                plan.write_all(writes)
+            wrote = f"{output} left as it was"
+        else:
+            data = Path(args.file).read_bytes()
+            plan.write_all([*writes, (output, lambda temporary: temporary.write_bytes(data))])
+            wrote = f"{output} (the current gains, unchanged)"
+        if grid_best is None or best.get("improvement") is None:
+            why = "no grid point passes every check"
+        else:
+            point = {k: grid_best[k] for k in keys}
+            why = (
+                f"the best grid point {point} ({grid_best[column]:.6g}) beats them by "
+                f"{_percent(best['improvement'])}, within the tie tolerance "
+                f"{_percent(best['tie_tolerance'])} (--tie-tolerance)"
+            )
+        print(
+            f"kept the current gains: {label} = {best[column]:.6g}{terms_text}; {why}; "
+            f"wrote {wrote}"
+        )
+        return EXIT_OK
     tuned = tuned_yaml_text(
         read_config_text(args.file),
         args.file,
@@ -651,14 +706,24 @@ def _run_sweep(args, tuning: bool, debug: bool) -> int:
     plan.write_all([*writes, (output, _text_writer(tuned))])
     point = {k: best[k] for k in keys}
     wrote = f"{output} in place" if in_place else output
-    terms = ", ".join(
-        f"{name} {value:.3g}"
-        for name, value in (best.get("objective_terms") or {}).items()
-        if value is not None
+    improvement = best.get("improvement")
+    beats = (
+        ""
+        if improvement is None
+        else f"; it beats the current gains by {_percent(improvement)} (tie tolerance "
+        f"{_percent(best['tie_tolerance'])})"
     )
-    terms_text = f" (terms: {terms})" if terms else ""
-    print(f"best point {point}: {label} = {best[column]:.4g}{terms_text}; wrote {wrote}")
+    print(
+        f"best point {point}: {label} = {best[column]:.6g}{terms_text}{beats}; wrote {wrote}"
+    )
     return EXIT_OK
+
+
+def _percent(fraction: float) -> str:
+    """A relative figure as a percentage with the digits that show its size (0.0074 %)."""
+    if not np.isfinite(fraction):
+        return "without bound" if fraction > 0 else f"{fraction}"
+    return f"{100 * fraction:.2g} %"
 
 
 def _text_writer(text: str):

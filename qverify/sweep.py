@@ -52,6 +52,10 @@ __all__ = [
     "SweepProgress",
     "tune",
     "best_row",
+    "check_tie_tolerance",
+    "edge_axes",
+    "relative_improvement",
+    "DEFAULT_TIE_TOLERANCE",
     "objective_terms",
     "balanced_score",
     "OBJECTIVES",
@@ -467,6 +471,8 @@ class SweepTable:
     wall_s: float
     executor: str
     workers: int
+    incumbent: dict[str, Any] | None = None
+    """``tune``: the current gains' row (a grid row when the grid holds them)."""
 
     def to_csv(self) -> str:
         buffer = io.StringIO()
@@ -819,61 +825,205 @@ def _ranking(objective: str) -> Callable[[dict[str, Any]], tuple]:
     return rank
 
 
+DEFAULT_TIE_TOLERANCE = 1e-3
+"""``tune --tie-tolerance``: a grid point replaces the current gains only when it beats them
+by more than this, relative (0.1 %; see :func:`relative_improvement`)."""
+MAX_TIE_TOLERANCE = 1.0
+
+
+def check_tie_tolerance(tolerance: Any) -> float:
+    """``--tie-tolerance``: a finite number from 0 to :data:`MAX_TIE_TOLERANCE` (relative)."""
+    if (
+        isinstance(tolerance, bool)
+        or not isinstance(tolerance, (int, float))
+        or not math.isfinite(tolerance)
+        or not 0 <= tolerance <= MAX_TIE_TOLERANCE
+    ):
+        raise ConfigError(
+            f"expected a relative tolerance from 0 to {MAX_TIE_TOLERANCE:g} (0.001 is 0.1 %), "
+            f"found {clip(repr(tolerance))}",
+            key="--tie-tolerance",
+        )
+    return float(tolerance)
+
+
+def relative_improvement(
+    objective: str, candidate: dict[str, Any], incumbent: dict[str, Any]
+) -> float:
+    """How much better ``candidate`` is than ``incumbent`` by ``objective``, relative: the
+    change of the quantity the objective ranks over the incumbent's.
+
+    ``envelope`` and ``decay`` rank a positive figure ``x``: ``(x_c - x_i) / |x_i|``.
+    ``balanced`` ranks ``J = ln P``, the logarithm of the product ``P`` of its factors
+    (:func:`objective_terms`), so its relative change is that of ``P``:
+    ``P_c / P_i - 1 = e^(J_c - J_i) - 1``. Equal figures (two infinite envelopes included)
+    give 0; a negative value means the candidate is worse."""
+    column = OBJECTIVES[objective][0]
+    new, old = float(candidate[column]), float(incumbent[column])
+    if new == old:
+        return 0.0
+    if objective == "balanced":
+        difference = new - old
+        return math.inf if difference > 700 else math.expm1(difference)
+    if math.isinf(old) or old == 0:
+        return math.inf if new > old else -math.inf
+    return (new - old) / abs(old)
+
+
+def _same_point(config: GateConfig, point: dict[str, float]) -> bool:
+    """Whether the grid ``point`` is the configuration ``config`` already has (a gain equal
+    to ``value × I``, the control rate equal)."""
+    moved = _apply(config, point)
+    for key in point:
+        section, _, name = key.partition(".")
+        if section == "gains":
+            if not np.array_equal(np.asarray(moved.gains[name]), np.asarray(config.gains[name])):
+                return False
+        elif moved.requirements != config.requirements:
+            return False
+    return True
+
+
+def edge_axes(point: dict[str, Any], axes: list[GridAxis]) -> list[tuple[str, float, str]]:
+    """The axes on whose edge ``point`` lies: ``(key, value, "lowest" or "highest")`` for each
+    axis of two or more values where ``point`` takes the axis's smallest or largest value. An
+    optimum there may lie beyond the grid."""
+    edges = []
+    for axis in axes:
+        if len(axis.values) < 2 or axis.key not in point:
+            continue
+        value = float(point[axis.key])
+        if value == min(axis.values):
+            edges.append((axis.key, value, "lowest"))
+        elif value == max(axis.values):
+            edges.append((axis.key, value, "highest"))
+    return edges
+
+
 def tune(
     file: str | Path,
     axes: list[GridAxis],
     objective: str = "balanced",
     weights: dict[str, float] | None = None,
+    tie_tolerance: float = DEFAULT_TIE_TOLERANCE,
     **sweep_options,
 ):
     """Best grid point by ``objective`` among the points whose every check passes: the
-    sweep table and the best row (``None`` when no point passes).
+    sweep table and the best row (``None`` when no point passes and neither do the current
+    gains).
 
     ``balanced`` (the default) ranks by :func:`balanced_score` with ``weights``; ``envelope``
     by the largest certified envelope, ``decay`` by the decay margin at E1; ties go to the
-    larger certified decay rate. The best row gains ``objective`` (its name) and
-    ``objective_terms`` (:func:`objective_terms`, weighted)."""
+    larger certified decay rate.
+
+    The current gains (the incumbent) are kept unless a point beats them by more than
+    ``tie_tolerance``, relative (:func:`relative_improvement`): a point that is better by
+    noise does not move the gains. The incumbent is the grid point equal to the file's gains
+    when there is one, else the file evaluated as it is (``table.incumbent``; not a row).
+
+    The returned row gains ``objective`` (its name), ``objective_terms``
+    (:func:`objective_terms`, weighted), ``kept_incumbent`` (the current gains won),
+    ``grid_best`` (the best grid point's row, with ``edges``: :func:`edge_axes`),
+    ``improvement`` (the grid best's over the incumbent, or None) and ``tie_tolerance``."""
     if objective not in OBJECTIVES:
         raise ConfigError(
             f"expected one of {sorted(OBJECTIVES)}, found {quote(str(objective))}",
             key="--objective",
         )
     weights = check_weights(weights)
+    tie_tolerance = check_tie_tolerance(tie_tolerance)
     table = run_sweep(file, axes, **sweep_options)
+    path = Path(file)
+    text = read_config_text(path)
+    config = parse_config(text, str(path), path.parent)
+    keys = [axis.key for axis in axes]
+    incumbent = next(
+        (
+            row
+            for row in table.rows
+            if row["verdict"] != "error" and _same_point(config, {k: row[k] for k in keys})
+        ),
+        None,
+    )
+    if incumbent is None:
+        simulate = bool(sweep_options.get("simulate", False))
+        incumbent = evaluate_point(
+            text, str(path), str(path.parent.resolve()), {}, simulate,
+            int(sweep_options.get("samples", 0)), sweep_options.get("falsify_runs"),
+        )  # fmt: skip
+        if incumbent["verdict"] == "error":
+            incumbent = None
+    table.incumbent = incumbent
     if weights is not BALANCED_WEIGHTS:
-        for row in table.rows:
+        for row in [*table.rows, *([incumbent] if incumbent is not None else [])]:
             if row["verdict"] != "error":
                 row["balanced"] = balanced_score(row, weights)
-    return table, best_row(table.rows, objective, weights)
+    best = best_row(
+        table.rows, objective, weights, incumbent=incumbent, tie_tolerance=tie_tolerance
+    )
+    if best is not None:
+        best["grid_best"] = None if best["grid_best"] is None else {
+            **best["grid_best"], "edges": edge_axes(best["grid_best"], axes)
+        }  # fmt: skip
+    return table, best
+
+
+def _passes(row: dict[str, Any] | None, column: str) -> bool:
+    return (
+        row is not None
+        and row["verdict"] == "pass"
+        and row.get(column) is not None
+        and not math.isnan(float(row[column]))
+    )
 
 
 def best_row(
-    rows: list[dict[str, Any]], objective: str = "balanced", weights: dict[str, float] | None = None
+    rows: list[dict[str, Any]],
+    objective: str = "balanced",
+    weights: dict[str, float] | None = None,
+    *,
+    incumbent: dict[str, Any] | None = None,
+    tie_tolerance: float = 0.0,
 ) -> dict[str, Any] | None:
     """A copy of the best of ``rows`` whose verdict is ``pass`` by ``objective`` (see
-    :func:`tune`), with ``objective`` and ``objective_terms``; ``None`` if none passes."""
+    :func:`tune`), with ``objective`` and ``objective_terms``; ``None`` if none passes.
+
+    ``incumbent`` (the current gains' row): returned instead (``kept_incumbent`` True) when
+    it passes and the best row beats it by at most ``tie_tolerance``, relative
+    (:func:`relative_improvement`; for ``balanced``, a best row that has a measured torque
+    margin where the incumbent has none beats it in any case)."""
     if objective not in OBJECTIVES:
         raise ConfigError(
             f"expected one of {sorted(OBJECTIVES)}, found {quote(str(objective))}",
             key="--objective",
         )
     weights = check_weights(weights)
+    tie_tolerance = check_tie_tolerance(tie_tolerance)
     column = OBJECTIVES[objective][0]
-    passing = [
-        r
-        for r in rows
-        if r["verdict"] == "pass"
-        and r.get(column) is not None
-        and not math.isnan(float(r[column]))
-    ]
-    if not passing:
+    passing = [r for r in rows if _passes(r, column)]
+    rank = _ranking(objective)
+    grid_best = dict(max(passing, key=rank)) if passing else None
+    chosen, improvement = grid_best, None
+    if _passes(incumbent, column):
+        if grid_best is None:
+            chosen = incumbent
+        else:
+            improvement = relative_improvement(objective, grid_best, incumbent)
+            same_class = objective != "balanced" or rank(grid_best)[0] == rank(incumbent)[0]
+            if same_class and improvement <= tie_tolerance:
+                chosen = incumbent
+    if chosen is None:
         return None
-    best = dict(max(passing, key=_ranking(objective)))
+    best = dict(chosen)
     best["objective"] = objective
     best["objective_terms"] = {
         name: None if value is None else (weights[name] * value if weights[name] else 0.0)
         for name, value in objective_terms(best).items()
     }
+    best["kept_incumbent"] = chosen is incumbent
+    best["grid_best"] = grid_best
+    best["improvement"] = improvement
+    best["tie_tolerance"] = tie_tolerance
     return best
 
 

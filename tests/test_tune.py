@@ -14,16 +14,20 @@ import pytest
 import yaml
 
 import qverify.sweep as sweep_module
+from qverify.cli import main
 from qverify.config import ConfigError, apply_overrides, load_config, parse_config
 from qverify.gains import TASK_GAINS
 from qverify.sweep import (
+    DEFAULT_TIE_TOLERANCE,
     OBJECTIVES,
     SweepTable,
     balanced_score,
     best_row,
+    edge_axes,
     evaluate_point,
     objective_terms,
     parse_grid,
+    relative_improvement,
     tune,
     tuned_yaml_text,
     write_tuned_yaml,
@@ -51,11 +55,24 @@ def _row(kv, scale, rate, peak, lowest=24.0, control_rate=1000.0, verdict="pass"
     return row
 
 
-def _tune_on(monkeypatch, rows, objective, **options):
-    """tune() over a fixed table (the ranking alone, no gate runs)."""
+def _tune_on(monkeypatch, rows, objective, incumbent=None, grid="gains.Kv=1:2:2", **options):
+    """tune() over a fixed table (the ranking alone, no gate runs; no tie tolerance unless
+    given). The PUMA file's Kv is 40: a row at Kv = 40 is the incumbent; without one, the
+    current gains evaluate as ``incumbent`` (an error row, i.e. none, by default)."""
     table = SweepTable(["gains.Kv"], rows, 0.0, "local", 1)
     monkeypatch.setattr(sweep_module, "run_sweep", lambda *args, **kwargs: table)
-    return tune(PUMA, [parse_grid("gains.Kv=1:2:2")], objective, **options)[1]
+    evaluated = []
+
+    def evaluate(text, file, base, overrides, *args):
+        evaluated.append(overrides)
+        return dict(incumbent) if incumbent is not None else {"verdict": "error"}
+
+    monkeypatch.setattr(sweep_module, "evaluate_point", evaluate)
+    options.setdefault("tie_tolerance", 0.0)
+    best = tune(PUMA, [parse_grid(grid)], objective, **options)[1]
+    on_grid = any(r["gains.Kv"] == 40.0 for r in rows if r["verdict"] != "error")
+    assert evaluated == ([] if on_grid else [{}])  # the current gains run once, off the grid
+    return best
 
 
 def test_objective_terms_are_the_logarithms_of_the_documented_factors():
@@ -94,6 +111,111 @@ def test_a_point_without_a_torque_figure_ranks_below_a_measured_one(monkeypatch)
     only_unmeasured = [_row(40.0, 7.2, 7.5, None), _row(50.0, 9.0, 9.0, None)]
     best = _tune_on(monkeypatch, only_unmeasured, "balanced")
     assert best["gains.Kv"] == 50.0 and best["objective_terms"]["torque"] is None
+
+
+def _product(row):
+    """The balanced objective's product of factors, from the columns (not from its log)."""
+    factors = [row["largest_envelope_scale"], row["certified_decay_rate"], row["rate_margin"]]
+    if row["torque_margin"] is not None:
+        factors.append(row["torque_margin"])
+    return math.prod(factors)
+
+
+def test_relative_improvement_is_that_of_the_ranked_quantity():
+    a, b = _row(40.0, 7.2, 7.5, 0.7), _row(50.0, 7.3, 7.4, 0.72, lowest=30.0)
+    assert relative_improvement("balanced", b, a) == pytest.approx(_product(b) / _product(a) - 1)
+    assert relative_improvement("envelope", b, a) == pytest.approx(7.3 / 7.2 - 1)
+    assert relative_improvement("decay", b, a) == pytest.approx(7.4 / 7.5 - 1)
+    assert relative_improvement("envelope", a, a) == 0.0
+    infinite = {**a, "largest_envelope_scale": math.inf}
+    assert relative_improvement("envelope", infinite, dict(infinite)) == 0.0
+    assert relative_improvement("envelope", infinite, a) == math.inf
+
+
+def test_the_issues_case_keeps_the_current_gains_within_the_tie_tolerance(monkeypatch):
+    """``tune --grid gains.Kv=20:80:4 --no-sim`` on the PUMA: Kv = 20 scored 4.7339 against
+    the current Kv = 40's 4.7338 (a product of factors larger by 0.0074 %): the incumbent
+    stays, and the best grid point, at the grid's lowest Kv, is flagged as on its edge."""
+    rows = [_row(20.0, 14.8134, 7.7871, None, lowest=14.0),
+            _row(40.0, 14.8746, 7.8339, None, lowest=24.0),
+            _row(60.0, 14.8954, 7.8533, None, lowest=34.0),
+            _row(80.0, 14.9059, 7.8646, None, lowest=44.0, verdict="inconclusive")]  # fmt: skip
+    ratio = _product(rows[0]) / _product(rows[1]) - 1
+    assert 0 < ratio < DEFAULT_TIE_TOLERANCE  # the figures are a tie at the default
+    grid = "gains.Kv=20:80:4"
+    kept = _tune_on(monkeypatch, [dict(r) for r in rows], "balanced", grid=grid,
+                    tie_tolerance=DEFAULT_TIE_TOLERANCE)  # fmt: skip
+    assert kept["kept_incumbent"] and kept["gains.Kv"] == 40.0
+    assert kept["improvement"] == pytest.approx(ratio)
+    assert kept["grid_best"]["gains.Kv"] == 20.0
+    assert kept["grid_best"]["edges"] == [("gains.Kv", 20.0, "lowest")]
+    # Without a tolerance the noise wins, as before; a tolerance below the gain lets it win.
+    for tolerance in (0.0, ratio / 2):
+        moved = _tune_on(monkeypatch, [dict(r) for r in rows], "balanced", grid=grid,
+                         tie_tolerance=tolerance)  # fmt: skip
+        assert not moved["kept_incumbent"] and moved["gains.Kv"] == 20.0
+    # A real gain (1 % on the envelope) beats the default tolerance.
+    better = [dict(r) for r in rows]
+    better[2] = _row(60.0, 14.8746 * 1.01, 7.8339, None, lowest=24.0)
+    best = _tune_on(monkeypatch, better, "balanced", grid=grid,
+                    tie_tolerance=DEFAULT_TIE_TOLERANCE)  # fmt: skip
+    assert best["gains.Kv"] == 60.0 and not best["kept_incumbent"]
+    assert best["improvement"] == pytest.approx(0.01)
+    assert best["grid_best"]["edges"] == []  # 60 lies inside 20..80
+
+
+def test_current_gains_off_the_grid_are_evaluated_and_can_win(monkeypatch):
+    rows = [_row(30.0, 7.2, 7.5, None), _row(50.0, 7.201, 7.5, None)]
+    incumbent = _row(40.0, 7.2, 7.5, None)
+    incumbent.pop("gains.Kv")  # an evaluation of the file as it is has no override columns
+    best = _tune_on(monkeypatch, rows, "envelope", incumbent=incumbent, grid="gains.Kv=30:50:2",
+                    tie_tolerance=DEFAULT_TIE_TOLERANCE)  # fmt: skip
+    assert best["kept_incumbent"] and "gains.Kv" not in best
+    assert best["improvement"] == pytest.approx(7.201 / 7.2 - 1)
+    # No passing grid point: the current gains, if they pass, are kept.
+    failing = [_row(30.0, 7.2, 7.5, None, verdict="fail")]
+    kept = _tune_on(monkeypatch, failing, "envelope", incumbent=incumbent, grid="gains.Kv=30:50:2")
+    assert kept["kept_incumbent"] and kept["grid_best"] is None
+
+
+def test_edge_axes_name_the_side_of_each_axis():
+    axes = [parse_grid("gains.Kv=20:80:4"), parse_grid("gains.Kp=1:4:4:log"),
+            parse_grid("gains.Ko=8:8:1")]  # fmt: skip
+    kp = axes[1].values
+    assert edge_axes({"gains.Kv": 40.0, "gains.Kp": kp[1], "gains.Ko": 8.0}, axes) == []
+    assert edge_axes({"gains.Kv": 80.0, "gains.Kp": kp[0], "gains.Ko": 8.0}, axes) == [
+        ("gains.Kv", 80.0, "highest"), ("gains.Kp", 1.0, "lowest")
+    ]  # a one-value axis has no edge to warn about
+
+
+def test_tie_tolerance_is_validated():
+    for bad in (-1e-3, 1.5, math.nan, math.inf, True, "0.1"):
+        with pytest.raises(ConfigError, match="--tie-tolerance"):
+            best_row([_row(40.0, 7.2, 7.5, None)], tie_tolerance=bad)
+    assert main(["tune", str(PUMA), "--grid", "gains.Kv=20:40:2", "-o", "x.yaml",
+                 "--tie-tolerance", "-0.5"]) == 2  # fmt: skip
+
+
+def test_cli_keeps_the_file_byte_for_byte_and_warns_on_the_edge(monkeypatch, tmp_path, capsys):
+    rows = [_row(20.0, 14.8134, 7.7871, None, lowest=14.0),
+            _row(40.0, 14.8746, 7.8339, None, lowest=24.0)]  # fmt: skip
+    table = SweepTable(["gains.Kv"], rows, 0.0, "local", 1)
+    monkeypatch.setattr(sweep_module, "run_sweep", lambda *args, **kwargs: table)
+    source = tmp_path / "gains.yaml"
+    source.write_bytes(PUMA.read_bytes().replace(b"\n", b"\r\n"))  # CRLF kept as it was
+    output = tmp_path / "tuned.yaml"
+    argv = ["tune", str(source), "--grid", "gains.Kv=20:40:2", "--no-sim", "--executor",
+            "local", "-o", str(output)]  # fmt: skip
+    assert main(argv) == 0
+    captured = capsys.readouterr()
+    assert output.read_bytes() == source.read_bytes()
+    ratio = _product(rows[0]) / _product(rows[1]) - 1
+    assert f"beats them by {100 * ratio:.2g} %" in captured.out
+    assert "kept the current gains" in captured.out and "tie tolerance 0.1 %" in captured.out
+    assert "grid's edge: gains.Kv = 20 is the lowest value swept" in captured.err
+    assert main([*argv, "--tie-tolerance", "0"]) == 0
+    assert yaml.safe_load(output.read_text())["gains"]["Kv"] == 20.0
+    assert "best point {'gains.Kv': 20.0}" in capsys.readouterr().out
 
 
 def test_objective_and_weights_are_validated():
