@@ -8,7 +8,12 @@ limits); "sampled" is ``sampled_jacobian_norms`` (uniform samples plus local max
 lower estimate; "ratio" is proved / sampled (the target is <= 1.02). Each arm's first call
 starts from an empty cache; the cached call is a second ``certify_jacobian_bounds`` on a freshly
 loaded copy of the arm (the cache is keyed by geometry and limits, not by object). The table
-ends with the arms whose cache entries coincide (bit-identical geometry and limits).
+ends with the arms whose cache entries coincide (bit-identical geometry and limits), then the
+interval confirmation of every norm (boxes confirmed by the a-priori round-off bound / vertex by
+vertex / in all, and its time), then the Lipschitz constant of J per task: the proved
+``full_rank.jacobian_lipschitz`` against the sampled supremum of ``sup_{|v|=1} ||dJ(q)[v]||``
+over the whole circle (random configurations, power iteration over ``v``, local moves), a
+lower estimate.
 """
 
 from __future__ import annotations
@@ -19,6 +24,7 @@ import platform
 import time
 from pathlib import Path
 
+from qverify.proofs.full_rank import jacobian_lipschitz
 from qverify.proofs.jacobian_bounds import (
     certify_jacobian_bounds,
     chain_geometry_key,
@@ -27,6 +33,7 @@ from qverify.proofs.jacobian_bounds import (
 )
 
 from qverify.arms import BUNDLED_ARMS, load_arm
+from qverify.kinematics import task_rows
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples" / "urdf"
 ARMS = [(name, None, name) for name in BUNDLED_ARMS] + [
@@ -85,6 +92,73 @@ def main() -> None:
     print(f"\nworst proved/sampled ratio: {worst:.4f} (target <= 1.02)")
     shared = [" = ".join(labels) for labels in keys.values() if len(labels) > 1]
     print(f"arms sharing one cache entry: {'; '.join(shared) or 'none'}")
+    _interval_table()
+    _lipschitz_table(args.samples)
+
+
+def _interval_table() -> None:
+    print("\n| arm | norm | confirmed | a-priori / vertex-wise / boxes | error bound | time (s) |")
+    print("|---|---|---|---|---|---|")
+    for path, end_effector, label in ARMS:
+        chain = load_arm(path, end_effector) if end_effector else load_arm(path)
+        certificate = certify_jacobian_bounds(chain, use_cache=False)
+        for norm, proved in (("‖J_p‖", certificate.kJp), ("‖J_o‖", certificate.kJo)):
+            print(
+                f"| {label} | {norm} | {proved.interval_confirmed} | {proved.interval_covered} / "
+                f"{proved.interval_leaves} / {proved.interval_leaves_total} "
+                f"| {proved.float_error_bound:.1e} | {proved.interval_seconds:.3f} |"
+            )
+
+
+def _sampled_derivative_norm(chain, rows: slice, samples: int, seed: int = 0) -> float:
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    n = chain.dof
+    lower = np.where(chain.revolute_mask, -np.pi, chain.lower_limits)
+    upper = np.where(chain.revolute_mask, np.pi, chain.upper_limits)
+
+    def norms(q: np.ndarray, iterations: int = 30) -> np.ndarray:
+        tensor = chain.jacobian_derivative(np.repeat(q, n, 0), np.tile(np.eye(n), (len(q), 1)))
+        tensor = tensor[:, rows, :].reshape(len(q), n, -1, n)
+        v = rng.normal(size=(len(q), n))
+        v /= np.linalg.norm(v, axis=1, keepdims=True)
+        for _ in range(iterations):
+            u, _, vt = np.linalg.svd(np.einsum("bk,bkrj->brj", v, tensor))
+            step = np.einsum("bkrj,br,bj->bk", tensor, u[:, :, 0], vt[:, 0, :])
+            size = np.linalg.norm(step, axis=1, keepdims=True)
+            v = np.where(size > 0, step / np.where(size > 0, size, 1.0), v)
+        return np.linalg.norm(np.einsum("bk,bkrj->brj", v, tensor), 2, axis=(1, 2))
+
+    q = rng.uniform(lower, upper, size=(samples, n))
+    values = norms(q)
+    top = np.argsort(values)[-32:]
+    q, values = q[top], values[top]
+    for scale in (0.2, 0.05, 0.01, 0.002):
+        for _ in range(15):
+            trial = q + rng.normal(size=q.shape) * scale
+            trial_values = norms(trial)
+            better = trial_values > values
+            q[better], values[better] = trial[better], trial_values[better]
+    return float(values.max())
+
+
+def _lipschitz_table(samples: int) -> None:
+    print("\n| arm | task | L proved | sampled sup ||dJ[v]|| | ratio | proof time (s) |")
+    print("|---|---|---|---|---|---|")
+    for name in BUNDLED_ARMS:
+        chain = load_arm(name)
+        for task in ("pose", "position", "orientation"):
+            rows = task_rows(task)
+            started = time.perf_counter()
+            bound = jacobian_lipschitz(chain, rows)
+            spent = time.perf_counter() - started
+            sampled = _sampled_derivative_norm(chain, rows, max(samples // 10, 500))
+            assert sampled <= bound, (name, task, sampled, bound)
+            print(
+                f"| {name} | {task} | {bound:.3f} | {sampled:.3f} | {_ratio(bound, sampled)} "
+                f"| {spent:.1e} |"
+            )
 
 
 if __name__ == "__main__":

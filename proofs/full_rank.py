@@ -83,7 +83,16 @@ def lever_arm_bounds(chain: SerialChain) -> np.ndarray:
 
 
 def jacobian_lipschitz(chain: SerialChain, rows: slice = slice(0, 6)) -> float:
-    """Proved ``L`` with ``‖J_r(q) − J_r(q')‖₂ <= L |q − q'|₂`` (module docstring, item 1)."""
+    """Proved ``L`` with ``‖J_r(q) − J_r(q')‖₂ <= L |q − q'|₂`` (module docstring, item 1).
+
+    **Where it holds:** for every angle of every revolute joint (the whole circle, not only
+    the joint limits: the levers ``R_i`` of :func:`lever_arm_bounds` do not depend on ``q``),
+    with every prismatic joint within its limits (its travel enters ``R_i``), and for any
+    segment between two such configurations (mean-value inequality on
+    ``sup ||∂J/∂q_k||_F``). ``rows`` selects the task rows of ``J = [J_p; J_o]``.
+    ``tests/test_lipschitz_bound.py`` holds it above dense sampled difference quotients and
+    derivative operator norms on the whole circle; it is about 2.2 times their supremum.
+    """
     n = chain.dof
     revolute = chain.revolute_mask
     lever = lever_arm_bounds(chain)
