@@ -37,7 +37,7 @@ from qverify.quaternion import (
 )
 from qverify.safe_io import name_list, quote
 
-__all__ = ["chain_to_urdf", "inertia_problem", "load_urdf"]
+__all__ = ["VisualShape", "chain_to_urdf", "inertia_problem", "load_urdf", "visual_shapes"]
 
 _DRAKE_NS = "http://drake.mit.edu"
 _MOVING = {"revolute": "revolute", "continuous": "revolute", "prismatic": "prismatic"}
@@ -413,6 +413,106 @@ def _transmissions(root: ET.Element) -> dict[str, tuple[float, float]]:
     return found
 
 
+@dataclass(frozen=True)
+class VisualShape:
+    """One simple visual shape on a link, for viewers (MeshCat): no collision, no inertia.
+
+    ``kind`` is ``"cylinder"`` (``size = (radius, length)``, its axis the shape frame's z, as in
+    URDF) or ``"box"`` (``size`` = the three side lengths); the shape frame is at ``position``,
+    turned by ``quaternion`` (wxyz), in the link frame.
+    """
+
+    name: str
+    kind: str
+    size: tuple[float, ...]
+    position: np.ndarray
+    quaternion: np.ndarray
+    rgba: tuple[float, float, float, float]
+
+
+_LINK_RGBA = ((0.93, 0.55, 0.14, 1.0), (0.55, 0.57, 0.60, 1.0))  # orange and grey, alternating
+_JOINT_RGBA = (0.20, 0.22, 0.25, 1.0)
+
+
+def _z_onto(direction: np.ndarray) -> np.ndarray:
+    """The quaternion (wxyz) turning the z axis onto the unit vector ``direction``."""
+    z = np.array([0.0, 0.0, 1.0])
+    axis = np.cross(z, direction)
+    sine, cosine = float(np.linalg.norm(axis)), float(z @ direction)
+    if sine < 1e-12:
+        return np.array([1.0, 0.0, 0.0, 0.0]) if cosine > 0 else np.array([0.0, 1.0, 0.0, 0.0])
+    half = 0.5 * np.arctan2(sine, cosine)
+    return np.concatenate([[np.cos(half)], np.sin(half) * axis / sine])
+
+
+def visual_shapes(chain: SerialChain) -> dict[str, list[VisualShape]]:
+    """Simple shapes along the links of ``chain``, keyed by link name (the base link too).
+
+    Each link carries a cylinder from its frame's origin (its joint) to the next joint's origin
+    (the tool's, after the last joint), and each joint a darker housing along its axis: a
+    cylinder for a revolute joint, a box for a prismatic one. The base carries a plinth and the
+    segment to the first joint. Radii scale with the arm's reach (the sum of the segment
+    lengths). These are what the bundled URDFs' ``<visual>`` elements hold and what
+    ``qverify.systems.plant.AddArmPlant`` registers for a chain without meshes.
+    """
+    joints = chain.joints
+    ends = [j.origin_position for j in joints[1:]] + [chain.tool_position]
+    reach = float(
+        np.linalg.norm(joints[0].origin_position) + sum(np.linalg.norm(e) for e in ends)
+    )
+    radius = max(0.01, 0.028 * max(reach, 0.3))
+    identity = np.array([1.0, 0.0, 0.0, 0.0])
+
+    def segment(name: str, end: np.ndarray, rgba) -> list[VisualShape]:
+        length = float(np.linalg.norm(end))
+        if length < 1e-6:
+            return []
+        return [VisualShape(name, "cylinder", (radius, length), 0.5 * np.asarray(end),
+                            _z_onto(np.asarray(end) / length), rgba)]
+
+    shapes: dict[str, list[VisualShape]] = {
+        chain.base_link: [
+            VisualShape(f"{chain.base_link}_plinth", "cylinder", (2.0 * radius, radius),
+                        np.array([0.0, 0.0, -0.5 * radius]), identity, _LINK_RGBA[1]),
+            *segment(f"{chain.base_link}_segment", joints[0].origin_position, _LINK_RGBA[1]),
+        ]
+    }
+    for index, (joint, end) in enumerate(zip(joints, ends, strict=True)):
+        axis = joint.axis / np.linalg.norm(joint.axis)
+        if joint.kind == "revolute":
+            housing = VisualShape(f"{joint.child_link}_joint", "cylinder",
+                                  (1.3 * radius, 3.0 * radius), np.zeros(3), _z_onto(axis),
+                                  _JOINT_RGBA)
+        else:
+            housing = VisualShape(f"{joint.child_link}_joint", "box",
+                                  (2.4 * radius, 2.4 * radius, 3.0 * radius), np.zeros(3),
+                                  _z_onto(axis), _JOINT_RGBA)
+        shapes[joint.child_link] = [
+            housing,
+            *segment(f"{joint.child_link}_segment", end, _LINK_RGBA[index % 2]),
+        ]
+    return shapes
+
+
+def _visual_elements(shapes: list[VisualShape]) -> list[str]:
+    lines = []
+    for shape in shapes:
+        if shape.kind == "cylinder":
+            geometry = f'<cylinder radius="{shape.size[0]:.6g}" length="{shape.size[1]:.6g}"/>'
+        else:
+            geometry = f'<box size="{" ".join(f"{v:.6g}" for v in shape.size)}"/>'
+        rpy = rpy_from_quaternion(shape.quaternion)
+        lines += [
+            f'    <visual name="{_name(shape.name)}">',
+            f'      <origin xyz="{_fmt(shape.position)}" rpy="{_fmt(rpy)}"/>',
+            f"      <geometry>{geometry}</geometry>",
+            f'      <material name="{_name(shape.name)}_color">'
+            f'<color rgba="{" ".join(f"{v:g}" for v in shape.rgba)}"/></material>',
+            "    </visual>",
+        ]
+    return lines
+
+
 def _fmt(values: np.ndarray) -> str:
     return " ".join(f"{float(v) + 0.0:.17g}" for v in values)  # + 0.0: no "-0"
 
@@ -449,7 +549,9 @@ def _limit_element(joint: Joint) -> tuple[str, str]:
     return joint.kind, f'<limit lower="{joint.lower:.17g}" upper="{joint.upper:.17g}" {rates}/>'
 
 
-def chain_to_urdf(chain: SerialChain, *, comment: str | None = None) -> str:
+def chain_to_urdf(
+    chain: SerialChain, *, comment: str | None = None, visuals: bool = True
+) -> str:
     """URDF text of a chain: link frames ``L_i`` as URDF links, a fixed joint to the tool.
 
     The base is welded to a ``world`` link by the fixed joint ``world_to_<base>`` (identity
@@ -461,7 +563,8 @@ def chain_to_urdf(chain: SerialChain, *, comment: str | None = None) -> str:
     Each moving joint gets a ``<transmission>`` with Drake's ``rotor_inertia`` and
     ``gear_ratio``, so that Drake's parser adds its actuator and reflected inertia.
     ``comment`` is written as an XML comment after the declaration (say where the numbers
-    come from).
+    come from). ``visuals`` writes :func:`visual_shapes` as ``<visual>`` elements (simple
+    shapes for viewers; no ``<collision>``).
     """
     frames = [chain.base_link, *chain.link_names, chain.tool_name]
     if WORLD_LINK in frames[1:]:
@@ -474,10 +577,16 @@ def chain_to_urdf(chain: SerialChain, *, comment: str | None = None) -> str:
         if "--" in comment or comment.endswith("-"):
             raise ModelError("chain_to_urdf: an XML comment cannot contain '--' or end in '-'")
         lines.append(f"<!-- {comment} -->")
-    lines += [
-        f'<robot name="{_name(chain.name)}" xmlns:drake="{_DRAKE_NS}">',
-        f'  <link name="{_name(chain.base_link)}"/>',
-    ]
+    shapes = visual_shapes(chain) if visuals else {}
+    lines.append(f'<robot name="{_name(chain.name)}" xmlns:drake="{_DRAKE_NS}">')
+    if shapes.get(chain.base_link):
+        lines += [
+            f'  <link name="{_name(chain.base_link)}">',
+            *_visual_elements(shapes[chain.base_link]),
+            "  </link>",
+        ]
+    else:
+        lines.append(f'  <link name="{_name(chain.base_link)}"/>')
     if chain.base_link != WORLD_LINK:
         lines += [
             f'  <link name="{WORLD_LINK}"/>',
@@ -507,6 +616,7 @@ def chain_to_urdf(chain: SerialChain, *, comment: str | None = None) -> str:
                 f'iyy="{i[1, 1]:.17g}" iyz="{i[1, 2]:.17g}" izz="{i[2, 2]:.17g}"/>',
                 "    </inertial>",
             ]
+        lines += _visual_elements(shapes.get(joint.child_link, []))
         lines.append("  </link>")
         rpy = rpy_from_quaternion(joint.origin_quaternion)
         kind, limit = _limit_element(joint)

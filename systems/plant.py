@@ -39,7 +39,7 @@ from pydrake.systems.framework import DiagramBuilder
 from qverify.errors import ModelError
 from qverify.kinematics import Joint, LinkInertia, SerialChain
 from qverify.quaternion import matrix_from_quaternion
-from qverify.urdf import inertia_problem
+from qverify.urdf import inertia_problem, visual_shapes
 
 # A massless link still needs a valid spatial inertia in Drake; this one is negligible.
 _NEGLIGIBLE_MASS = 1e-9
@@ -54,6 +54,7 @@ class ArmPlant:
     model_instance: ModelInstanceIndex
     tool_frame: Frame
     link_frames: dict[str, Frame]
+    scene_graph: object | None = None  # the SceneGraph of AddArmPlant (None without one)
 
     def frame(self, name: str | None) -> Frame:
         """The Drake frame of a chain frame name (default: the tool)."""
@@ -106,10 +107,30 @@ def _is_physical(moments: np.ndarray) -> bool:
     return inertia_problem(1.0, moments) is None
 
 
+def _register_visuals(plant: MultibodyPlant, body, shapes) -> None:
+    """Register :func:`qverify.urdf.visual_shapes` on ``body`` (visual role only)."""
+    from pydrake.geometry import Box, Cylinder
+
+    for shape in shapes:
+        geometry = Cylinder(*shape.size) if shape.kind == "cylinder" else Box(*shape.size)
+        plant.RegisterVisualGeometry(
+            body, _transform(shape.position, shape.quaternion), geometry, shape.name,
+            np.asarray(shape.rgba),
+        )  # fmt: skip
+
+
 def add_arm_to_plant(
     plant: MultibodyPlant, chain: SerialChain, *, reflected_inertia: bool = True
 ) -> ArmPlant:
-    """Add ``chain`` to an unfinalized ``plant`` (welded to the world) and finalize it."""
+    """Add ``chain`` to an unfinalized ``plant`` (welded to the world) and finalize it.
+
+    When the plant is a geometry source of a SceneGraph (:func:`AddArmPlant`), each link also
+    gets the simple visual shapes of :func:`qverify.urdf.visual_shapes` (no collision
+    geometry), so MeshCat and other viewers draw the arm.
+    """
+    shapes = visual_shapes(chain) if plant.geometry_source_is_registered() else {}
+    if shapes:
+        _register_visuals(plant, plant.world_body(), shapes.get(chain.base_link, []))
     instance = plant.AddModelInstance(chain.name)
     parent_frame = plant.world_frame()
     link_frames: dict[str, Frame] = {}
@@ -134,6 +155,8 @@ def add_arm_to_plant(
         if reflected_inertia and joint.rotor_inertia > 0.0:
             actuator.set_default_rotor_inertia(joint.rotor_inertia)
             actuator.set_default_gear_ratio(joint.gear_ratio)
+        if shapes:
+            _register_visuals(plant, body, shapes.get(joint.child_link, []))
         link_frames[joint.child_link] = body.body_frame()
         parent_frame = body.body_frame()
     tool_frame = plant.AddFrame(
@@ -160,9 +183,13 @@ def AddArmPlant(  # noqa: N802  (Drake's builder-helper naming)
     time_step: float = 0.0,
     reflected_inertia: bool = True,
 ) -> ArmPlant:
-    """Add a plant (and scene graph) for ``chain`` to ``builder``, in Drake's ``AddXxx`` style."""
-    plant, _scene_graph = AddMultibodyPlantSceneGraph(builder, time_step)
-    return add_arm_to_plant(plant, chain, reflected_inertia=reflected_inertia)
+    """Add a plant and its SceneGraph for ``chain`` to ``builder``, in Drake's ``AddXxx``
+    style. The links carry simple visual shapes (:func:`qverify.urdf.visual_shapes`), so a
+    ``MeshcatVisualizer`` connected to ``arm.scene_graph`` draws the arm."""
+    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step)
+    arm = add_arm_to_plant(plant, chain, reflected_inertia=reflected_inertia)
+    arm.scene_graph = scene_graph
+    return arm
 
 
 def paper_jacobian_from_drake(jacobian_wv: np.ndarray) -> np.ndarray:

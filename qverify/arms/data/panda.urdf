@@ -1,7 +1,18 @@
 <?xml version="1.0"?>
 <!-- Franka Emika Panda written by qverify.urdf.chain_to_urdf from qverify/arms/panda.py; kinematics and limits: Franka FCI documentation; dynamics: Gaz et al., IEEE RA-L 2019. -->
 <robot name="panda" xmlns:drake="http://drake.mit.edu">
-  <link name="panda_link0"/>
+  <link name="panda_link0">
+    <visual name="panda_link0_plinth">
+      <origin xyz="0 0 -0.018469672658014843" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.0738787" length="0.0369393"/></geometry>
+      <material name="panda_link0_plinth_color"><color rgba="0.55 0.57 0.6 1"/></material>
+    </visual>
+    <visual name="panda_link0_segment">
+      <origin xyz="0 0 0.16650000000000001" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.0369393" length="0.333"/></geometry>
+      <material name="panda_link0_segment_color"><color rgba="0.55 0.57 0.6 1"/></material>
+    </visual>
+  </link>
   <link name="world"/>
   <joint name="world_to_panda_link0" type="fixed">
     <parent link="world"/>
@@ -14,6 +25,11 @@
       <mass value="4.9706840000000003"/>
       <inertia ixx="0.70337000000000005" ixy="-0.00013899999999999999" ixz="0.0067720000000000002" iyy="0.70660999999999996" iyz="0.019168999999999999" izz="0.0091170000000000001"/>
     </inertial>
+    <visual name="panda_link1_joint">
+      <origin xyz="0 0 0" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.0480211" length="0.110818"/></geometry>
+      <material name="panda_link1_joint_color"><color rgba="0.2 0.22 0.25 1"/></material>
+    </visual>
   </link>
   <joint name="panda_joint1" type="revolute">
     <parent link="panda_link0"/>
@@ -38,6 +54,16 @@
       <mass value="0.646926"/>
       <inertia ixx="0.0079620000000000003" ixy="-0.0039249999999999997" ixz="0.010253999999999999" iyy="0.02811" iyz="0.00070399999999999998" izz="0.025995000000000001"/>
     </inertial>
+    <visual name="panda_link2_joint">
+      <origin xyz="0 0 0" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.0480211" length="0.110818"/></geometry>
+      <material name="panda_link2_joint_color"><color rgba="0.2 0.22 0.25 1"/></material>
+    </visual>
+    <visual name="panda_link2_segment">
+      <origin xyz="0 -0.158 9.6747097132640905e-18" rpy="1.5707963267948963 0 0"/>
+      <geometry><cylinder radius="0.0369393" length="0.316"/></geometry>
+      <material name="panda_link2_segment_color"><color rgba="0.55 0.57 0.6 1"/></material>
+    </visual>
   </link>
   <joint name="panda_joint2" type="revolute">
     <parent link="panda_link1"/>
@@ -62,6 +88,16 @@
       <mass value="3.2286039999999998"/>
       <inertia ixx="0.037241999999999997" ixy="-0.0047609999999999996" ixz="-0.011396" iyy="0.036155" iyz="-0.012805" izz="0.010829999999999999"/>
     </inertial>
+    <visual name="panda_link3_joint">
+      <origin xyz="0 0 0" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.0480211" length="0.110818"/></geometry>
+      <material name="panda_link3_joint_color"><color rgba="0.2 0.22 0.25 1"/></material>
+    </visual>
+    <visual name="panda_link3_segment">
+      <origin xyz="0.041250000000000002 0 0" rpy="0 1.5707963267948966 0"/>
+      <geometry><cylinder radius="0.0369393" length="0.0825"/></geometry>
+      <material name="panda_link3_segment_color"><color rgba="0.93 0.55 0.14 1"/></material>
+    </visual>
   </link>
   <joint name="panda_joint3" type="revolute">
     <parent link="panda_link2"/>
@@ -86,6 +122,16 @@
       <mass value="3.5878950000000001"/>
       <inertia ixx="0.025853000000000001" ixy="0.007796" ixz="-0.0013320000000000001" iyy="0.019552" iyz="0.0086409999999999994" izz="0.028323000000000001"/>
     </inertial>
+    <visual name="panda_link4_joint">
+      <origin xyz="0 0 0" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.0480211" length="0.110818"/></geometry>
+      <material name="panda_link4_joint_color"><color rgba="0.2 0.22 0.25 1"/></material>
+    </visual>
+    <visual name="panda_link4_segment">
+      <origin xyz="-0.041250000000000002 0.192 1.1756609271814591e-17" rpy="-1.5707963267948966 -0.21162680876562981 0.21162680876562978"/>
+      <geometry><cylinder radius="0.0369393" length="0.392762"/></geometry>
+      <material name="panda_link4_segment_color"><color rgba="0.55 0.57 0.6 1"/></material>
+    </visual>
   </link>
   <joint name="panda_joint4" type="revolute">
     <parent link="panda_link3"/>
@@ -110,6 +156,11 @@
       <mass value="1.225946"/>
       <inertia ixx="0.035548999999999997" ixy="-0.002117" ixz="-0.0040369999999999998" iyy="0.029474" iyz="0.00022900000000000001" izz="0.0086269999999999993"/>
     </inertial>
+    <visual name="panda_link5_joint">
+      <origin xyz="0 0 0" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.0480211" length="0.110818"/></geometry>
+      <material name="panda_link5_joint_color"><color rgba="0.2 0.22 0.25 1"/></material>
+    </visual>
   </link>
   <joint name="panda_joint5" type="revolute">
     <parent link="panda_link4"/>
@@ -134,6 +185,16 @@
       <mass value="1.666555"/>
       <inertia ixx="0.001964" ixy="0.00010900000000000001" ixz="-0.001158" iyy="0.0043540000000000002" iyz="0.00034099999999999999" izz="0.0054330000000000003"/>
     </inertial>
+    <visual name="panda_link6_joint">
+      <origin xyz="0 0 0" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.0480211" length="0.110818"/></geometry>
+      <material name="panda_link6_joint_color"><color rgba="0.2 0.22 0.25 1"/></material>
+    </visual>
+    <visual name="panda_link6_segment">
+      <origin xyz="0.043999999999999997 0 0" rpy="0 1.5707963267948966 0"/>
+      <geometry><cylinder radius="0.0369393" length="0.088"/></geometry>
+      <material name="panda_link6_segment_color"><color rgba="0.55 0.57 0.6 1"/></material>
+    </visual>
   </link>
   <joint name="panda_joint6" type="revolute">
     <parent link="panda_link5"/>
@@ -158,6 +219,16 @@
       <mass value="0.73552200000000001"/>
       <inertia ixx="0.012515999999999999" ixy="-0.000428" ixz="-0.001196" iyy="0.010026999999999999" iyz="-0.00074100000000000001" izz="0.0048149999999999998"/>
     </inertial>
+    <visual name="panda_link7_joint">
+      <origin xyz="0 0 0" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.0480211" length="0.110818"/></geometry>
+      <material name="panda_link7_joint_color"><color rgba="0.2 0.22 0.25 1"/></material>
+    </visual>
+    <visual name="panda_link7_segment">
+      <origin xyz="0 0 0.053499999999999999" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.0369393" length="0.107"/></geometry>
+      <material name="panda_link7_segment_color"><color rgba="0.93 0.55 0.14 1"/></material>
+    </visual>
   </link>
   <joint name="panda_joint7" type="revolute">
     <parent link="panda_link6"/>

@@ -1,7 +1,13 @@
 <?xml version="1.0"?>
 <!-- PUMA 560 written by qverify.urdf.chain_to_urdf from qverify/arms/puma560.py; parameters: Corke & Armstrong-Helouvry (1994), torque limits: Armstrong, Khatib & Burdick (1986), speed limits: Corke (1996), Table 2.21. -->
 <robot name="puma560" xmlns:drake="http://drake.mit.edu">
-  <link name="base"/>
+  <link name="base">
+    <visual name="base_plinth">
+      <origin xyz="0 0 -0.014210237288567216" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.0568409" length="0.0284205"/></geometry>
+      <material name="base_plinth_color"><color rgba="0.55 0.57 0.6 1"/></material>
+    </visual>
+  </link>
   <link name="world"/>
   <joint name="world_to_base" type="fixed">
     <parent link="world"/>
@@ -14,6 +20,11 @@
       <mass value="1"/>
       <inertia ixx="0.17499999999999999" ixy="0" ixz="0" iyy="0.17499999999999999" iyz="3.8857805861880476e-17" izz="0.34999999999999998"/>
     </inertial>
+    <visual name="link1_joint">
+      <origin xyz="0 0 0" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.0369466" length="0.0852614"/></geometry>
+      <material name="link1_joint_color"><color rgba="0.2 0.22 0.25 1"/></material>
+    </visual>
   </link>
   <joint name="joint1" type="revolute">
     <parent link="base"/>
@@ -38,6 +49,16 @@
       <mass value="17.399999999999999"/>
       <inertia ixx="0.13" ixy="0" ixz="0" iyy="0.52400000000000002" iyz="0" izz="0.53900000000000003"/>
     </inertial>
+    <visual name="link2_joint">
+      <origin xyz="0 0 0" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.0369466" length="0.0852614"/></geometry>
+      <material name="link2_joint_color"><color rgba="0.2 0.22 0.25 1"/></material>
+    </visual>
+    <visual name="link2_segment">
+      <origin xyz="0.21590000000000001 0 0" rpy="0 1.5707963267948966 0"/>
+      <geometry><cylinder radius="0.0284205" length="0.4318"/></geometry>
+      <material name="link2_segment_color"><color rgba="0.55 0.57 0.6 1"/></material>
+    </visual>
   </link>
   <joint name="joint2" type="revolute">
     <parent link="link1"/>
@@ -62,6 +83,16 @@
       <mass value="4.7999999999999998"/>
       <inertia ixx="0.066000000000000003" ixy="0" ixz="0" iyy="0.02" iyz="-1.4654943925052064e-17" izz="0.085999999999999993"/>
     </inertial>
+    <visual name="link3_joint">
+      <origin xyz="0 0 0" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.0369466" length="0.0852614"/></geometry>
+      <material name="link3_joint_color"><color rgba="0.2 0.22 0.25 1"/></material>
+    </visual>
+    <visual name="link3_segment">
+      <origin xyz="0.010149999999999999 0 0.075024999999999994" rpy="0 0.13447179528216185 0"/>
+      <geometry><cylinder radius="0.0284205" length="0.151417"/></geometry>
+      <material name="link3_segment_color"><color rgba="0.93 0.55 0.14 1"/></material>
+    </visual>
   </link>
   <joint name="joint3" type="revolute">
     <parent link="link2"/>
@@ -86,6 +117,16 @@
       <mass value="0.81999999999999995"/>
       <inertia ixx="0.0018" ixy="0" ixz="0" iyy="0.0018" iyz="-1.1102230246251566e-19" izz="0.0012999999999999999"/>
     </inertial>
+    <visual name="link4_joint">
+      <origin xyz="0 0 0" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.0369466" length="0.0852614"/></geometry>
+      <material name="link4_joint_color"><color rgba="0.2 0.22 0.25 1"/></material>
+    </visual>
+    <visual name="link4_segment">
+      <origin xyz="0 0 0.21590000000000001" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.0284205" length="0.4318"/></geometry>
+      <material name="link4_segment_color"><color rgba="0.55 0.57 0.6 1"/></material>
+    </visual>
   </link>
   <joint name="joint4" type="revolute">
     <parent link="link3"/>
@@ -110,6 +151,11 @@
       <mass value="0.34000000000000002"/>
       <inertia ixx="0.00029999999999999997" ixy="0" ixz="0" iyy="0.00029999999999999997" iyz="-2.2204460492503141e-20" izz="0.00040000000000000002"/>
     </inertial>
+    <visual name="link5_joint">
+      <origin xyz="0 0 0" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.0369466" length="0.0852614"/></geometry>
+      <material name="link5_joint_color"><color rgba="0.2 0.22 0.25 1"/></material>
+    </visual>
   </link>
   <joint name="joint5" type="revolute">
     <parent link="link4"/>
@@ -134,6 +180,11 @@
       <mass value="0.089999999999999997"/>
       <inertia ixx="0.00014999999999999999" ixy="0" ixz="0" iyy="0.00014999999999999999" iyz="0" izz="4.0000000000000003e-05"/>
     </inertial>
+    <visual name="link6_joint">
+      <origin xyz="0 0 0" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.0369466" length="0.0852614"/></geometry>
+      <material name="link6_joint_color"><color rgba="0.2 0.22 0.25 1"/></material>
+    </visual>
   </link>
   <joint name="joint6" type="revolute">
     <parent link="link5"/>

@@ -1,7 +1,13 @@
 <?xml version="1.0"?>
 <!-- UR5e written by qverify.urdf.chain_to_urdf from qverify/arms/ur5e.py; kinematics, masses and centres of mass: Universal Robots DH article; inertias and limits: Universal_Robots_ROS2_Description config/ur5e. -->
 <robot name="ur5e" xmlns:drake="http://drake.mit.edu">
-  <link name="base"/>
+  <link name="base">
+    <visual name="base_plinth">
+      <origin xyz="0 0 -0.018372199999999998" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.0734888" length="0.0367444"/></geometry>
+      <material name="base_plinth_color"><color rgba="0.55 0.57 0.6 1"/></material>
+    </visual>
+  </link>
   <link name="world"/>
   <joint name="world_to_base" type="fixed">
     <parent link="world"/>
@@ -14,6 +20,16 @@
       <mass value="3.7610000000000001"/>
       <inertia ixx="0.0070020999999999998" ixy="1.0530000000000001e-05" ixz="7.2999999999999767e-07" iyy="0.0065728599999999998" iyz="-0.00049994000000000004" izz="0.0064809100000000003"/>
     </inertial>
+    <visual name="link1_joint">
+      <origin xyz="0 0 0" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.0477677" length="0.110233"/></geometry>
+      <material name="link1_joint_color"><color rgba="0.2 0.22 0.25 1"/></material>
+    </visual>
+    <visual name="link1_segment">
+      <origin xyz="0 0 0.081250000000000003" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.0367444" length="0.1625"/></geometry>
+      <material name="link1_segment_color"><color rgba="0.93 0.55 0.14 1"/></material>
+    </visual>
   </link>
   <joint name="shoulder_pan_joint" type="revolute">
     <parent link="base"/>
@@ -38,6 +54,16 @@
       <mass value="8.0579999999999998"/>
       <inertia ixx="0.01505885" ixy="-5.3999999999999998e-05" ixz="5.6300000000000003e-06" iyy="0.33388086" iyz="-1.81e-06" izz="0.33247207000000001"/>
     </inertial>
+    <visual name="link2_joint">
+      <origin xyz="0 0 0" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.0477677" length="0.110233"/></geometry>
+      <material name="link2_joint_color"><color rgba="0.2 0.22 0.25 1"/></material>
+    </visual>
+    <visual name="link2_segment">
+      <origin xyz="-0.21249999999999999 0 0" rpy="0 -1.5707963267948966 0"/>
+      <geometry><cylinder radius="0.0367444" length="0.425"/></geometry>
+      <material name="link2_segment_color"><color rgba="0.55 0.57 0.6 1"/></material>
+    </visual>
   </link>
   <joint name="shoulder_lift_joint" type="revolute">
     <parent link="link1"/>
@@ -62,6 +88,16 @@
       <mass value="2.8460000000000001"/>
       <inertia ixx="0.0039963200000000003" ixy="-1.365e-05" ixz="0.00137272" iyy="0.078792539999999994" iyz="-6.6000000000000003e-06" izz="0.078485100000000002"/>
     </inertial>
+    <visual name="link3_joint">
+      <origin xyz="0 0 0" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.0477677" length="0.110233"/></geometry>
+      <material name="link3_joint_color"><color rgba="0.2 0.22 0.25 1"/></material>
+    </visual>
+    <visual name="link3_segment">
+      <origin xyz="-0.1961 0 0" rpy="0 -1.5707963267948966 0"/>
+      <geometry><cylinder radius="0.0367444" length="0.3922"/></geometry>
+      <material name="link3_segment_color"><color rgba="0.93 0.55 0.14 1"/></material>
+    </visual>
   </link>
   <joint name="elbow_joint" type="revolute">
     <parent link="link2"/>
@@ -86,6 +122,16 @@
       <mass value="1.3700000000000001"/>
       <inertia ixx="0.0016549100000000001" ixy="4.3799999999999996e-06" ixz="-2.820000000000001e-06" iyy="0.00126279" iyz="-0.00010156999999999999" izz="0.00135962"/>
     </inertial>
+    <visual name="link4_joint">
+      <origin xyz="0 0 0" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.0477677" length="0.110233"/></geometry>
+      <material name="link4_joint_color"><color rgba="0.2 0.22 0.25 1"/></material>
+    </visual>
+    <visual name="link4_segment">
+      <origin xyz="0 0 0.066650000000000001" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.0367444" length="0.1333"/></geometry>
+      <material name="link4_segment_color"><color rgba="0.55 0.57 0.6 1"/></material>
+    </visual>
   </link>
   <joint name="wrist_1_joint" type="revolute">
     <parent link="link3"/>
@@ -110,6 +156,16 @@
       <mass value="1.3"/>
       <inertia ixx="0.0013561700000000001" ixy="4.439999999999999e-06" ixz="2.7400000000000009e-06" iyy="0.00096613999999999999" iyz="5.047999999999993e-05" izz="0.00127827"/>
     </inertial>
+    <visual name="link5_joint">
+      <origin xyz="0 0 0" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.0477677" length="0.110233"/></geometry>
+      <material name="link5_joint_color"><color rgba="0.2 0.22 0.25 1"/></material>
+    </visual>
+    <visual name="link5_segment">
+      <origin xyz="0 0 0.049849999999999998" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.0367444" length="0.0997"/></geometry>
+      <material name="link5_segment_color"><color rgba="0.93 0.55 0.14 1"/></material>
+    </visual>
   </link>
   <joint name="wrist_2_joint" type="revolute">
     <parent link="link4"/>
@@ -134,6 +190,16 @@
       <mass value="0.36499999999999999"/>
       <inertia ixx="0.00018694" ixy="5.9999999999999995e-08" ixz="-1.6999999999999999e-07" iyy="0.00018908" iyz="-9.1999999999999998e-07" izz="0.00025755999999999999"/>
     </inertial>
+    <visual name="link6_joint">
+      <origin xyz="0 0 0" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.0477677" length="0.110233"/></geometry>
+      <material name="link6_joint_color"><color rgba="0.2 0.22 0.25 1"/></material>
+    </visual>
+    <visual name="link6_segment">
+      <origin xyz="0 0 0.049799999999999997" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.0367444" length="0.0996"/></geometry>
+      <material name="link6_segment_color"><color rgba="0.55 0.57 0.6 1"/></material>
+    </visual>
   </link>
   <joint name="wrist_3_joint" type="revolute">
     <parent link="link5"/>
