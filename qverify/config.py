@@ -8,8 +8,9 @@ reading and raised together as :class:`ConfigErrors` (whose key, line and messag
 first problem's); a problem that makes later checks meaningless (not a mapping, a wrong arm)
 skips those checks only. Nothing half-runs: the whole file is validated before any check
 starts. The keys of every mapping are in :data:`KEYS`; the JSON Schema published with the
-package (:func:`schema_path`) is tested against them. The keys are documented in
-``docs/gains_yaml.md``; the limits below in ``docs/cli.md``.
+package (:func:`schema_path`) takes its keys, ranges (:data:`LIMITS`), enums and defaults from
+these declarations (``qverify/schema/generate.py``; a test holds the file to its output).
+The keys are documented in ``docs/gains_yaml.md``; the limits below in ``docs/cli.md``.
 
 Bounded work on hostile input: the file is at most
 :data:`~qverify.safe_io.MAX_GAINS_FILE_BYTES` of UTF-8; YAML nests at most

@@ -440,3 +440,46 @@ def test_the_schema_and_check_accept_the_same_documents(name, text):
         assert not accepted and _valid(document)
         return
     assert _valid(document) == accepted, (name, accepted)
+
+
+def _generator():
+    import importlib.util
+
+    path = pathlib.Path(__file__).parents[1] / "qverify" / "schema" / "generate.py"
+    spec = importlib.util.spec_from_file_location("qverify_schema_generate", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_shipped_schema_is_what_the_generator_writes():
+    """One source of truth (issue 20 item 6): the schema's ranges, keys, enums and defaults
+    are generated from config.py's declarations; the file must be the generator's output,
+    byte for byte (rerun qverify/schema/generate.py after changing a declaration)."""
+    generator = _generator()
+    text = schema_path().read_text(encoding="utf-8")
+    assert generator.schema_text(generator.generate(json.loads(text))) == text
+    assert generator.main(["--check"]) == 0
+
+
+def test_the_generator_follows_the_declarations(monkeypatch):
+    """A changed declaration changes the generated node (the file is then stale), and a
+    declared key with no prose in the template is refused by name."""
+    import qverify.config as config_module
+
+    generator = _generator()
+    changed = dict(LIMITS, duration=Range(1e-3, 900.0, "s"),
+                   gain=Range(-2e4, 2e4, "(1/s)", tiny=1e-5))  # fmt: skip
+    monkeypatch.setattr(config_module, "LIMITS", changed)
+    schema = generator.generate(SCHEMA)
+    duration = schema["$defs"]["waypoint"]["properties"]["duration"]
+    assert (duration["minimum"], duration["maximum"]) == (1e-3, 900.0)
+    assert _same(_schema_range(schema["$defs"]["gain_entry"]), changed["gain"])
+    assert schema["$defs"]["gain_off_diagonal"]["maximum"] == 2e4
+    assert schema != SCHEMA and generator.generate(copy.deepcopy(schema)) == schema
+    assert generator.main(["--check"]) == 1
+    keys = copy.deepcopy(KEYS)
+    keys["requirements"]["max_torque_ratio"] = False
+    monkeypatch.setattr(config_module, "KEYS", keys)
+    with pytest.raises(ValueError, match=r"requirements: .*'max_torque_ratio'"):
+        generator.generate(SCHEMA)
