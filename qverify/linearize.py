@@ -29,6 +29,7 @@ the task does not control never enter. A position task has no E2.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import control
 import numpy as np
@@ -39,7 +40,15 @@ from qverify.gains import RacGains, RmrcGains
 from qverify.kinematics import task_rows
 from qverify.proofs.instability import rac_linearization, rmrc_linearization, rmrc_task_states
 
-__all__ = ["EQUILIBRIA", "linearize"]
+__all__ = [
+    "EQUILIBRIA",
+    "ArmLoop",
+    "arm_loop",
+    "linearize",
+    "linearize_arm",
+    "lowest_stable_rate",
+    "sampled_closed_loop_poles",
+]
 
 EQUILIBRIA = {"E1": 1.0, "E2": -1.0}
 _AXES = ("x", "y", "z")
@@ -150,3 +159,237 @@ def linearize(
             else f"{kind}_{task}_closed_loop_{equilibrium}"
         ),
     )
+
+
+# ============================================================== the loop as it runs on the arm
+def _law_torque(chain_model, dynamics_model, gains, rows, desired, q, q_dot, lift_sign,
+                null_damping):  # fmt: skip
+    """The torque the controller commands at ``(q, q_dot)``: RMRC (50), (52)-(54) or RAC (60)
+    of Campa & Camarillo (2008), computed torque ``M̂ a + Ĉ q_dot + ĝ`` on the model."""
+    from qverify.control_laws import rac_control, rmrc_control
+
+    sample = chain_model.kinematics_at(q, q_dot)
+    if isinstance(gains, RmrcGains):
+        acceleration = rmrc_control(sample, q_dot, desired, gains, rows, lift_sign).acceleration
+    else:
+        acceleration = rac_control(sample, q_dot, desired, gains, rows, lift_sign,
+                                   null_damping=null_damping).acceleration  # fmt: skip
+    return dynamics_model.inverse_dynamics(q, q_dot, acceleration)
+
+
+@dataclass(frozen=True)
+class ArmLoop:
+    """The arm's closed loop linearised at rest at E1: ``δx = (δq, δq_dot)`` about the
+    equilibrium ``q_equilibrium`` (shifted from ``q`` by a model mismatch), plant
+    ``δx' = A_plant δx + B_plant δτ``, law ``δτ = K δx``, ``M`` the plant's mass matrix there."""
+
+    a_plant: np.ndarray
+    b_plant: np.ndarray
+    feedback: np.ndarray
+    q_equilibrium: np.ndarray
+    mass: np.ndarray
+    joint_names: tuple[str, ...]
+
+
+def _jacobian_fd(function, x: np.ndarray, step: float = 1e-6) -> np.ndarray:
+    """Central finite differences, columns scaled to ``x``'s magnitude (error ~ step²)."""
+    columns = []
+    for k in range(x.size):
+        h = step * max(1.0, abs(x[k]))
+        e = np.zeros(x.size)
+        e[k] = h
+        columns.append((function(x + e) - function(x - e)) / (2.0 * h))
+    return np.column_stack(columns)
+
+
+def arm_loop(
+    chain,
+    gains: RmrcGains | RacGains,
+    q: ArrayLike,
+    *,
+    task: str = "pose",
+    controller_chain=None,
+    payload_scale: float | None = None,
+    lift_sign: float = 1.0,
+    null_damping: ArrayLike | None = None,
+) -> ArmLoop:
+    """Linearise plant and law of ``chain`` at rest at the desired pose ``FK(q)`` (E1).
+
+    The plant is the arm's full dynamics (38) with reflected rotor inertia; the controller
+    computes its torque on ``controller_chain`` (default: ``chain``, or
+    ``chain.with_payload_scale(payload_scale)``, as ``controller_model.payload_scale`` in a
+    gains.yaml). With a mismatch the arm comes to rest where the commanded torque balances the
+    true gravity, ``τ(q_e, 0) = g(q_e)`` (solved by Newton from ``q``); the linearisation is
+    about that equilibrium. Derivatives: the plant's torque input exactly (``M^{-1}``), the
+    rest by central differences of the laws and of the compiled inverse dynamics.
+    """
+    from qverify.control_laws import DesiredSample
+    from qverify.kernels.dynamics import compiled_dynamics
+
+    if payload_scale is not None and controller_chain is not None:
+        raise ModelError("payload_scale: give it or controller_chain, not both")
+    q = chain.check_q(q, "q")
+    rows = task_rows(task)
+    model = controller_chain if controller_chain is not None else (
+        chain.with_payload_scale(payload_scale) if payload_scale is not None else chain
+    )
+    plant, controller = compiled_dynamics(chain), compiled_dynamics(model)
+    p, xi = chain.forward_kinematics(q)
+    zero3 = np.zeros(3)
+    desired = DesiredSample(p, zero3, zero3, xi, zero3, zero3)
+    kd = None if null_damping is None else np.asarray(null_damping, dtype=float)
+    n = chain.dof
+    rest = np.zeros(n)
+
+    def law(x):
+        return _law_torque(model, controller, gains, rows, desired, x[:n], x[n:], lift_sign, kd)
+
+    def residual(q_e):  # the plant's acceleration at rest under the law
+        return law(np.concatenate([q_e, rest])) - plant.inverse_dynamics(q_e, rest, rest)
+
+    q_e = q.copy()
+    for _ in range(20):
+        r = residual(q_e)
+        if np.max(np.abs(r)) < 1e-11 * max(1.0, float(np.max(np.abs(plant.mass_matrix(q_e))))):
+            break
+        q_e = q_e - np.linalg.lstsq(_jacobian_fd(residual, q_e), r, rcond=None)[0]
+    else:
+        raise ModelError(
+            f"controller model: no rest equilibrium near q = {np.round(q, 4).tolist()} "
+            f"(residual torque {np.max(np.abs(residual(q_e))):.3g} N m)"
+        )
+    x_e = np.concatenate([q_e, rest])
+    tau_e = law(x_e)
+    mass = plant.mass_matrix(q_e)
+
+    def acceleration(x):  # M(q)^-1 (τ_e - C q_dot - g)
+        return np.linalg.solve(plant.mass_matrix(x[:n]),
+                               tau_e - plant.inverse_dynamics(x[:n], x[n:], rest))  # fmt: skip
+
+    a_plant = np.zeros((2 * n, 2 * n))
+    a_plant[:n, n:] = np.eye(n)
+    a_plant[n:] = _jacobian_fd(acceleration, x_e)
+    b_plant = np.vstack([np.zeros((n, n)), np.linalg.inv(mass)])
+    return ArmLoop(a_plant, b_plant, _jacobian_fd(law, x_e), q_e, mass,
+                   tuple(chain.joint_names))  # fmt: skip
+
+
+def _delayed_loop(loop: ArmLoop, period: float, delay_samples: int):
+    """Discrete closed loop with the torque held over each period (ZOH) and applied
+    ``delay_samples`` periods after the sample it was computed from:
+    ``x_{k+1} = Φ x_k + Γ τ_{k-d}``, ``τ_k = K x_k``. State ``(x_k, τ_{k-1}, ..., τ_{k-d})``.
+    Returns ``(A, Γ_aug)`` (``Γ_aug`` feeds a held external torque into the plant states)."""
+    from qverify.lti import zoh
+
+    if not (isinstance(delay_samples, (int, np.integer)) and delay_samples >= 0):
+        raise ModelError(f"delay_samples: expected an integer >= 0, found {delay_samples!r}")
+    if not (np.isfinite(period) and period > 0):
+        raise ModelError(f"period: expected a positive number of seconds, found {period}")
+    phi, gamma = zoh(loop.a_plant, loop.b_plant, period)
+    size, n = phi.shape[0], gamma.shape[1]
+    d = int(delay_samples)
+    if d == 0:
+        return phi + gamma @ loop.feedback, gamma
+    total = size + d * n
+    a = np.zeros((total, total))
+    a[:size, :size] = phi
+    a[:size, size + (d - 1) * n:] = gamma  # the oldest held torque drives the plant
+    a[size:size + n, :size] = loop.feedback  # τ_k = K x_k enters the buffer
+    for k in range(1, d):  # shift the buffer
+        a[size + k * n:size + (k + 1) * n, size + (k - 1) * n:size + k * n] = np.eye(n)
+    g = np.zeros((total, n))
+    g[:size] = gamma
+    return a, g
+
+
+def linearize_arm(
+    chain,
+    gains: RmrcGains | RacGains,
+    q: ArrayLike,
+    *,
+    task: str = "pose",
+    controller_chain=None,
+    payload_scale: float | None = None,
+    control_rate_hz: float | None = None,
+    delay_samples: int = 0,
+    name: str | None = None,
+) -> control.StateSpace:
+    """The whole loop as it runs on the arm, linearised at rest at E1, as a named
+    ``control.StateSpace``: plant (38) included, the law on the controller's model
+    (``payload_scale`` or ``controller_chain``), and for ``control_rate_hz`` the sampled loop
+    (torque held over each period, applied ``delay_samples`` periods late; ``dt = 1/rate``).
+
+    States ``q_<joint>``, ``q_dot_<joint>`` (deviations from the equilibrium, see
+    :func:`arm_loop`), then for a delay the held torques ``tau_prev<k>_<joint>``; inputs
+    ``tau_ext_<joint>`` (an external joint torque, N m, held like the command in the sampled
+    loop); outputs the states. At the ideal model its continuous poles are the reduced error
+    dynamics' (those of :func:`linearize`, for the task's rows) and, on a redundant arm, the
+    self-motion modes.
+    """
+    loop = arm_loop(chain, gains, q, task=task, controller_chain=controller_chain,
+                    payload_scale=payload_scale)  # fmt: skip
+    n = chain.dof
+    names = list(loop.joint_names)
+    states = [f"q_{j}" for j in names] + [f"q_dot_{j}" for j in names]
+    kind = "rmrc" if isinstance(gains, RmrcGains) else "rac"
+    label = name or f"{chain.name}_{kind}_{task}_arm_loop_E1"
+    if control_rate_hz is None:
+        if delay_samples:
+            raise ModelError("delay_samples: a computation delay needs control_rate_hz")
+        a, b, dt = loop.a_plant + loop.b_plant @ loop.feedback, loop.b_plant, 0
+    else:
+        a, b = _delayed_loop(loop, 1.0 / control_rate_hz, delay_samples)
+        states += [f"tau_prev{k + 1}_{j}" for k in range(delay_samples) for j in names]
+        dt = 1.0 / control_rate_hz
+        label = name or f"{label}_{control_rate_hz:g}Hz_delay{delay_samples}"
+    size = a.shape[0]
+    return control.ss(a, b, np.eye(size), np.zeros((size, n)), dt, states=states,
+                      inputs=[f"tau_ext_{j}" for j in names], outputs=list(states),
+                      name=label)  # fmt: skip
+
+
+def sampled_closed_loop_poles(
+    chain, gains, q, control_rate_hz: float, *, task: str = "pose", controller_chain=None,
+    payload_scale: float | None = None, delay_samples: int = 1, loop: ArmLoop | None = None,
+) -> np.ndarray:  # fmt: skip
+    """Poles (z-plane) of the sampled arm loop of :func:`linearize_arm` at ``control_rate_hz``
+    with a computation delay of ``delay_samples`` periods. Pass ``loop`` (:func:`arm_loop`) to
+    reuse one linearisation across rates."""
+    if loop is None:
+        loop = arm_loop(chain, gains, q, task=task, controller_chain=controller_chain,
+                        payload_scale=payload_scale)  # fmt: skip
+    a, _ = _delayed_loop(loop, 1.0 / control_rate_hz, delay_samples)
+    return np.linalg.eigvals(a)
+
+
+def lowest_stable_rate(
+    chain, gains, q, *, task: str = "pose", controller_chain=None,
+    payload_scale: float | None = None, delay_samples: int = 1, low_hz: float = 1.0,
+    high_hz: float = 1e5, relative_tolerance: float = 1e-3, margin: float = 0.0,
+) -> float:  # fmt: skip
+    """The lowest control rate (Hz) at which every pole of the sampled arm loop lies within
+    radius ``1 - margin``, by bisection in log-rate between ``low_hz`` and ``high_hz``
+    (assumes the loop stays stable above it, as it does for a stable continuous loop).
+
+    Self-motion position modes of a redundant arm sit at ``z = 1`` at every rate (no law acts
+    on them); they are left out (the eigenvalues within 1e-9 of 1). Returns ``inf`` when the
+    loop is unstable at ``high_hz``, ``low_hz`` when it is stable there already.
+    """
+    loop = arm_loop(chain, gains, q, task=task, controller_chain=controller_chain,
+                    payload_scale=payload_scale)  # fmt: skip
+
+    def stable(rate):
+        poles = sampled_closed_loop_poles(chain, gains, q, rate, delay_samples=delay_samples,
+                                          loop=loop)  # fmt: skip
+        judged = poles[np.abs(poles - 1.0) > 1e-9]
+        return bool(np.all(np.abs(judged) < 1.0 - margin))
+
+    if not stable(high_hz):
+        return np.inf
+    if stable(low_hz):
+        return low_hz
+    lo, hi = np.log(low_hz), np.log(high_hz)
+    while hi - lo > relative_tolerance:
+        middle = 0.5 * (lo + hi)
+        lo, hi = (lo, middle) if stable(np.exp(middle)) else (middle, hi)
+    return float(np.exp(hi))
