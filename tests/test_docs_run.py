@@ -45,18 +45,6 @@ VERDICT_CODES = (0, 1, 3)
 """Exit codes of a command that ran: pass, a check fails, inconclusive."""
 
 PENDING_DIRECTIVES = {
-    ("README.md", "make demo    # creates .venv, installs pinned dependencies, runs the CI gate on "
-    "examples/puma560_rmrc.yaml"): "illustrative: it installs the environment this suite runs "
-    "in; CI runs make test on a clean clone",
-    ("README.md", "qverify check gains.yaml [more.yaml ...] [--format text|json] [--junit PATH] "
-     "[--report PATH]"): "illustrative: a synopsis, brackets mark optional arguments; every "
-    "subcommand runs in tests/test_cli*.py",
-    ("README.md", "qverify sweep examples/puma560_rmrc.yaml --grid gains.Kv=20:80:4 "
-     "--grid gains.Ko=4:16:4 \\"): "run:\n"
-    "qverify sweep examples/puma560_rmrc.yaml --grid gains.Kv=40:40:1 --grid gains.Ko=8:8:1 "
-    "--executor local -o build/sweep --report build/sweep.html\n"
-    "qverify tune examples/puma560_rmrc.yaml --grid gains.Kv=40:40:1 --no-sim "
-    "--executor local -o tuned.yaml",
     ("drake_api.md", "PlantMismatchError: end_effector_frame 'link6' (chain tool 'tool0'): the "
      "chain disagrees with"): "illustrative: a sample error message; tests/test_drake_api.py "
     "raises it and matches its text",
