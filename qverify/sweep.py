@@ -870,6 +870,15 @@ def relative_improvement(
     return (new - old) / abs(old)
 
 
+def _rate_improvement(candidate: dict[str, Any], incumbent: dict[str, Any]) -> float:
+    """Relative improvement of the certified decay rate (the rankings' tie break)."""
+    new, old = candidate.get("certified_decay_rate"), incumbent.get("certified_decay_rate")
+    if new is None or old is None or not (math.isfinite(new) and math.isfinite(old)) \
+            or old == 0:
+        return 0.0
+    return (float(new) - float(old)) / abs(float(old))
+
+
 def _same_point(config: GateConfig, point: dict[str, float]) -> bool:
     """Whether the grid ``point`` is the configuration ``config`` already has (a gain equal
     to ``value × I``, the control rate equal)."""
@@ -1010,7 +1019,10 @@ def best_row(
         else:
             improvement = relative_improvement(objective, grid_best, incumbent)
             same_class = objective != "balanced" or rank(grid_best)[0] == rank(incumbent)[0]
-            if same_class and improvement <= tie_tolerance:
+            # Equal figures (two global envelopes): the certified rate, the ranking's tie
+            # break, decides, with the same tolerance.
+            secondary = _rate_improvement(grid_best, incumbent) if improvement == 0 else 0.0
+            if same_class and improvement <= tie_tolerance and secondary <= tie_tolerance:
                 chosen = incumbent
     if chosen is None:
         return None
