@@ -54,6 +54,7 @@ __all__ = [
     "sampled_poles",
     "SampledDataResult",
     "check_sampled_data",
+    "check_computation_delay",
     "velocity_loop_poles",
     "lowest_stable_rate",
 ]
@@ -316,3 +317,52 @@ def check_sampled_data(
     return SampledDataResult(
         CheckResult("sampled_data", status, reason, details), radius, lowest, z
     )
+
+
+def check_computation_delay(
+    base: SampledDataResult, chain, gains, q, task: str, rate_hz: float, delay_samples: int,
+    controller_chain=None,
+) -> SampledDataResult:
+    """``sampled_data`` for the loop as it runs on the arm, with a computation delay: the
+    torque computed from sample ``k`` is applied over period ``k + d``. The arm loop (plant
+    included, the controller's own model, :func:`qverify.linearize.arm_loop`) linearised at
+    rest at E1 at ``q``, held over each period and delayed by ``delay_samples`` periods; its
+    poles are judged as above, and the reason says how the delay moved the lowest stable
+    rate. A failure of the undelayed loop stands."""
+    from qverify.linearize import _delayed_loop, arm_loop
+    from qverify.linearize import lowest_stable_rate as arm_lowest_rate
+
+    d = int(delay_samples)
+    loop = arm_loop(chain, gains, q, task=task, controller_chain=controller_chain)
+    closed, _ = _delayed_loop(loop, 1.0 / rate_hz, d)
+    z = np.linalg.eigvals(closed)
+    judged = z[np.abs(z - 1.0) > 1e-9]  # self-motion positions: z = 1 at every rate
+    radius = float(np.max(np.abs(judged))) if judged.size else 0.0
+    tolerance = _round_off_tolerance(closed)
+    lowest = arm_lowest_rate(chain, gains, q, task=task, controller_chain=controller_chain,
+                             delay_samples=d)
+    undelayed = base.lowest_stable_rate_hz
+    moved = (f"the delay moves the lowest stable rate from {undelayed:.4g} Hz to "
+             f"{lowest:.4g} Hz")
+    what = (f"with a computation delay of {d} sample(s) ({1e3 * d / rate_hz:.3g} ms), the "
+            f"sampled arm loop (plant included) at {rate_hz:g} Hz")
+    details = {**base.check.details, "computation_delay_samples": d,
+               "delayed_spectral_radius": radius, "delayed_round_off_tolerance": tolerance,
+               "lowest_stable_rate_hz_undelayed": undelayed,
+               "lowest_stable_rate_hz": lowest, "delayed_states": int(z.size)}
+    if base.check.status is Status.FAIL:
+        status, reason = Status.FAIL, f"{base.check.reason}; {what}: {moved}"
+    elif radius < 1.0 - tolerance:
+        status = Status.PASS
+        reason = (f"{what} has all {judged.size} poles inside the unit circle (radius "
+                  f"{radius:.6f}, margin {1 - radius:.3g}); {moved}")
+    elif radius > 1.0 + tolerance:
+        status = Status.FAIL
+        reason = (f"{what} has a pole of radius {radius:.6f} > 1: it needs at least "
+                  f"{lowest:.4g} Hz ({moved})")
+    else:
+        status = Status.INCONCLUSIVE
+        reason = (f"{what} has a pole on the unit circle within round-off (radius "
+                  f"{radius:.12f}, tolerance {tolerance:.2g}); {moved}")
+    return SampledDataResult(CheckResult("sampled_data", status, reason, details), radius,
+                             lowest, z)

@@ -36,7 +36,7 @@ from qverify.proofs.roa import (
     sample_rac_convergence,
     sample_rmrc_convergence,
 )
-from qverify.proofs.sampled_data import check_sampled_data
+from qverify.proofs.sampled_data import check_computation_delay, check_sampled_data
 from qverify.proofs.status import CheckResult, Status, combine
 from qverify.proofs.sublevel_tube import sublevel_tube, task_error_bound
 
@@ -78,6 +78,8 @@ class ProofInputs:
     margin: float = 1e-6
     empirical_samples: int = 0
     jacobian_samples: int = 8000
+    computation_delay_samples: int = 0  # torque applied this many periods late
+    payload_scale: float = 1.0  # the controller's model carries this x the flange payload
 
 
 @dataclass
@@ -739,6 +741,12 @@ def prove(inputs: ProofInputs) -> ProofReport:
 
     checks.append(_path_joint_limits(chain, evidence, inputs.trajectory, rows))
     sampled = check_sampled_data(gains, jacobian0, rows, inputs.control_rate_hz, task)
+    delay = inputs.computation_delay_samples
+    if delay and inputs.control_rate_hz and sampled.check.status is not Status.INCONCLUSIVE:
+        model = chain.with_payload_scale(inputs.payload_scale) \
+            if inputs.payload_scale != 1.0 else None
+        sampled = check_computation_delay(sampled, chain, gains, q0, task,
+                                          inputs.control_rate_hz, delay, model)
     checks.append(sampled.check)
     certificate["lowest_stable_rate_hz"] = sampled.lowest_stable_rate_hz
     certificate["max_stable_kv_T"] = sampled.check.details.get("max_stable_kv_T")

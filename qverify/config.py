@@ -207,6 +207,10 @@ LIMITS: dict[str, Range] = {
     "tolerance.position_m": Range(1e-9, 10.0, "m"),
     "tolerance.orientation_deg": Range(1e-9, 360.0, "deg"),
     "payload_scale": Range(0.0, 1000.0),
+    # The torque computed from sample k is applied at sample k + d (a real controller's
+    # computation and bus time); up to 100 periods, or up to 1 s.
+    "computation_delay.samples": Range(0.0, 100.0, "samples"),
+    "computation_delay.seconds": Range(0.0, 1.0, "s"),
 }
 """The physical range of every number in a gains.yaml (see docs/cli.md)."""
 
@@ -679,6 +683,7 @@ class Requirements:
     tolerance_position_m: float = 1e-3
     tolerance_orientation_deg: float = 0.1
     has_initial_error: bool = False
+    computation_delay_samples: int = 0  # whole control periods (seconds rounded up)
 
 
 @dataclass
@@ -732,6 +737,7 @@ KEYS: dict[str, dict[str, bool]] = {
         "control_rate_hz": False,
         "settle_time_s": False,
         "tolerance": False,
+        "computation_delay": False,
     },
     "requirements.initial_error": {
         "position_m": False,
@@ -739,6 +745,7 @@ KEYS: dict[str, dict[str, bool]] = {
         "velocity": False,
     },
     "requirements.tolerance": {"position_m": False, "orientation_deg": False},
+    "requirements.computation_delay": {"samples": False, "seconds": False},
     "controller_model": {"payload_scale": False},
     "simulation": {"runs": False},
 }
@@ -1472,8 +1479,47 @@ def _requirements(reader: _Reader, top: dict) -> Requirements:
                     LIMITS[f"tolerance.{name}"],
                     f"tolerance_{name}",
                 )
+    if "computation_delay" in node:
+        delay = _computation_delay(reader, node, values.get("control_rate_hz"))
+        if delay is not None:
+            values["computation_delay_samples"] = delay
     reader.stop_if_failed_since(count)
     return Requirements(**values)
+
+
+def _computation_delay(reader, node: dict, rate: float | None) -> int | None:
+    """``requirements.computation_delay``: ``{samples: d}`` (a whole number of periods) or
+    ``{seconds: s}`` (rounded up to whole periods of ``control_rate_hz``); exactly one."""
+    key = "requirements.computation_delay"
+    line = _line(node, "computation_delay")
+    delay = reader.attempt(
+        lambda: reader.mapping(node["computation_delay"], key, line,
+                               KEYS["requirements.computation_delay"]),
+        None,
+    )
+    if delay is None:
+        return None
+    given = [name for name in ("samples", "seconds") if name in delay]
+    if len(given) != 1:
+        reader.record(reader.error(f"expected exactly one of 'samples' or 'seconds', found "
+                                   f"{given or 'neither'}", key, line))
+        return None
+    name = given[0]
+    number = reader.attempt(lambda: reader.number(
+        delay[name], f"{key}.{name}", _line(delay, name), LIMITS[f"computation_delay.{name}"]))
+    if number is None:
+        return None
+    if rate is None:
+        reader.record(reader.error("a computation delay needs requirements.control_rate_hz (a "
+                                   "continuous controller has no samples)", key, line))
+        return None
+    if name == "samples":
+        if number != int(number):
+            reader.record(reader.error(f"expected a whole number of samples, found {number:g}",
+                                       f"{key}.samples", _line(delay, name)))
+            return None
+        return int(number)
+    return int(math.ceil(number * rate - 1e-9))
 
 
 # ------------------------------------------------------------- overrides (sweeps, tuning)

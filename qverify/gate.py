@@ -272,6 +272,8 @@ def run_gate(
             tolerance_position_m=req.tolerance_position_m,
             tolerance_orientation_deg=req.tolerance_orientation_deg,
             empirical_samples=empirical_samples if envelope is not None else 0,
+            computation_delay_samples=req.computation_delay_samples,
+            payload_scale=config.payload_scale,
         )
     )
     checks = list(report.checks)
@@ -361,6 +363,7 @@ def _closed_loop_spec(config: GateConfig):
         hysteresis=config.hysteresis,
         control_rate_hz=config.requirements.control_rate_hz,
         controller_chain=model,
+        computation_delay_samples=config.requirements.computation_delay_samples,
     )
 
 

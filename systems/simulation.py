@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, EventStatus
-from pydrake.systems.primitives import LogVectorOutput, Saturation
+from pydrake.systems.primitives import DiscreteTimeDelay, LogVectorOutput, Saturation
 from qverify.systems.controllers import RacController, RmrcController, SingularJacobianError
 from qverify.systems.plant import ArmPlant, add_arm_to_plant
 from qverify.systems.trajectory_source import DesiredTrajectorySource
@@ -59,6 +59,8 @@ class ClosedLoopSpec:
     lift: str = "continuous"
     hysteresis: float = 0.4
     control_rate_hz: float | None = None  # None: continuous-time controller
+    # The torque computed from sample k is applied over period k + d (needs a control rate).
+    computation_delay_samples: int = 0
     controller_chain: SerialChain | None = None  # model mismatch; None: ideal
     saturate_torque: bool = True  # the plant receives torques clipped to its effort limits
     # The initial-error placement stays within the joint limits; False for model experiments
@@ -168,12 +170,16 @@ def build_closed_loop(spec: ClosedLoopSpec) -> ClosedLoop:
     model_chain = spec.controller_chain or spec.chain
     model = add_arm_to_plant(MultibodyPlant(0.0), model_chain)
     period = None if spec.control_rate_hz is None else 1.0 / spec.control_rate_hz
+    delay = int(spec.computation_delay_samples) if period is not None else 0
     # simulate() places the arm from a requested error: a start near E2 is on purpose.
     options = dict(
         task=spec.task,
         lift=spec.lift,
         hysteresis=spec.hysteresis,
-        control_period=period,
+        # With a delay of d samples the law is sampled by the delay line itself: a
+        # DiscreteTimeDelay(T, d) fed by the continuous law applies at period k + d the torque
+        # of sample k (a held controller in front of it would add one more period).
+        control_period=None if delay else period,
         check_start=False,
     )
     if spec.controller == "rmrc":
@@ -185,14 +191,19 @@ def build_closed_loop(spec: ClosedLoopSpec) -> ClosedLoop:
     builder.Connect(
         source.GetOutputPort("desired_state"), controller.get_input_port_desired_state()
     )
+    torque = controller.get_output_port_control()
+    if delay:
+        line = builder.AddSystem(DiscreteTimeDelay(period, delay, spec.chain.dof))
+        builder.Connect(torque, line.get_input_port())
+        torque = line.get_output_port()
     if spec.saturate_torque and np.any(np.isfinite(spec.chain.effort_limits)):
         # Real drives saturate: clip at the effort limits (the log keeps the commanded torque).
         limits = np.where(np.isfinite(spec.chain.effort_limits), spec.chain.effort_limits, 1e12)
         saturation = builder.AddSystem(Saturation(-limits, limits))
-        builder.Connect(controller.get_output_port_control(), saturation.get_input_port())
+        builder.Connect(torque, saturation.get_input_port())
         builder.Connect(saturation.get_output_port(), plant.get_actuation_input_port())
     else:
-        builder.Connect(controller.get_output_port_control(), plant.get_actuation_input_port())
+        builder.Connect(torque, plant.get_actuation_input_port())
     loggers = {
         "state": LogVectorOutput(plant.get_state_output_port(), builder),
         "errors": LogVectorOutput(controller.get_output_port_errors(), builder),

@@ -232,6 +232,8 @@ def test_an_unknown_key_anywhere_is_refused_by_both_at_the_same_path():
     del example["trajectory"]["waypoints"][0]["delta_orientation"]
     example["controller_model"] = {"payload_scale": 1.0}
     example["simulation"] = {"runs": 2}
+    example["requirements"].setdefault("control_rate_hz", 1000)
+    example["requirements"]["computation_delay"] = {"samples": 1}
     assert _valid(example)
     parse_config(yaml.safe_dump(example), "g.yaml")
     for path in _closed_objects(SCHEMA):
@@ -333,7 +335,7 @@ def test_ranges_agree_with_config_limits():
     }
     for name in ("min_singularity_margin", "control_rate_hz", "settle_time_s"):
         pairs[name] = requirements[name]
-    for section in ("initial_error", "tolerance"):
+    for section in ("initial_error", "tolerance", "computation_delay"):
         for name, node in requirements[section]["properties"].items():
             pairs[f"{section}.{name}"] = node
     assert set(pairs) == set(LIMITS)  # every range of config.py is in the schema

@@ -75,6 +75,7 @@ def _mapping_nodes(schema: dict) -> dict[str, dict]:
         "requirements": requirements,
         "requirements.initial_error": requirements["properties"]["initial_error"],
         "requirements.tolerance": requirements["properties"]["tolerance"],
+        "requirements.computation_delay": requirements["properties"]["computation_delay"],
         "controller_model": top["controller_model"],
         "simulation": top["simulation"],
     }
@@ -141,7 +142,7 @@ def generate(template: dict) -> dict:
     }
     for name in ("min_singularity_margin", "control_rate_hz", "settle_time_s"):
         nodes[name] = requirements[name]
-    for section in ("initial_error", "tolerance"):
+    for section in ("initial_error", "tolerance", "computation_delay"):
         for name, node in requirements[section]["properties"].items():
             nodes[f"{section}.{name}"] = node
     if set(nodes) != set(LIMITS):
