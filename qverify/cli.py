@@ -879,6 +879,7 @@ def _run_check(
     report_paths = _report_paths(report, files) if report is not None else []
     for path in report_paths:
         plan.add(path, report_option)
+        plan.add(_recording_path(path), report_option)
 
     results = []
     with CheckProgress(
@@ -915,7 +916,11 @@ def _run_check(
         from qverify.reports.html import render
 
         for result, path in zip(results, report_paths, strict=True):
-            texts.append((path, render(result)))
+            recording, note = _recording(result)
+            name = Path(_recording_path(path)).name if recording else None
+            texts.append((path, render(result, recording=name, recording_note=note)))
+            if recording:
+                texts.append((_recording_path(path), recording))
     try:
         plan.write_texts(texts)
     except QverifyError as exc:
@@ -925,6 +930,26 @@ def _run_check(
         for path in report_paths:
             _say(f"report written to {path}")
     return exit_code(results)
+
+
+def _recording_path(report: str) -> str:
+    """The MeshCat recording written next to a report: ``REPORT.meshcat.html``."""
+    return str(Path(report).with_suffix(".meshcat.html"))
+
+
+def _recording(result) -> tuple[str | None, str]:
+    """The MeshCat recording of a result's failing or worst run, or why there is none."""
+    try:
+        from qverify.replay import has_recordable_run, recording_html
+    except ImportError as exc:
+        return None, f"no recording: replay is not available in this build ({exc})"
+    try:
+        if not has_recordable_run(result):
+            return None, ("no recording: no Drake run and no counterexample (--no-sim); "
+                          "qverify replay RESULT.json simulates one")
+        return recording_html(result), ""
+    except QverifyError as exc:
+        return None, f"no recording: {exc}"
 
 
 def _run_replay(result: str, run: str | None, port: int | None) -> int:

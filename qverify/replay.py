@@ -195,17 +195,27 @@ def write_recording(result, path: str | Path, run: str | None = None) -> Path:
     ``run`` names another. The file is ``Meshcat.StaticHtml()``: self-contained (three.js
     inlined, no network), about 1 to 2 MB. Returns ``path``.
     """
+    path = Path(path)
+    path.write_text(recording_html(result, run), encoding="utf-8")
+    return path
+
+
+def has_recordable_run(result) -> bool:
+    """Whether the result holds a run worth recording without simulating anew: Drake runs
+    of its own, or a falsification counterexample (re-run in Drake from its start)."""
+    runs, labels = _evidence_runs(result)
+    return bool(labels) or bool(_counterexamples(result.as_json()))
+
+
+def recording_html(result, run: str | None = None) -> str:
+    """The text :func:`write_recording` writes (for an all-or-none write of a run's outputs)."""
     if getattr(result, "config", None) is None:
         raise ReplayError("result: expected a GateResult that holds its config, found none")
     from qverify.systems.visualization import record_run
 
     runs, labels = _evidence_runs(result)
     replay = select_run(result.as_json(), result.config, run, runs=runs, labels=labels)
-    meshcat = record_run(replay)
-    path = Path(path)
-    html = meshcat.StaticHtml()
-    path.write_text(html, encoding="utf-8")
-    return path
+    return record_run(replay).StaticHtml()
 
 
 # ----------------------------------------------------------------------------- CLI

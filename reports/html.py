@@ -105,8 +105,18 @@ def _not_applicable_note(result: GateResult) -> str:
     return f"<p>Checks that do not apply here (neither pass nor fail):</p><ul>{listed}</ul>"
 
 
-def render(result: GateResult) -> str:
-    """The report's HTML text."""
+def _recording_link(recording: str | None, note: str) -> str:
+    if recording:
+        name = html.escape(recording, quote=True)
+        return (f"<p id='recording'>3D replay of the failing run (or the worst corner when "
+                f"everything passes): <a href='{name}'>{name}</a> (MeshCat, offline, written "
+                "next to this report)</p>")
+    return f"<p id='recording' class='note'>{html.escape(note)}</p>" if note else ""
+
+
+def render(result: GateResult, recording: str | None = None, recording_note: str = "") -> str:
+    """The report's HTML text; ``recording``: the file name of the MeshCat recording written
+    next to it (linked from the verdict), or ``recording_note`` saying why there is none."""
     config = result.config
     certificate = result.certificate
     controller = result.controller
@@ -127,7 +137,8 @@ def render(result: GateResult) -> str:
         "<i>sampled</i>, and <a href='#assumptions'>What each result rests on</a> names it. "
         "torque_limits, simulation and falsification are observed in runs. Figures marked "
         "<i>sampled</i> or <i>estimate</i> are estimates and are never used to certify.</p>"
-        + _not_applicable_note(result) + "</section>"
+        + _not_applicable_note(result) + _recording_link(recording, recording_note)
+        + "</section>"
     )
     remedies = what_to_change(result)
     rows = []

@@ -263,3 +263,24 @@ def test_replay_command_serves_meshcat_on_localhost_until_ctrl_c(tmp_path):
         out, err = process.communicate(timeout=30)
     assert process.returncode == 0, err[-2000:]
     assert "stopped" in out
+
+
+def test_the_report_links_a_recording_written_next_to_it(tmp_path, capsys):
+    """A report with Drake runs gets REPORT.meshcat.html beside it, linked by name; without
+    runs or a counterexample it says why there is none."""
+    from qverify.cli import main
+
+    report = tmp_path / "out" / "r.html"
+    code = main(["check", "examples/rrr_position.yaml", "--report", str(report), "--samples",
+                 "0", "--falsify", "20"])
+    capsys.readouterr()
+    assert code in (0, 1, 3)
+    recording = report.with_suffix(".meshcat.html")
+    assert recording.is_file() and 1e5 < recording.stat().st_size < 4e6
+    assert f"href='{recording.name}'" in report.read_text(encoding="utf-8")
+    bare = tmp_path / "bare.html"
+    main(["check", "examples/rrr_position.yaml", "--report", str(bare), "--no-sim",
+          "--samples", "0", "--falsify", "20"])
+    capsys.readouterr()
+    assert not bare.with_suffix(".meshcat.html").exists()
+    assert "no recording: no Drake run" in bare.read_text(encoding="utf-8")
