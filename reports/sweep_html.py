@@ -149,6 +149,25 @@ def _markers(axis, keys, current, chosen):
             )
 
 
+MIN_SPAN = 0.01  # an axis spans at least ±1 % of its median, so a tiny spread looks tiny
+
+
+def _spread(values: np.ndarray) -> tuple[float, float, str]:
+    """Axis limits that show how small a spread is: at least ``±MIN_SPAN`` of the median
+    (a 0.6 % spread then fills a third of the axis, not all of it), and a label such as
+    "spread 0.6 %"."""
+    finite = values[np.isfinite(values)]
+    if not finite.size:
+        return 0.0, 1.0, ""
+    low, high = float(finite.min()), float(finite.max())
+    middle = float(np.median(finite))
+    scale = abs(middle) if middle != 0 else max(abs(low), abs(high), 1.0)
+    spread = (high - low) / scale
+    half = max(0.5 * (high - low) * 1.15, MIN_SPAN * scale)
+    centre = 0.5 * (low + high)
+    return centre - half, centre + half, f"spread {100 * spread:.2g} % of the median"
+
+
 def _heat_map(figure, axis, table, column, title, current, chosen):
     keys = table.keys
     xs, ys = _values(table, keys[0]), _values(table, keys[1])
@@ -169,10 +188,7 @@ def _heat_map(figure, axis, table, column, title, current, chosen):
         norm = BoundaryNorm(np.arange(-0.5, len(VERDICTS)), cmap.N)
     else:
         cmap = plt.get_cmap("viridis")
-        finite = shown[np.isfinite(shown)]
-        low, high = (finite.min(), finite.max()) if finite.size else (0.0, 1.0)
-        if low == high:
-            low, high = low - 0.5, high + 0.5
+        low, high, spread_text = _spread(shown.ravel())
         norm = matplotlib.colors.Normalize(low, high)
     mesh = axis.pcolormesh(
         _edges(xs, log_x), _edges(ys, log_y), np.ma.masked_invalid(shown), cmap=cmap, norm=norm
@@ -181,7 +197,7 @@ def _heat_map(figure, axis, table, column, title, current, chosen):
         bar = figure.colorbar(mesh, ticks=range(len(VERDICTS)))
         bar.ax.set_yticklabels(VERDICTS)
     else:
-        bar = figure.colorbar(mesh, label=title)
+        bar = figure.colorbar(mesh, label=f"{title} ({spread_text})" if spread_text else title)
         if column in PERCENT:
             bar.ax.yaxis.set_major_formatter(PercentFormatter(xmax=1.0))
     handles = []
@@ -252,7 +268,12 @@ def _curve(axis, table, column, title, current, chosen):
             axis.axhline(level, color="tab:red", lw=1.5, label=label)
         if column in PERCENT:
             axis.yaxis.set_major_formatter(PercentFormatter(xmax=1.0))
+        low, high, spread_text = _spread(ys)
+        if column not in LIMITS and spread_text:
+            axis.set_ylim(low, high)
         axis.set_ylabel(title)
+        if spread_text:
+            axis.set_title(spread_text, fontsize=8)
     if current.get(key) is not None:
         axis.axvline(current[key], color="tab:red", ls="--", label="current gains")
     if chosen and chosen.get(key) is not None:

@@ -343,3 +343,19 @@ def test_full_arm_starts_drawn_out_to_the_boundary(passing):
     assert f"no counterexample ({theta.size - 1})" in _texts(svg)
     broken = ET.fromstring(plots.roa_slices(region, None, None, "rmrc", 7.0, {"theta_rad": [1]}))
     assert not any(i.startswith("roa-full-arm") for i in _ids(broken))
+
+
+def test_sweep_axes_show_how_small_a_spread_is():
+    """A 0.6 % spread fills about a third of an axis spanning ±1 % of its median."""
+    import numpy as np
+    from qverify.reports.sweep_html import MIN_SPAN, _spread
+
+    values = np.array([4.7339, 4.7338, 4.7200, np.nan])
+    low, high, text = _spread(values)
+    median = float(np.nanmedian(values))
+    assert high - low >= 2 * MIN_SPAN * median * (1 - 1e-12)
+    assert low <= 4.7200 and high >= 4.7339
+    assert text == f"spread {100 * (4.7339 - 4.72) / median:.2g} % of the median"
+    # A wide spread keeps its own range (with a margin).
+    low, high, _ = _spread(np.array([1.0, 3.0]))
+    assert low < 1.0 and high > 3.0 and high - low < 2.5
