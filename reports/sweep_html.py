@@ -150,6 +150,7 @@ def _markers(axis, keys, current, chosen):
 
 
 MIN_SPAN = 0.01  # an axis spans at least ±1 % of its median, so a tiny spread looks tiny
+ABSOLUTE = {"spectral_radius"}  # read against 1, not against its median: its own range
 
 
 def _spread(values: np.ndarray) -> tuple[float, float, str]:
@@ -189,6 +190,11 @@ def _heat_map(figure, axis, table, column, title, current, chosen):
     else:
         cmap = plt.get_cmap("viridis")
         low, high, spread_text = _spread(shown.ravel())
+        if column in ABSOLUTE:
+            finite = shown[np.isfinite(shown)]
+            low, high = (finite.min(), finite.max()) if finite.size else (0.0, 1.0)
+            if low == high:
+                low, high = low - 0.5, high + 0.5
         norm = matplotlib.colors.Normalize(low, high)
     mesh = axis.pcolormesh(
         _edges(xs, log_x), _edges(ys, log_y), np.ma.masked_invalid(shown), cmap=cmap, norm=norm
@@ -269,7 +275,7 @@ def _curve(axis, table, column, title, current, chosen):
         if column in PERCENT:
             axis.yaxis.set_major_formatter(PercentFormatter(xmax=1.0))
         low, high, spread_text = _spread(ys)
-        if column not in LIMITS and spread_text:
+        if column not in LIMITS and column not in ABSOLUTE and spread_text:
             axis.set_ylim(low, high)
         axis.set_ylabel(title)
         if spread_text:
