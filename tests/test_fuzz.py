@@ -141,7 +141,7 @@ BASES = {
     name: yaml.safe_load((EXAMPLES / name).read_text())
     for name in ("puma560_rmrc.yaml", "puma560_rac.yaml", "rrr_position.yaml")
 }
-QUICK = ["--no-sim", "--samples", "0", "--falsify", "20"]  # a few compiled runs: seconds
+QUICK = ["--no-sim", "--no-falsify", "--samples", "0"]  # the proofs alone: what fuzzing probes
 
 
 # ---------------------------------------------------------------------- value strategies
