@@ -1179,7 +1179,7 @@ def _tolerance_margin(analyses, margin, task, tolerance_position_m, tolerance_or
     if meets(margin * (1 - 1e-9)):
         return margin * (1 - 1e-9)
     low, high = 0.0, margin
-    for _ in range(12):  # 2^-12 of the margin: finer than the 4 digits reported
+    for _ in range(8):  # within 2^-8 of the margin, from below (what is reported is proved)
         middle = 0.5 * (low + high)
         low, high = (middle, high) if meets(middle) else (low, middle)
     return low

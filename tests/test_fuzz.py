@@ -527,6 +527,6 @@ def test_fuzz_command_lines(cli_folders, gate_results, data):
     with pytest.MonkeyPatch.context() as patch:
         patch.chdir(scratch)  # default outputs (sweep-<stem>.csv) land in the scratch folder
         patch.setattr(qverify.gate, "run_gate", cached_gate)
-        patch.setattr(qverify.reports.html, "render", lambda result: "<html>report</html>")
+        patch.setattr(qverify.reports.html, "render", lambda result, **_: "<html>report</html>")
         patch.setattr(qverify.reports.sweep_html, "write_sweep_report", small_sweep_report)
         run_cli(argv, _inputs(folder))
