@@ -151,7 +151,8 @@ MUTANTS = (
         "placement_bound_local_only", "proofs/suite.py",
         "    return 2.0 * distance / (sigma_start + math.sqrt(discriminant)) * (1 + 1e-12)",
         "    return distance / sigma_start",
-        ("tests/test_verdict_rule.py::test_placement_bound_holds_for_continuation_starts",),
+        ("tests/test_verdict_rule.py::test_placement_bound_holds_for_continuation_starts",
+         "tests/test_verdict_rule.py::test_placement_bound_is_the_root_of_its_comparison_equation"),
         "the placement bound drops its nonlinear term",
     ),
     Mutant(
