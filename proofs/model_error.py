@@ -1161,28 +1161,47 @@ def prove_model_error_margin(
 
 
 def _tolerance_margin(analyses, margin, task, tolerance_position_m, tolerance_orientation_deg):
-    """Largest ``|s − 1| <= margin`` whose proved ultimate bound meets the tolerance (the
-    bound grows with ``|s − 1|``: the disturbance bound is proportional to it), by bisection;
-    0 when none does."""
-    def meets(delta: float) -> bool:
+    """Largest ``|s − 1| <= margin`` found whose proved ultimate bound meets the tolerance, or
+    0. The bound grows with ``|s − 1|`` (the disturbance bound is proportional to it), about
+    linearly while small: from the bound at the margin, the linear estimate is tried, then
+    halved until it meets (a few evaluations; what is reported is a value that meets)."""
+    def bounds(delta: float):
         found = [a.ultimate(delta) for a in analyses if a.parameters]
         found = [b for b in found if b is not None]
         if not found:
-            return False
-        position = min(b[5][0] for b in found)
-        angle = _orientation_angle_deg(min(b[5][1] for b in found))
-        return (task != "pose" or position <= tolerance_position_m) and (
-            angle <= tolerance_orientation_deg)
+            return None
+        return (min(b[5][0] for b in found),
+                _orientation_angle_deg(min(b[5][1] for b in found)))
+
+    def meets(values) -> bool:
+        return values is not None and (task != "pose" or values[0] <= tolerance_position_m) \
+            and values[1] <= tolerance_orientation_deg
 
     if not margin > 0:
         return 0.0
-    if meets(margin * (1 - 1e-9)):
-        return margin * (1 - 1e-9)
-    low, high = 0.0, margin
-    for _ in range(8):  # within 2^-8 of the margin, from below (what is reported is proved)
-        middle = 0.5 * (low + high)
-        low, high = (middle, high) if meets(middle) else (low, middle)
-    return low
+    top = margin * (1 - 1e-9)
+    at_top = bounds(top)
+    if meets(at_top):
+        return top
+    if at_top is None:
+        return 0.0
+    ratios = [tolerance_orientation_deg / at_top[1] if at_top[1] > 0 else 1.0]
+    if task == "pose" and at_top[0] > 0:
+        ratios.append(tolerance_position_m / at_top[0])
+    delta, failing = top * min(1.0, *ratios) * 0.999, top
+    for _ in range(8):
+        if meets(bounds(delta)):
+            break
+        delta, failing = 0.5 * delta, delta
+    else:
+        return 0.0
+    # Refine between the value that meets and the one that does not (geometric steps; the
+    # RAC's analyses cost ~0.4 s an evaluation, so fewer there).
+    steps = 3 if any(isinstance(a, _RacAnalysis) for a in analyses) else 6
+    for _ in range(steps):
+        middle = math.sqrt(delta * failing)
+        delta, failing = (middle, failing) if meets(bounds(middle)) else (delta, middle)
+    return delta
 
 
 def _settle(analysis, parameter, level, start, tol_p, tol_deg, task) -> float | None:

@@ -317,11 +317,14 @@ def _closing_scale(inputs, gains, certificate, decay, sigma_path, lipschitz, squ
                                  parts)
         return sublevel_tube(bound, sigma_path, lipschitz, kjo, square).proved
 
-    low, high = 0.0, 1.0
-    for _ in range(40):
+    # Geometric bisection (the scale that closes is often far below 1): 2^-20 .. 1.
+    low, high = -20.0, 0.0
+    if not closes(2.0**low):
+        return 0.0
+    for _ in range(12 if inputs.controller == "rac" else 30):
         middle = 0.5 * (low + high)
-        low, high = (middle, high) if closes(middle) else (low, middle)
-    return low
+        low, high = (middle, high) if closes(2.0**middle) else (low, middle)
+    return 2.0**low
 
 
 def _decay(inputs, gains, certificate, kjp, kjo, w_d_max, for_tube: bool = False):
