@@ -351,7 +351,8 @@ class ModelErrorMargin:
             "invariant": self.invariant,
             "settle_time_s": self.settle_time_s,
             "steady_error_estimate": self.steady_error_estimate,
-            "proved": self.proved,
+            "proved": self.proved,  # every constant proved, or a premise listed below
+            "premises": list(self.premises),  # resolved by the gate's verdict rule
             "estimated": list(self.estimated),
             "ingredients": [i.as_dict() for i in self.ingredients],
             "parameters": dict(self.parameters),
