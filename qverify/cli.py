@@ -65,8 +65,40 @@ class Terminated(KeyboardInterrupt):
     ``finally`` (Dask clusters closed, temporary files removed) runs and exit is 143."""
 
 
-def _raise_terminated(signum, frame) -> None:
-    raise Terminated()
+_signals_received: list[int] = []
+"""SIGINT/SIGTERM seen in this run. A signal's exception can be swallowed where it lands (in
+an object's ``__del__`` or a compiled kernel's callback, which Python only reports as
+"Exception ignored"); the record keeps it, and :func:`_raise_if_signalled` raises it again
+before any output is written and before the run reports success."""
+
+
+def _interruption_for(signum: int) -> KeyboardInterrupt:
+    import signal
+
+    return Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
+
+
+def _on_signal(signum, frame) -> None:
+    _signals_received.append(signum)
+    raise _interruption_for(signum)
+
+
+def _unraisable_hook(previous):
+    """``sys.unraisablehook`` that keeps quiet about an interruption swallowed where it landed
+    (it is recorded, and raised again by :func:`_raise_if_signalled`)."""
+
+    def hook(unraisable) -> None:
+        if isinstance(unraisable.exc_value, KeyboardInterrupt) and _signals_received:
+            return
+        previous(unraisable)
+
+    return hook
+
+
+def _raise_if_signalled() -> None:
+    """Raise the interruption of a signal whose exception was swallowed on its way up."""
+    if _signals_received:
+        raise _interruption_for(_signals_received[0])
 
 
 def _interruption(exc: BaseException) -> KeyboardInterrupt | None:
@@ -561,7 +593,9 @@ def _run_sweep(args, tuning: bool, debug: bool) -> int:
     if simulate:
         check_simulation_budget(config)
     validate_grid(config, axes, simulate)
-    plan = OutputPlan(_input_files([args.file], [config]), notify=_say)
+    plan = OutputPlan(
+        _input_files([args.file], [config]), notify=_say, checkpoint=_raise_if_signalled
+    )
     prefix = None
     in_place = tuning and args.in_place
     if tuning:
@@ -831,7 +865,7 @@ def _report_invalid(
     if junit is not None:
         inputs = [f for f in files if _is_file(f)]
         try:
-            plan = OutputPlan(inputs, notify=_say)
+            plan = OutputPlan(inputs, notify=_say, checkpoint=_raise_if_signalled)
             plan.add(junit, "--junit")
             plan.write_texts([(junit, output.junit_invalid(exc.errors))])
         except QverifyError as error:
@@ -873,7 +907,9 @@ def _run_check(
     from qverify.gate import exit_code, run_gate
     from qverify.output import CheckProgress, human_table, json_line, junit_xml, output_width
 
-    plan = OutputPlan(_input_files(files, configs), notify=_say)
+    plan = OutputPlan(
+        _input_files(files, configs), notify=_say, checkpoint=_raise_if_signalled
+    )
     if junit is not None:
         plan.add(junit, "--junit")
     report_paths = _report_paths(report, files) if report is not None else []
@@ -1080,20 +1116,26 @@ def main(argv: Sequence[str] | None = None) -> int:
     import signal
     import threading
 
-    previous = None
+    previous = {}
+    _signals_received.clear()
+    previous_hook = sys.unraisablehook
     if threading.current_thread() is threading.main_thread():
-        previous = signal.signal(signal.SIGTERM, _raise_terminated)
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            previous[signum] = signal.signal(signum, _on_signal)
+        sys.unraisablehook = _unraisable_hook(previous_hook)
     try:
         return _main(args, debug)
     finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+        sys.unraisablehook = previous_hook
 
 
 def _main(args, debug: bool) -> int:
     try:
         with _warnings_shown_on_one_line(debug):
             code = _dispatch(args, debug)
+            _raise_if_signalled()
             sys.stdout.flush()  # a full device fails here, not at the interpreter's exit
             return code
     except QverifyError as exc:

@@ -311,12 +311,20 @@ class OutputPlan:
     ``inputs`` are the files the command reads (gains files, URDFs); an output may be none of
     them. :meth:`add` validates one output and raises :class:`OutputError` with the option that
     named it; :meth:`write_text` and :meth:`write_with` write atomically and announce a replaced
-    file through ``notify`` (one line; the CLI prints it on stderr).
+    file through ``notify`` (one line; the CLI prints it on stderr). ``checkpoint`` is called
+    before any file is replaced; it raises to stop the writes (the CLI raises there an
+    interruption whose exception was swallowed on its way up).
     """
 
-    def __init__(self, inputs: Iterable[str | Path], notify: Callable[[str], None] | None = None):
+    def __init__(
+        self,
+        inputs: Iterable[str | Path],
+        notify: Callable[[str], None] | None = None,
+        checkpoint: Callable[[], None] | None = None,
+    ):
         self.inputs = [str(p) for p in inputs]
         self.notify = notify
+        self.checkpoint = checkpoint
         self._outputs: dict[str, str] = {}  # real path -> option that named it
 
     def add(
@@ -427,6 +435,8 @@ class OutputPlan:
             self.notify(f"qverify: replaced the existing file {str(path)}")
 
     def write_text(self, path: str | Path, text: str) -> None:
+        if self.checkpoint is not None:
+            self.checkpoint()
         self._announce(path, atomic_write_text(path, text))
 
     def write_all(self, writes: list[tuple[str | Path, Callable[[Path], object]]]) -> None:
@@ -467,6 +477,8 @@ class OutputPlan:
                     raise OutputError(
                         f"cannot write {name!r}: {exc.strerror or exc}{kept}{others}"
                     ) from None
+            if self.checkpoint is not None:
+                self.checkpoint()
             held = {signal.SIGINT, signal.SIGTERM}
             main_thread = threading.current_thread() is threading.main_thread()
             if main_thread:
@@ -498,4 +510,6 @@ class OutputPlan:
         self.write_all([(path, writer(text)) for path, text in texts])
 
     def write_with(self, path: str | Path, write: Callable[[Path], object]) -> None:
+        if self.checkpoint is not None:
+            self.checkpoint()
         self._announce(path, atomic_write(path, write))

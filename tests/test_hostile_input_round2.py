@@ -509,7 +509,21 @@ def _interrupt_in_the_gate(monkeypatch, how: str):
     SystemError whose context is the KeyboardInterrupt), or by a real SIGTERM."""
     import signal
 
+    real_gate = qverify.gate.run_gate
+
+    class SignalledOnCollection:
+        """An object whose finaliser is where the signal lands: Python swallows an
+        exception raised in ``__del__`` ("Exception ignored in ..."), as it does when a
+        signal arrives while llvmlite disposes of a compiled object."""
+
+        def __del__(self):
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(0.2)  # the handler runs in here
+
     def gate(*args, **kwargs):
+        if how == "swallowed":
+            SignalledOnCollection()  # collected at once
+            return real_gate(*args, **kwargs)  # the run goes on to its end
         if how == "sigterm":
             os.kill(os.getpid(), signal.SIGTERM)
             time.sleep(5)  # the handler raises before this ends
@@ -524,7 +538,9 @@ def _interrupt_in_the_gate(monkeypatch, how: str):
     monkeypatch.setattr(qverify.gate, "run_gate", gate)
 
 
-@pytest.mark.parametrize(("how", "code"), [("numba", 130), ("sigterm", 143)])
+@pytest.mark.parametrize(
+    ("how", "code"), [("numba", 130), ("sigterm", 143), ("swallowed", 143)]
+)
 def test_an_interrupted_check_is_130_or_143_and_writes_nothing(how, code, tmp_path, capsys,
                                                                monkeypatch):
     _interrupt_in_the_gate(monkeypatch, how)
