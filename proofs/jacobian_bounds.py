@@ -52,11 +52,18 @@ on-disk cache: a proved number read back from a file would rest on that file's i
 
 from __future__ import annotations
 
+import base64
+import contextlib
 import hashlib
+import json
 import math
+import os
+import tempfile
 import threading
 import time
+import zlib
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -148,6 +155,10 @@ class ProvedNorm:
     #: arithmetic, below ``bound²``) rather than vertex by vertex; the two sets may overlap.
     interval_covered: int = 0
     float_error_bound: float = 0.0
+    #: ``search`` (the branch and bound ran in this process) or ``stored_partition`` (the
+    #: final boxes were replayed from a stored partition and every bound recomputed on them:
+    #: :func:`certify_jacobian_bounds`); the bound is proved the same way in both.
+    source: str = "search"
 
     @property
     def ratio(self) -> float:
@@ -173,6 +184,7 @@ class ProvedNorm:
             "interval_slack": self.interval_slack,
             "interval_covered": self.interval_covered,
             "float_error_bound": self.float_error_bound,
+            "source": self.source,
         }
 
 
@@ -766,8 +778,9 @@ def _initial_boxes(problem: _Problem) -> tuple[Array, Array]:
     return lower, upper
 
 
-def _local_maximum(problem: _Problem, start: Array) -> float:
-    """``||J||^2`` at a local maximum found from ``start`` within the box (a lower bound)."""
+def _local_maximum(problem: _Problem, start: Array) -> tuple[float, Array]:
+    """``||J||^2`` at a local maximum found from ``start`` within the box (a lower bound), and
+    that configuration (of the variable joints)."""
     bounds = [(problem.lower[i], problem.upper[i]) for i in problem.variables]
     low, high = [b[0] for b in bounds], [b[1] for b in bounds]
 
@@ -776,7 +789,8 @@ def _local_maximum(problem: _Problem, start: Array) -> float:
         return -float(_centre_values(problem, point, point)[0])
 
     found = minimize(negative, start, method="L-BFGS-B", bounds=bounds)
-    return -negative(found.x)
+    point = np.clip(np.asarray(found.x, dtype=float), low, high)
+    return -negative(point), point
 
 
 @dataclass
@@ -791,6 +805,11 @@ class _Search:
     leaves_lower: Array | None = None
     leaves_upper: Array | None = None
     leaves_values: Array | None = None  # each box's (float) vertex bound of ||J||^2
+    #: The split decisions that produced the leaves from :func:`_initial_boxes`, generation by
+    #: generation (:func:`_partition_leaves`), and the configuration where ``lower_squared``
+    #: was reached (None when it is ``start``'s).
+    partition: NDArray[np.uint8] | None = None
+    best_point: Array | None = None
 
 
 def _branch_and_bound(
@@ -815,12 +834,17 @@ def _branch_and_bound(
     per_box = _vertex_count(problem)
     lower_box, upper_box = _initial_boxes(problem)
     centres = _centre_values(problem, lower_box, upper_box)
-    best = max(float(np.max(centres)), start)
+    best, best_point = start, None
+    if float(np.max(centres)) > best:
+        top = int(np.argmax(centres))
+        best, best_point = float(centres[top]), 0.5 * (lower_box[top] + upper_box[top])
     if start == 0.0:
         for index in np.argsort(centres)[-3:]:
             middle = 0.5 * (lower_box[index] + upper_box[index])
-            best = max(best, _local_maximum(problem, middle))
-    search = _Search(math.inf, best, 0, 0, False)
+            value, point = _local_maximum(problem, middle)
+            if value > best:
+                best, best_point = value, point
+    search = _Search(math.inf, best, 0, 0, False, best_point=best_point)
     if ceiling**2 <= best * (1.0 + tolerance) ** 2:
         search.ceiling_reached = search.converged = True
         return search
@@ -832,21 +856,25 @@ def _branch_and_bound(
     closed_lower: list[Array] = []
     closed_upper: list[Array] = []
     closed_values: list[Array] = []
+    codes: list[NDArray[np.uint8]] = []  # per generation: 0 a leaf, 1 + v split in variable v
 
     def leaves(search: _Search, remaining: Array) -> _Search:
         search.leaves_lower = np.concatenate([*closed_lower, lower_box])
         search.leaves_upper = np.concatenate([*closed_upper, upper_box])
         search.leaves_values = np.concatenate([*closed_values, remaining])
+        search.partition = np.concatenate(codes)
         return search
     while True:
         target = best * (1.0 + tolerance) ** 2
-        search.lower_squared = best
+        search.lower_squared, search.best_point = best, best_point
         if ceiling**2 <= target:
             search.ceiling_reached = search.converged = True
             return search
         bounds, gains = _bounds_and_gains(problem, values)
         search.boxes += lower_box.shape[0]
         done = bounds <= target
+        code = np.zeros(lower_box.shape[0], dtype=np.uint8)
+        codes.append(code)
         if np.any(done):
             finished = max(finished, float(np.max(bounds[done])))
             closed_lower.append(lower_box[done])
@@ -868,6 +896,7 @@ def _branch_and_bound(
         apex_matters = gains.max(axis=1, keepdims=True) > 0
         score = np.where(apex_matters, np.where(revolute_dims, gains, -1.0), score)
         split = np.argmax(score, axis=1)
+        code[~done] = split + 1
         added = _vertex_values(problem, lower_box, upper_box, split)
         search.evaluations += added.size
         left, right = _children_values(problem, values, added, split)
@@ -880,7 +909,10 @@ def _branch_and_bound(
         lower_box = np.concatenate([lower_box, right_lower])
         upper_box = np.concatenate([left_upper, upper_box])
         values = np.concatenate([left, right])
-        best = max(best, float(np.max(_centre_values(problem, lower_box, upper_box))))
+        centres = _centre_values(problem, lower_box, upper_box)
+        if float(np.max(centres)) > best:
+            top = int(np.argmax(centres))
+            best, best_point = float(centres[top]), 0.5 * (lower_box[top] + upper_box[top])
 
 
 def _outward(value: float, problem: _Problem) -> float:
@@ -898,92 +930,155 @@ def _prove_norm(
     max_evaluations: int,
     fallback: tuple[float, str, float],
     interval_budget: int = DEFAULT_INTERVAL_BUDGET,
-) -> ProvedNorm:
+    stored: Any = None,
+) -> tuple[ProvedNorm, dict[str, Any] | None]:
     """The proved bound of one norm: branch and bound, or ``fallback = (bound, method,
     interval bound)`` (another proved bound, and the same bound recomputed in interval
     arithmetic) when that is smaller or the budget ran out. The result is then confirmed in
     outward-rounded interval arithmetic (:func:`_confirm_boxes` on the final boxes), and
-    raised to what the intervals prove if they disagree."""
+    raised to what the intervals prove if they disagree.
+
+    With ``stored`` (a record of a previous run, :func:`_norm_record`), the search is replaced
+    by the re-verification of the stored partition (:func:`_reverify_norm`) when that succeeds
+    and proves no more than the stored figure (to round-off); otherwise the search runs. Also
+    returns the record of the result (None when there was no search to store)."""
     started = time.perf_counter()
-    names = tuple(problem.names[i] for i in problem.variables)
-    has_columns = problem.size > 0 and (problem.columns == "p" or bool(problem.revolute.any()))
-    empty = np.zeros((1, 0))
-    leaves: tuple[Array, Array] = (empty, empty)
+    if stored is not None and problem.variables.size and _has_columns(problem):
+        try:
+            stored_bound = float(stored["bound"])
+            outcome = _reverify_norm(problem, stored, tolerance, max_evaluations, fallback)
+        except (ValueError, TypeError, KeyError, AttributeError, zlib.error):
+            outcome = None  # corrupt, truncated or for another problem: search again
+        if outcome is not None:
+            proved = _confirm_norm(problem, outcome, fallback, interval_budget, started,
+                                   "stored_partition")
+            # A looser bound than the stored one (beyond round-off) means the file was not
+            # what this code wrote for this problem: search, and store afresh.
+            if proved.bound <= stored_bound * (1.0 + _STORED_ROUNDOFF):
+                return proved, stored
+    outcome = _search_norm(problem, tolerance, max_evaluations, fallback)
+    proved = _confirm_norm(problem, outcome, fallback, interval_budget, started, "search")
+    return proved, _norm_record(problem, outcome, proved)
+
+
+def _has_columns(problem: _Problem) -> bool:
+    return problem.size > 0 and (problem.columns == "p" or bool(problem.revolute.any()))
+
+
+@dataclass
+class _NormOutcome:
+    """A norm's bound before the interval confirmation: the float-proved ``bound`` (margins
+    included), ``lower`` and where it was reached (``point``, variable joints), the method, the
+    final boxes with their float values, and the search's counts."""
+
+    bound: float
+    lower: float
+    method: str
+    boxes: int
+    evaluations: int
+    converged: bool
+    leaves: tuple[Array, Array]
     leaf_values: Array | None = None
-    if not has_columns:
-        bound, lower, method = _outward(0.0, problem), 0.0, "zero"
-        boxes = evaluations = 0
-        converged = True
-    elif problem.variables.size == 0:
+    partition: NDArray[np.uint8] | None = None
+    point: Array | None = None
+
+
+def _search_norm(
+    problem: _Problem, tolerance: float, max_evaluations: int, fallback: tuple[float, str, float]
+) -> _NormOutcome:
+    """The search part of :func:`_prove_norm` (no interval confirmation)."""
+    empty = np.zeros((1, 0))
+    if not _has_columns(problem):
+        return _NormOutcome(_outward(0.0, problem), 0.0, "zero", 0, 0, True, (empty, empty))
+    if problem.variables.size == 0:
         vertex = _vertex_norms_squared(problem, _options(problem, empty, empty, False))
         bound = _outward(math.sqrt(max(float(vertex[0, 0]), 0.0)), problem)
         lower = math.sqrt(max(float(_centre_values(problem, empty, empty)[0]), 0.0))
         method = "zero" if bound == 0.0 else "exact"
-        boxes = evaluations = 1
-        converged = True
         if fallback[0] < bound:
             bound, method = fallback[0], fallback[1]
-    else:
-        search = _branch_and_bound(problem, tolerance, max_evaluations, fallback[0])
-        bound_squared, lower_squared = search.bound_squared, search.lower_squared
-        boxes, evaluations, converged = search.boxes, search.evaluations, search.converged
-        if search.leaves_lower is not None and search.leaves_upper is not None:
-            leaves = (search.leaves_lower, search.leaves_upper)
-            leaf_values = search.leaves_values
-        rung = tolerance
-        # While it is cheap, tighten: a fresh search at half the tolerance (every rung is
-        # proved).
-        while (
-            search.converged
-            and not search.ceiling_reached
-            and evaluations < _REFINE_EVALUATIONS
-            and rung > _FINEST_TOLERANCE
-        ):
-            rung /= 2.0
-            search = _branch_and_bound(
-                problem, rung, _REFINE_EVALUATIONS, fallback[0], start=lower_squared
-            )
-            boxes += search.boxes
-            evaluations += search.evaluations
-            lower_squared = max(lower_squared, search.lower_squared)
-            if search.converged and search.bound_squared < bound_squared:
-                bound_squared = search.bound_squared
-                if search.leaves_lower is not None and search.leaves_upper is not None:
-                    leaves = (search.leaves_lower, search.leaves_upper)
-                    leaf_values = search.leaves_values
-        bound = _outward(math.sqrt(bound_squared), problem)
-        method = "branch_and_bound"
-        if fallback[0] <= bound:  # also when the search stopped at the fallback (bound = inf)
-            bound, method = fallback[0], fallback[1]
-        lower = math.sqrt(max(lower_squared, 0.0))
+        return _NormOutcome(bound, lower, method, 1, 1, True, (empty, empty))
+    search = _branch_and_bound(problem, tolerance, max_evaluations, fallback[0])
+    bound_squared, lower_squared = search.bound_squared, search.lower_squared
+    point = search.best_point
+    boxes, evaluations, converged = search.boxes, search.evaluations, search.converged
+    leaves: tuple[Array, Array] = (empty, empty)
+    leaf_values, partition = None, None
+    if search.leaves_lower is not None and search.leaves_upper is not None:
+        leaves = (search.leaves_lower, search.leaves_upper)
+        leaf_values, partition = search.leaves_values, search.partition
+    rung = tolerance
+    # While it is cheap, tighten: a fresh search at half the tolerance (every rung is proved).
+    while (
+        search.converged
+        and not search.ceiling_reached
+        and evaluations < _REFINE_EVALUATIONS
+        and rung > _FINEST_TOLERANCE
+    ):
+        rung /= 2.0
+        search = _branch_and_bound(
+            problem, rung, _REFINE_EVALUATIONS, fallback[0], start=lower_squared
+        )
+        boxes += search.boxes
+        evaluations += search.evaluations
+        if search.lower_squared > lower_squared and search.best_point is not None:
+            lower_squared, point = search.lower_squared, search.best_point
+        if search.converged and search.bound_squared < bound_squared:
+            bound_squared = search.bound_squared
+            if search.leaves_lower is not None and search.leaves_upper is not None:
+                leaves = (search.leaves_lower, search.leaves_upper)
+                leaf_values, partition = search.leaves_values, search.partition
+    bound = _outward(math.sqrt(bound_squared), problem)
+    method = "branch_and_bound"
+    if fallback[0] <= bound:  # also when the search stopped at the fallback (bound = inf)
+        bound, method = fallback[0], fallback[1]
+    lower = math.sqrt(max(lower_squared, 0.0))
+    return _NormOutcome(bound, lower, method, boxes, evaluations, converged, leaves,
+                        leaf_values, partition, point)
+
+
+def _confirm_norm(
+    problem: _Problem,
+    outcome: _NormOutcome,
+    fallback: tuple[float, str, float],
+    interval_budget: int,
+    started: float,
+    source: str,
+) -> ProvedNorm:
+    """The interval confirmation part of :func:`_prove_norm`, the same whether ``outcome``
+    came from a search or from a stored partition."""
     searched = time.perf_counter()
+    names = tuple(problem.names[i] for i in problem.variables)
+    bound, method, leaves, leaf_values = (
+        outcome.bound, outcome.method, outcome.leaves, outcome.leaf_values
+    )
     charge = _interval_reduction_charge(problem)
     slack, covered, error_bound = 1.0, 0, 0.0
     if method == fallback[1]:
         confirmed, checked = fallback[2] <= bound, 0
         bound = max(bound, fallback[2])
-    elif method == "zero" and not has_columns:
+    elif method == "zero" and not _has_columns(problem):
         confirmed, checked = charge <= bound, 0
         bound = max(bound, float(_up(np.float64(charge))) if charge > 0 else 0.0)
     else:  # branch_and_bound, or exact / zero at the single configuration
         error = None
         if leaf_values is not None and problem.variables.size:
             error = _search_error_bound(problem, leaves[0], leaves[1])
-        outcome = _confirm_boxes(
+        confirmation = _confirm_boxes(
             problem, leaves[0], leaves[1], leaf_values, bound, charge, interval_budget, error
         )
         confirmed, bound, checked, slack = (
-            outcome.confirmed, outcome.bound, outcome.boxes, outcome.slack
+            confirmation.confirmed, confirmation.bound, confirmation.boxes, confirmation.slack
         )
-        covered, error_bound = outcome.covered, outcome.error
+        covered, error_bound = confirmation.covered, confirmation.error
     return ProvedNorm(
         bound,
-        lower,
+        outcome.lower,
         method,
         names,
-        boxes,
-        evaluations,
-        converged,
+        outcome.boxes,
+        outcome.evaluations,
+        outcome.converged,
         time.perf_counter() - started,
         interval_confirmed=confirmed,
         interval_leaves=checked,
@@ -992,7 +1087,153 @@ def _prove_norm(
         interval_slack=slack,
         interval_covered=covered,
         float_error_bound=error_bound,
+        source=source,
     )
+
+
+# --------------------------------------------------------------- stored partitions
+# A search's final boxes are the leaves of a bisection tree grown from :func:`_initial_boxes`,
+# one generation at a time: every live box is either a leaf (code 0) or halved at the
+# midpoint of variable ``v`` (code ``1 + v``), left halves then right halves becoming the next
+# generation. That code sequence is stored; :func:`_partition_leaves` replays it, so whatever
+# the file holds, the leaves partition the joint box by construction (a box is only ever
+# replaced by its two halves), and :func:`_reverify_norm` recomputes every number from them.
+class _StoredPartitionError(ValueError):
+    """A stored partition cannot be replayed (truncated, trailing codes, too large, ...)."""
+
+
+_STORED_ROUNDOFF = 1e-12  # the re-verified bound may exceed the stored one by this (relative)
+_MAX_GENERATIONS = 512
+
+
+def _partition_leaves(
+    problem: _Problem, codes: NDArray[np.uint8], max_leaves: int
+) -> tuple[Array, Array]:
+    """The leaves of the bisection tree ``codes`` grown from :func:`_initial_boxes`, with the
+    same float midpoints as :func:`_branch_and_bound` (so the same boxes, bit for bit). Raises
+    :class:`_StoredPartitionError` when the codes run out while boxes are live, are left over,
+    name no variable, or make more than ``max_leaves`` boxes."""
+    lower, upper = _initial_boxes(problem)
+    dimension = lower.shape[1]
+    codes = np.asarray(codes, dtype=np.uint8).ravel()
+    position, generations = 0, 0
+    closed_lower: list[Array] = []
+    closed_upper: list[Array] = []
+    closed = 0
+    while lower.shape[0]:
+        count = lower.shape[0]
+        generations += 1
+        if position + count > codes.size:
+            raise _StoredPartitionError("the partition ends while boxes are still open")
+        if closed + count > max_leaves or generations > _MAX_GENERATIONS:
+            raise _StoredPartitionError("the partition is larger than the search budget")
+        code = codes[position : position + count]
+        position += count
+        if int(code.max()) > dimension:
+            raise _StoredPartitionError("a split names no variable of the problem")
+        leaf = code == 0
+        closed_lower.append(lower[leaf])
+        closed_upper.append(upper[leaf])
+        closed += int(np.count_nonzero(leaf))
+        lower, upper = lower[~leaf], upper[~leaf]
+        split = code[~leaf].astype(np.intp) - 1
+        rows = np.arange(lower.shape[0])
+        middle = 0.5 * (lower[rows, split] + upper[rows, split])
+        left_upper = upper.copy()
+        left_upper[rows, split] = middle
+        right_lower = lower.copy()
+        right_lower[rows, split] = middle
+        lower = np.concatenate([lower, right_lower])
+        upper = np.concatenate([left_upper, upper])
+    if position != codes.size:
+        raise _StoredPartitionError("the partition has codes left over")
+    return np.concatenate(closed_lower), np.concatenate(closed_upper)
+
+
+def _stored_point(problem: _Problem, stored: dict[str, Any]) -> Array | None:
+    """The stored best configuration, clipped into the box (None when absent or malformed)."""
+    point = stored.get("point")
+    if not isinstance(point, list) or len(point) != problem.variables.size:
+        return None
+    values = np.array([float(v) for v in point], dtype=float)
+    if not np.all(np.isfinite(values)):
+        return None
+    variables = problem.variables
+    return np.clip(values, problem.lower[variables], problem.upper[variables])
+
+
+def _reverify_norm(
+    problem: _Problem,
+    stored: dict[str, Any],
+    tolerance: float,
+    max_evaluations: int,
+    fallback: tuple[float, str, float],
+) -> _NormOutcome | None:
+    """:func:`_search_norm`'s outcome rebuilt from a stored record without searching.
+
+    ``branch_and_bound``: the leaves are replayed from the stored codes (a partition by
+    construction), every leaf's vertex bound (B) is recomputed, and the bound is their
+    maximum with the same margins; ``lower`` is ``||J||`` recomputed at the leaf centres and at
+    the stored configuration (clipped into the box): configurations in the box, whatever the
+    file says. A fallback record takes the fallback bound, proved on its own. Nothing numeric
+    in the record enters the bound except through the partition, which only decides how tight
+    it is. None when the record is not of a method this norm can have."""
+    method = stored["method"]
+    point = _stored_point(problem, stored)
+    converged = bool(stored.get("converged", False))
+    if method == fallback[1]:
+        lower_box, upper_box = _initial_boxes(problem)
+        centres = _centre_values(problem, lower_box, upper_box)
+        lower_squared = float(np.max(centres))
+        if point is not None:
+            lower_squared = max(lower_squared, float(_centre_values(problem, point[None],
+                                                                    point[None])[0]))
+        empty = np.zeros((1, 0))
+        return _NormOutcome(fallback[0], math.sqrt(max(lower_squared, 0.0)), method, 0, 0,
+                            converged, (empty, empty), point=point)
+    if method != "branch_and_bound":
+        return None
+    codes = np.frombuffer(zlib.decompress(base64.b64decode(stored["partition"],
+                                                           validate=True)), dtype=np.uint8)
+    per_box = _vertex_count(problem)
+    initial = _initial_boxes(problem)[0].shape[0]
+    lower_box, upper_box = _partition_leaves(
+        problem, codes, max(max_evaluations, _REFINE_EVALUATIONS) // per_box + initial
+    )
+    values = _vertex_values(problem, lower_box, upper_box).max(axis=1)
+    lower_squared = float(np.max(_centre_values(problem, lower_box, upper_box)))
+    if point is not None:
+        lower_squared = max(lower_squared, float(_centre_values(problem, point[None],
+                                                                point[None])[0]))
+    bound = _outward(math.sqrt(float(np.max(values))), problem)
+    if fallback[0] <= bound:
+        bound, method = fallback[0], fallback[1]
+    return _NormOutcome(bound, math.sqrt(max(lower_squared, 0.0)), method,
+                        int(lower_box.shape[0]), int(lower_box.shape[0]) * per_box, converged,
+                        (lower_box, upper_box), values, codes, point)
+
+
+def _norm_record(
+    problem: _Problem, outcome: _NormOutcome, proved: ProvedNorm
+) -> dict[str, Any] | None:
+    """What :func:`_reverify_norm` needs to redo ``proved`` without a search (JSON types), or
+    None when there was no search (no variable joint: recomputing is immediate)."""
+    if not problem.variables.size or not _has_columns(problem):
+        return None
+    record: dict[str, Any] = {
+        "method": outcome.method,
+        "bound": proved.bound,
+        "converged": bool(outcome.converged),
+        "point": None if outcome.point is None else [float(v) for v in outcome.point],
+    }
+    if outcome.method == "branch_and_bound":
+        if outcome.partition is None:
+            return None
+        record["partition"] = base64.b64encode(
+            zlib.compress(np.ascontiguousarray(outcome.partition, dtype=np.uint8).tobytes(), 9)
+        ).decode("ascii")
+        record["leaves"] = int(outcome.leaves[0].shape[0])
+    return record
 
 
 def _axis_partition_bound(chain: SerialChain) -> float:
@@ -1832,6 +2073,92 @@ def clear_jacobian_bounds_cache() -> None:
         _SAMPLED_CACHE.clear()
 
 
+#: Version of the stored-partition file format; part of the file's key.
+PARTITION_FORMAT = 1
+
+
+def partition_cache_dir() -> Path | None:
+    """Where stored partitions live: ``$QVERIFY_CACHE_DIR`` if set (non-empty), else
+    ``$XDG_CACHE_HOME/qverify``, else ``~/.cache/qverify``; None when no home is known."""
+    explicit = os.environ.get("QVERIFY_CACHE_DIR")
+    if explicit:
+        return Path(explicit)
+    xdg = os.environ.get("XDG_CACHE_HOME")
+    if xdg and os.path.isabs(xdg):
+        return Path(xdg) / "qverify"
+    try:
+        return Path.home() / ".cache" / "qverify"
+    except (RuntimeError, KeyError, OSError):
+        return None
+
+
+def _partition_file_key(key: str, tolerance: float, max_evaluations: int,
+                        within_limits: bool) -> dict[str, Any]:
+    return {
+        "format": PARTITION_FORMAT,
+        "method": METHOD_VERSION,
+        "geometry": key,
+        "tolerance": float(tolerance),
+        "max_evaluations": int(max_evaluations),
+        "within_limits": bool(within_limits),
+    }
+
+
+def partition_cache_path(chain: SerialChain, tolerance: float = DEFAULT_TOLERANCE,
+                         max_evaluations: int = DEFAULT_MAX_EVALUATIONS, *,
+                         within_limits: bool = True) -> Path | None:
+    """The file the partitions of ``chain``'s bounds are stored in (None without a cache
+    directory): named by a hash of :func:`chain_geometry_key`, :data:`METHOD_VERSION`,
+    :data:`PARTITION_FORMAT`, the tolerance, the budget and ``within_limits``."""
+    directory = partition_cache_dir()
+    if directory is None:
+        return None
+    fields = _partition_file_key(chain_geometry_key(chain), tolerance, max_evaluations,
+                                 within_limits)
+    name = hashlib.sha256(json.dumps(fields, sort_keys=True).encode()).hexdigest()[:40]
+    return directory / f"jacobian-partition-{name}.json"
+
+
+def _load_partitions(path: Path | None, fields: dict[str, Any]) -> dict[str, Any]:
+    """The stored records ``{"kJp": ..., "kJo": ...}`` at ``path`` if the file is readable,
+    is JSON and is for exactly ``fields``; else ``{}``. Nothing read here is trusted: it only
+    says which boxes to recompute."""
+    if path is None:
+        return {}
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return {}
+    if not isinstance(data, dict) or data.get("key") != fields:
+        return {}
+    records = data.get("norms")
+    if not isinstance(records, dict):
+        return {}
+    return {name: records[name] for name in ("kJp", "kJo") if isinstance(records.get(name), dict)}
+
+
+def _store_partitions(path: Path | None, fields: dict[str, Any],
+                      records: dict[str, dict[str, Any] | None]) -> None:
+    """Write the records atomically (a temporary file renamed); an unwritable directory or a
+    full disk only means nothing is stored."""
+    if path is None:
+        return
+    text = json.dumps({"key": fields, "norms": records}, separators=(",", ":"))
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        handle, temporary = tempfile.mkstemp(prefix=".partition-", dir=path.parent)
+        try:
+            with os.fdopen(handle, "w", encoding="utf-8") as stream:
+                stream.write(text)
+            os.replace(temporary, path)
+        except BaseException:
+            with contextlib.suppress(OSError):
+                os.unlink(temporary)
+            raise
+    except OSError:
+        pass
+
+
 def certify_jacobian_bounds(
     chain: SerialChain,
     tolerance: float = DEFAULT_TOLERANCE,
@@ -1839,6 +2166,7 @@ def certify_jacobian_bounds(
     *,
     within_limits: bool = True,
     use_cache: bool = True,
+    stored_partitions: bool = True,
 ) -> JacobianCertificate:
     """Proved ``kJp`` and ``kJo`` of ``chain`` over its joint box, with their evidence.
 
@@ -1847,8 +2175,15 @@ def certify_jacobian_bounds(
     (``converged`` False; the bound, still proved, is looser). ``within_limits=False`` proves
     the bounds for every angle of every revolute joint instead (prismatic joints keep their
     limits), for a certificate that must not assume the joints stay within their limits.
-    Cached per :func:`chain_geometry_key` and the parameters. Raises :class:`ModelError` when
-    ``||J_p||`` is unbounded (a prismatic joint with infinite limits after a revolute joint).
+    Cached in-process per :func:`chain_geometry_key` and the parameters (``use_cache``).
+
+    With ``stored_partitions`` (the default), a search's final partition is written to
+    :func:`partition_cache_path`, and a later process replays it instead of searching: every
+    box bound and the interval confirmation are recomputed on the replayed boxes, so the bound
+    is proved as a fresh search proves it (``ProvedNorm.source`` says which ran). A missing,
+    corrupt or foreign file, or one whose replay proves a looser bound than it records, means
+    a fresh search (and a new file). Raises :class:`ModelError` when ``||J_p||`` is unbounded
+    (a prismatic joint with infinite limits after a revolute joint).
     """
     if isinstance(tolerance, bool) or not isinstance(tolerance, (int, float)):
         raise JacobianBoundsError(f"tolerance: expected a number in (0, 1), found {tolerance!r}")
@@ -1871,18 +2206,33 @@ def certify_jacobian_bounds(
             return cached
     started = time.perf_counter()
     position_problem = _position_problem(chain, within_limits)  # raises if unbounded
-    position = _prove_norm(
+    fields = _partition_file_key(key, float(tolerance), int(max_evaluations), within_limits)
+    path = (
+        partition_cache_path(chain, float(tolerance), int(max_evaluations),
+                             within_limits=within_limits)
+        if stored_partitions else None
+    )
+    stored = _load_partitions(path, fields)
+    position, position_record = _prove_norm(
         position_problem,
         float(tolerance),
         int(max_evaluations),
         (_lever_bound(chain), "lever", _interval_lever_bound(chain)),
+        stored=stored.get("kJp"),
     )
-    orientation = _prove_norm(
+    orientation, orientation_record = _prove_norm(
         _orientation_problem(chain, within_limits),
         float(tolerance),
         int(max_evaluations),
         (_axis_partition_bound(chain), "axis_partition", _interval_axis_partition_bound(chain)),
+        stored=stored.get("kJo"),
     )
+    # Store when a norm that has something to store was searched afresh.
+    if any(
+        record is not None and proved.source == "search"
+        for proved, record in ((position, position_record), (orientation, orientation_record))
+    ):
+        _store_partitions(path, fields, {"kJp": position_record, "kJo": orientation_record})
     certificate = JacobianCertificate(
         position, orientation, key, float(tolerance), time.perf_counter() - started
     )

@@ -36,6 +36,14 @@ ARMS = [(name, None) for name in BUNDLED_ARMS] + [
 SAMPLES = 20000
 
 
+@pytest.fixture(scope="module", autouse=True)
+def _private_partition_cache(tmp_path_factory):
+    """Stored partitions go to a directory of this module's own (never the user's cache)."""
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setenv("QVERIFY_CACHE_DIR", str(tmp_path_factory.mktemp("partitions")))
+        yield
+
+
 def _arm(name: str, end_effector: str | None) -> SerialChain:
     return load_arm(name, end_effector) if end_effector else load_arm(name)
 

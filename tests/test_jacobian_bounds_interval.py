@@ -22,6 +22,14 @@ mp = mpmath.mp
 
 
 @pytest.fixture(scope="module", autouse=True)
+def _private_partition_cache(tmp_path_factory):
+    """Stored partitions go to a directory of this module's own (never the user's cache)."""
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setenv("QVERIFY_CACHE_DIR", str(tmp_path_factory.mktemp("partitions")))
+        yield
+
+
+@pytest.fixture(scope="module", autouse=True)
 def _precision():
     old = mp.dps
     mp.dps = 60
