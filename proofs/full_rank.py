@@ -34,8 +34,8 @@ import numpy as np
 from qverify.gains import RacGains, RmrcGains, smallest_eigenvalue
 from qverify.kinematics import SerialChain, singularity_margin
 
-__all__ = ["TubeResult", "jacobian_lipschitz", "lever_arm_bounds", "path_sigma_lower_bound",
-           "full_rank_tube"]
+__all__ = ["TubeResult", "jacobian_lipschitz", "lever_lipschitz", "lever_arm_bounds",
+           "path_sigma_lower_bound", "full_rank_tube"]
 
 
 @dataclass(frozen=True)
@@ -86,13 +86,24 @@ def jacobian_lipschitz(chain: SerialChain, rows: slice = slice(0, 6)) -> float:
     """Proved ``L`` with ``‖J_r(q) − J_r(q')‖₂ <= L |q − q'|₂`` (module docstring, item 1).
 
     **Where it holds:** for every angle of every revolute joint (the whole circle, not only
-    the joint limits: the levers ``R_i`` of :func:`lever_arm_bounds` do not depend on ``q``),
-    with every prismatic joint within its limits (its travel enters ``R_i``), and for any
-    segment between two such configurations (mean-value inequality on
-    ``sup ||∂J/∂q_k||_F``). ``rows`` selects the task rows of ``J = [J_p; J_o]``.
+    the joint limits), with every prismatic joint within its limits, and for any segment
+    between two such configurations (mean-value inequality). ``rows`` selects the task rows of
+    ``J = [J_p; J_o]``. The smaller of two proved bounds: the vertex bound on
+    ``sup_q sup_{|v|=1} ‖dJ_r(q)[v]‖₂`` of :func:`qverify.proofs.lipschitz.vertex_lipschitz_bound`
+    (cached per geometry and rows) and the lever-arm bound :func:`lever_lipschitz`.
     ``tests/test_lipschitz_bound.py`` holds it above dense sampled difference quotients and
-    derivative operator norms on the whole circle; it is about 2.2 times their supremum.
+    derivative operator norms on the whole circle (``docs/decay_and_settle_time.md`` lists the
+    ratios).
     """
+    from qverify.proofs.lipschitz import vertex_lipschitz_bound
+
+    return min(vertex_lipschitz_bound(chain, rows), lever_lipschitz(chain, rows))
+
+
+def lever_lipschitz(chain: SerialChain, rows: slice = slice(0, 6)) -> float:
+    """The lever-arm bound on ``L`` (the levers ``R_i`` of :func:`lever_arm_bounds` do not
+    depend on ``q``): ``sqrt(Σ_k Σ_i b_ik²) >= sqrt(Σ_k ‖∂J/∂q_k‖_F²)``, ``b_ik`` a bound on
+    ``|∂ col_i / ∂ q_k|``; about 2.2 times the sampled supremum."""
     n = chain.dof
     revolute = chain.revolute_mask
     lever = lever_arm_bounds(chain)

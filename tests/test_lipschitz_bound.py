@@ -6,14 +6,17 @@ References, independent of the bound's derivation: difference quotients
 ``||J(q) - J(q')||_2 / |q - q'|`` of the kinematics module's Jacobian at random pairs (near
 and far), and the operator norm ``sup_{|v|=1} ||dJ(q)[v]||_2`` of the derivative, from the
 closed-form ``J_dot`` (held to central finite differences of ``J``) maximised over ``v`` by
-a higher-order power iteration.
+a higher-order power iteration. The multi-affine tensor of ``proofs/lipschitz.py`` is held to
+the kinematics module's ``J_dot`` on the circles and to exact affinity in each ``(cos, sin)``
+pair off them (what the vertex argument needs), and a planted missing term is caught.
 """
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from qverify.proofs.full_rank import jacobian_lipschitz
+from qverify.proofs import lipschitz
+from qverify.proofs.full_rank import jacobian_lipschitz, lever_lipschitz
 
 from qverify.arms import BUNDLED_ARMS, load_arm
 from qverify.kinematics import task_rows
@@ -99,5 +102,64 @@ def test_lipschitz_bound_dominates_the_derivative_operator_norm(name, task):
         q[top[better]], norms[top[better]] = trial[better], trial_norms[better]
     sampled = float(np.max(norms))
     assert sampled <= bound
-    # Not vacuous: the geometric bound is about 2.2x the sampled supremum (docs).
-    assert sampled >= bound / 3.0
+    # Not vacuous: the bound is 1.1-2.0x the sampled supremum (docs).
+    assert sampled >= bound / 2.1
+
+
+def _circle_values(chain, q):
+    return [np.stack([np.cos(q[:, i]), np.sin(q[:, i])], 1) if chain.revolute_mask[i]
+            else q[:, i] for i in range(chain.dof)]
+
+
+@pytest.mark.parametrize("name", BUNDLED_ARMS)
+def test_multiaffine_tensor_is_the_derivative_on_the_circles_and_affine_off_them(name):
+    chain = load_arm(name)
+    n = chain.dof
+    rng = np.random.default_rng(13)
+    q = _circle(chain, rng, 64)
+    tensor = lipschitz.derivative_tensor_multiaffine(chain, _circle_values(chain, q))
+    np.testing.assert_allclose(tensor, _derivative_tensor(chain, q, slice(0, 6)), atol=1e-12)
+    # Off the circles: affine in each w_k (the others held anywhere in the plane).
+    values = [rng.normal(size=(64, 2)) * 1.5 for _ in range(n)]
+    for k in range(n):
+        w0, w1, t = rng.normal(size=(64, 2)), rng.normal(size=(64, 2)), rng.normal(size=(64, 1))
+        at = [list(values) for _ in range(3)]
+        at[0][k], at[1][k], at[2][k] = w0, w1, (1 - t) * w0 + t * w1
+        t0, t1, tt = (lipschitz.derivative_tensor_multiaffine(chain, v) for v in at)
+        np.testing.assert_allclose(tt, (1 - t[:, :, None, None]) * t0 + t[:, :, None, None] * t1,
+                                   atol=1e-9)
+
+
+@pytest.mark.parametrize("name", ["puma560", "ur5e", "panda"])
+def test_vertex_bound_improves_on_the_lever_bound(name):
+    chain = load_arm(name)
+    for task in TASKS:
+        rows = task_rows(task)
+        assert jacobian_lipschitz(chain, rows) <= lever_lipschitz(chain, rows)
+    # Where the vertex bound is designed to help, it does (docs: PUMA pose 2.94 vs 4.70).
+    assert lipschitz.vertex_lipschitz_bound(chain) < 0.85 * lever_lipschitz(chain)
+
+
+def test_a_missing_term_is_caught(monkeypatch):
+    """Drop the suffix term ``A_j (a_j x d_k l_j)`` (a joint at or after column j moving the
+    tool point): the bound then falls below sampled derivative norms."""
+    chain = load_arm("puma560")
+    exact = lipschitz.derivative_tensor_multiaffine
+
+    def planted(chain, values):
+        tensor = exact(chain, values).copy()
+        n = chain.dof
+        upper = np.triu(np.ones((n, n), dtype=bool))  # [j, k] with k >= j
+        tensor[:, :, :3, :] *= ~upper.T[None, :, None, :]
+        return tensor
+
+    lipschitz.clear_lipschitz_cache()
+    monkeypatch.setattr(lipschitz, "derivative_tensor_multiaffine", planted)
+    try:
+        wrong = lipschitz.vertex_lipschitz_bound(chain, slice(0, 3))
+    finally:
+        lipschitz.clear_lipschitz_cache()
+    rng = np.random.default_rng(14)
+    q = _circle(chain, rng, 1500)
+    sampled = float(np.max(_operator_norms(_derivative_tensor(chain, q, slice(0, 3)), 20)))
+    assert sampled > wrong
