@@ -1,0 +1,48 @@
+"""The proved Lipschitz constant of J per bundled arm and task: the lever bound (old), the
+vertex bound of ``proofs/lipschitz.py`` (new; ``full_rank.jacobian_lipschitz`` is the smaller
+of the two), the sampled supremum of ``sup_{|v|=1} ||dJ(q)[v]||_2`` over the whole circle (a
+lower estimate of the best possible L), new / sampled, and the seconds of the first (uncached)
+vertex bound.
+
+Run:  .venv/bin/python benchmarks/bench_lipschitz.py [--samples 2000]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+from bench_jacobian_bounds import _sampled_derivative_norm
+from qverify.proofs.full_rank import jacobian_lipschitz, lever_lipschitz
+from qverify.proofs.lipschitz import clear_lipschitz_cache, vertex_lipschitz_bound
+
+from qverify.arms import BUNDLED_ARMS, load_arm
+from qverify.kinematics import task_rows
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--samples", type=int, default=2000)
+    args = parser.parse_args()
+    vertex_lipschitz_bound(load_arm("spherical_wrist"))  # imports and LAPACK warm-up
+    print("| arm | rows | old | new | sampled | new / sampled | old / sampled | seconds |")
+    print("|---|---|---|---|---|---|---|---|")
+    for name in BUNDLED_ARMS:
+        chain = load_arm(name)
+        for task in ("pose", "position", "orientation"):
+            rows = task_rows(task)
+            clear_lipschitz_cache()
+            started = time.perf_counter()
+            vertex_lipschitz_bound(chain, rows)
+            spent = time.perf_counter() - started
+            old, new = lever_lipschitz(chain, rows), jacobian_lipschitz(chain, rows)
+            sampled = _sampled_derivative_norm(chain, rows, args.samples)
+            assert sampled <= new, (name, task, sampled, new)
+            ratio = f"{new / sampled:.3f}" if sampled > 0 else "—"
+            old_ratio = f"{old / sampled:.3f}" if sampled > 0 else "—"
+            print(f"| {name} | {task} | {old:.3f} | {new:.3f} | {sampled:.3f} | {ratio} "
+                  f"| {old_ratio} | {spent:.2f} |")
+
+
+if __name__ == "__main__":
+    main()
