@@ -6,7 +6,8 @@ Run:  .venv/bin/python benchmarks/bench_jacobian_bounds.py [--samples 20000]
 "proved" is ``certify_jacobian_bounds`` (branch and bound / axis partition, within the joint
 limits); "sampled" is ``sampled_jacobian_norms`` (uniform samples plus local maximisation), a
 lower estimate; "ratio" is proved / sampled (the target is <= 1.02). Each arm's first call
-starts from an empty cache; the cached call is a second ``certify_jacobian_bounds`` on a freshly
+starts from an empty cache and searches (``stored_partitions=False``); the cached call is a
+second ``certify_jacobian_bounds`` on a freshly
 loaded copy of the arm (the cache is keyed by geometry and limits, not by object). The table
 ends with the arms whose cache entries coincide (bit-identical geometry and limits), then the
 interval confirmation of every norm (boxes confirmed by the a-priori round-off bound / vertex by
@@ -14,21 +15,34 @@ vertex / in all, and its time), then the Lipschitz constant of J per task: the p
 ``full_rank.jacobian_lipschitz`` against the sampled supremum of ``sup_{|v|=1} ||dJ(q)[v]||``
 over the whole circle (random configurations, power iteration over ``v``, local moves), a
 lower estimate.
+
+The first table is the re-verification of a stored partition against a fresh search, side by
+side, per bundled arm (the tool point, and the payload's centre of mass with model_error's
+budget of 4·10⁶ evaluations, the second bound a ``qverify check`` pays for): "fresh" is a
+``certify_jacobian_bounds`` with no stored file (it searches and stores the partition),
+"re-verified" the next call in the same process with the in-process cache bypassed (it replays
+the partition and recomputes every bound and the interval confirmation); the best of
+``--repeats`` of each. The benchmark uses a temporary ``QVERIFY_CACHE_DIR`` of its own.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import platform
+import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 from qverify.proofs.full_rank import jacobian_lipschitz
 from qverify.proofs.jacobian_bounds import (
     certify_jacobian_bounds,
     chain_geometry_key,
     clear_jacobian_bounds_cache,
+    partition_cache_path,
     sampled_jacobian_norms,
 )
 
@@ -51,11 +65,14 @@ def _ratio(proved: float, sampled: float) -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--samples", type=int, default=20000)
+    parser.add_argument("--repeats", type=int, default=2)
     args = parser.parse_args()
+    os.environ["QVERIFY_CACHE_DIR"] = tempfile.mkdtemp(prefix="qverify-bench-")
     print(
         f"# Proved Jacobian bounds, {platform.processor() or platform.machine()}, "
         f"{os.cpu_count()} cores, {args.samples} samples + local maximisation\n"
     )
+    _reverification_table(args.repeats)
     print(
         "| arm | norm | proved | sampled | ratio | method | joints searched | boxes "
         "| first call (s) | cached call (s) |"
@@ -68,11 +85,11 @@ def main() -> None:
         keys.setdefault(chain_geometry_key(chain), []).append(label)
         clear_jacobian_bounds_cache()
         started = time.perf_counter()
-        certificate = certify_jacobian_bounds(chain)
+        certificate = certify_jacobian_bounds(chain, stored_partitions=False)  # a search
         first = time.perf_counter() - started
         copy = load_arm(path, end_effector) if end_effector else load_arm(path)
         started = time.perf_counter()
-        cached = certify_jacobian_bounds(copy)
+        cached = certify_jacobian_bounds(copy, stored_partitions=False)
         again = time.perf_counter() - started
         assert cached is certificate
         sampled = sampled_jacobian_norms(chain, args.samples)
@@ -96,12 +113,57 @@ def main() -> None:
     _lipschitz_table(args.samples)
 
 
+def _payload_chain(chain):
+    body = chain.joints[-1].inertia
+    if body is None or body.mass <= 0.0:
+        return None
+    return replace(chain, tool_position=body.com, tool_quaternion=np.array([1.0, 0.0, 0.0, 0.0]),
+                   named_poses=dict(chain.named_poses))
+
+
+def _reverification_table(repeats: int) -> None:
+    print("| arm | point | kJp | kJo | leaves | fresh search (s) | re-verified (s) | speed-up |")
+    print("|---|---|---|---|---|---|---|---|")
+    totals = [0.0, 0.0]
+    for name in BUNDLED_ARMS:
+        arm = load_arm(name)
+        for point, chain, budget in (("tool", arm, None), ("payload COM", _payload_chain(arm),
+                                                              4_000_000)):
+            if chain is None:
+                continue
+            options = {} if budget is None else {"max_evaluations": budget}
+            path = partition_cache_path(chain, **options)
+            fresh_s, again_s = math.inf, math.inf
+            for _ in range(max(repeats, 1)):
+                if path is not None:
+                    path.unlink(missing_ok=True)
+                started = time.perf_counter()
+                fresh = certify_jacobian_bounds(chain, use_cache=False, **options)
+                fresh_s = min(fresh_s, time.perf_counter() - started)
+                started = time.perf_counter()
+                again = certify_jacobian_bounds(chain, use_cache=False, **options)
+                again_s = min(again_s, time.perf_counter() - started)
+                for searched, replayed in ((fresh.kJp, again.kJp), (fresh.kJo, again.kJo)):
+                    assert searched.source == "search" or searched.method in ("zero", "exact")
+                    assert replayed.source == "stored_partition" or replayed.method in (
+                        "zero", "exact"), (name, point, replayed.source)
+                    assert math.isclose(replayed.bound, searched.bound, rel_tol=1e-12), name
+            totals[0] += fresh_s
+            totals[1] += again_s
+            leaves = again.kJp.boxes if again.kJp.source == "stored_partition" else 0
+            print(
+                f"| {name} | {point} | {again.kJp.bound:.6f} | {again.kJo.bound:.6f} | {leaves} "
+                f"| {fresh_s:.3f} | {again_s:.3f} | {fresh_s / again_s:.1f}× |"
+            )
+    print(f"| all | | | | | {totals[0]:.2f} | {totals[1]:.2f} | {totals[0] / totals[1]:.1f}× |\n")
+
+
 def _interval_table() -> None:
     print("\n| arm | norm | confirmed | a-priori / vertex-wise / boxes | error bound | time (s) |")
     print("|---|---|---|---|---|---|")
     for path, end_effector, label in ARMS:
         chain = load_arm(path, end_effector) if end_effector else load_arm(path)
-        certificate = certify_jacobian_bounds(chain, use_cache=False)
+        certificate = certify_jacobian_bounds(chain, use_cache=False, stored_partitions=False)
         for norm, proved in (("‖J_p‖", certificate.kJp), ("‖J_o‖", certificate.kJo)):
             print(
                 f"| {label} | {norm} | {proved.interval_confirmed} | {proved.interval_covered} / "

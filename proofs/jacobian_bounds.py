@@ -46,8 +46,22 @@ The **sampled** estimate (dense random sampling within the limits, then local ma
 is a lower estimate of the supremum: it is reported next to the bound and never certifies.
 
 Results are cached in-process per arm model, keyed by :func:`chain_geometry_key` (a hash of the
-kinematic geometry and the joint limits), so a sweep pays once per process. There is no
-on-disk cache: a proved number read back from a file would rest on that file's integrity.
+kinematic geometry and the joint limits), so a sweep pays once per process.
+
+**Stored partitions** (across processes). No proved number is ever read back from a file. What a
+search leaves on disk (:func:`partition_cache_path`, under ``$QVERIFY_CACHE_DIR``, else
+``$XDG_CACHE_HOME/qverify`` or ``~/.cache/qverify``; nothing is stored when it is unwritable) is
+the *shape* of its final partition: one split code per box per generation (leaf, or halve at
+the midpoint of variable ``v``), replayed from :func:`_initial_boxes` by
+:func:`_partition_leaves`. A box is only ever replaced by its two halves, so whatever the file
+holds, the replayed leaves partition the joint box by construction; codes that end while boxes
+are open, run on after the tree closes, or grow past the search budget are refused. Every
+leaf's vertex bound (B), the margins, the fallback comparison and the interval confirmation
+are then recomputed exactly as after a search, and the bound is their result: the file only
+decides which boxes are evaluated, which affects tightness and time, never soundness (the
+bound over any partition is proved). A missing, corrupt or foreign file, or a replay whose
+bound exceeds the figure the file records (beyond round-off), means a fresh search, whose
+partition replaces the file. ``ProvedNorm.source`` says which ran.
 """
 
 from __future__ import annotations
