@@ -7,10 +7,12 @@ echoed cut to :data:`~qverify.safe_io.MESSAGE_VALUE_CHARS` characters); an unkno
 reading and raised together as :class:`ConfigErrors` (whose key, line and message are the
 first problem's); a problem that makes later checks meaningless (not a mapping, a wrong arm)
 skips those checks only. Nothing half-runs: the whole file is validated before any check
-starts. The keys of every mapping are in :data:`KEYS`; the JSON Schema published with the
-package (:func:`schema_path`) takes its keys, ranges (:data:`LIMITS`), enums and defaults from
-these declarations (``qverify/schema/generate.py``; a test holds the file to its output).
-The keys are documented in ``docs/gains_yaml.md``; the limits below in ``docs/cli.md``.
+starts. Every field (its key, kind, range in :data:`LIMITS`, allowed values, default and
+description) and every gain is declared once, in :mod:`qverify.config_fields`; this module
+validates against those declarations (:data:`KEYS` is their view), and the JSON Schema
+published with the package (:func:`schema_path`) is generated from them alone
+(``python -m qverify.schema.generate``; a test holds the file to its output). The keys are
+documented in ``docs/gains_yaml.md``; the limits below in ``docs/cli.md``.
 
 Bounded work on hostile input: the file is at most
 :data:`~qverify.safe_io.MAX_GAINS_FILE_BYTES` of UTF-8; YAML nests at most
@@ -38,13 +40,37 @@ import math
 import os
 import re
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
+from dataclasses import field as dataclass_field
+from dataclasses import fields as dataclass_fields
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import yaml
 
+from qverify.config_fields import (
+    DEFAULT_HYSTERESIS,
+    DEFAULT_SIMULATION_RUNS,
+    GAINS,
+    ITEMS,
+    KEYS,
+    LIMITS,
+    MAX_SIMULATION_RUNS,
+    MAX_TRAJECTORY_S,
+    MAX_WAYPOINTS,
+    NO_DEFAULT,
+    SECTIONS,
+    SELF_MOTION_GAIN,
+    UNIT_NORM_TOLERANCE,
+    URDF_PATTERN,
+    Range,
+    exponent_text,
+    field,
+    section_of,
+    task_rows,
+    tasks_for_joints,
+)
 from qverify.errors import QverifyError
 from qverify.safe_io import (
     MAX_GAINS_FILE_BYTES,
@@ -56,6 +82,11 @@ from qverify.safe_io import (
 )
 
 __all__ = [
+    "DEFAULT_HYSTERESIS",
+    "DEFAULT_SIMULATION_RUNS",
+    "MAX_SIMULATION_RUNS",
+    "MAX_TRAJECTORY_S",
+    "MAX_WAYPOINTS",
     "ConfigError",
     "ConfigErrors",
     "GateConfig",
@@ -142,88 +173,16 @@ class ConfigErrors(ConfigError):
         return (ConfigErrors, (self._errors,))
 
 
-# ------------------------------------------------------------------------ physical ranges
+# ------------------------------------------------------------------ the declarations
 
-
-@dataclass(frozen=True)
-class Range:
-    """A closed (or half-open) interval of allowed values, with its unit for messages."""
-
-    low: float
-    high: float
-    unit: str = ""
-    low_open: bool = False
-    high_open: bool = False
-    tiny: float = 0.0  # when > 0: a value is 0 or of magnitude at least ``tiny``
-
-    def contains(self, value: float) -> bool:  # exact for Python ints of any size
-        above = value > self.low if self.low_open else value >= self.low
-        below = value < self.high if self.high_open else value <= self.high
-        return bool(above and below) and not (0 < abs(value) < self.tiny)
-
-    def describe(self) -> str:
-        left, right = "(" if self.low_open else "[", ")" if self.high_open else "]"
-        unit = f" {self.unit}" if self.unit else ""
-        tiny = f", 0 or of magnitude at least {_short(self.tiny)}" if self.tiny else ""
-        return f"a number in {left}{_short(self.low)}, {_short(self.high)}{right}{unit}{tiny}"
-
-
-def _short(value: float) -> str:
-    """``1e6`` rather than ``1e+06`` or ``1000000``."""
-    text = (
-        f"{value:.0e}"
-        if value and abs(value) >= 1e4 and value == float(f"{value:.0e}")
-        else (f"{value:g}")
-    )
-    return re.sub(r"e([+-])0*(\d)", lambda m: "e" + m[1].replace("+", "") + m[2], text)
-
-
-LIMITS: dict[str, Range] = {
-    # Gain entries. First-order gains (1/s: RMRC Kp, Ko, Kv; RAC Kvp, kv, Kn) up to 1e4, a
-    # 0.1 ms time constant, ten times beyond a 1 kHz loop; second-order ones (1/s^2: RAC
-    # Kpp, Kpo) up to 1e8 = (1e4 rad/s)^2. A diagonal entry (or a scalar gain) is 0 or at
-    # least 1e-6 in magnitude (a time constant of at most 1e6 s, 11 days); smaller ones
-    # underflow in the SDPs. The sign is free: a gain that is not symmetric positive definite
-    # fails the gains_valid check (exit 1), it is not invalid input.
-    "gain": Range(-1e4, 1e4, "(1/s)", tiny=1e-6),
-    "gain_squared": Range(-1e8, 1e8, "(1/s²)", tiny=1e-6),
-    "hysteresis": Range(0.0, 1.0, "", low_open=True, high_open=True),
-    # Joint values (rad or m; the joint limits then apply), positions and steps (m).
-    "start_q": Range(-1e4, 1e4, "(rad or m)"),  # wide: a value in degrees gets its own hint
-    "position": Range(-100.0, 100.0, "m"),
-    "quaternion": Range(-10.0, 10.0),  # components; the norm is then checked to be 1
-    "axis": Range(-1e6, 1e6),
-    "angle_deg": Range(-720.0, 720.0, "deg"),
-    # A segment lasts 1 ms to 10 min; the whole trajectory at most MAX_TRAJECTORY_S.
-    "duration": Range(1e-3, 600.0, "s"),
-    "settle_time_s": Range(0.0, 600.0, "s", low_open=True),
-    "initial_error.position_m": Range(0.0, 10.0, "m"),
-    "initial_error.orientation_deg": Range(0.0, 360.0, "deg", high_open=True),
-    "initial_error.velocity": Range(0.0, 100.0, "rad/s"),
-    "min_singularity_margin": Range(0.0, 100.0),
-    # Real torque loops run at 100 Hz to 40 kHz.
-    "control_rate_hz": Range(1.0, 1e5, "Hz"),
-    # Tolerances from a nanometre (nanodegree): smaller ones underflow when squared.
-    "tolerance.position_m": Range(1e-9, 10.0, "m"),
-    "tolerance.orientation_deg": Range(1e-9, 360.0, "deg"),
-    "payload_scale": Range(0.0, 1000.0),
-    # The torque computed from sample k is applied at sample k + d (a real controller's
-    # computation and bus time); up to 100 periods, or up to 1 s.
-    "computation_delay.samples": Range(0.0, 100.0, "samples"),
-    "computation_delay.seconds": Range(0.0, 1.0, "s"),
-}
-"""The physical range of every number in a gains.yaml (see docs/cli.md)."""
-
-SECOND_ORDER_GAINS = ("Kpp", "Kpo")  # 1/s^2; every other gain is 1/s
+SECOND_ORDER_GAINS = tuple(name for name, gain in GAINS.items() if gain.limit == "gain_squared")
 
 
 def gain_range(name: str) -> Range:
     """The range of each entry of gain ``name``."""
-    return LIMITS["gain_squared" if name in SECOND_ORDER_GAINS else "gain"]
+    return GAINS[name].range
 
 
-MAX_WAYPOINTS = 100
-MAX_TRAJECTORY_S = 600.0
 MAX_SIMULATED_STEPS = 2_000_000
 """Control steps of one Drake run (rate × simulated time): about ten minutes of computing."""
 MAX_CHAIN_JOINTS = 32
@@ -557,9 +516,16 @@ class _Reader:
         return float(value)
 
     def vector(
-        self, value: Any, size: int, key: str, line: int | None, limits: Range
+        self,
+        value: Any,
+        size: int,
+        key: str,
+        line: int | None,
+        limits: Range | tuple[Range, ...],
     ) -> np.ndarray:
-        """A list of ``size`` numbers in ``limits``; every bad entry is reported."""
+        """A list of ``size`` numbers in ``limits`` (one range, or one per entry); every bad
+        entry is reported."""
+        ranges = limits if isinstance(limits, tuple) else (limits,) * size
         if not isinstance(value, list) or len(value) != size:
             found = f"a list of {len(value)}" if isinstance(value, list) else _show(value)
             found += _number_hint(value)
@@ -568,12 +534,71 @@ class _Reader:
         errors = []
         for index, item in enumerate(value):
             try:
-                self.number(item, f"{key}[{index}]", _line(value, index) or line, limits)
+                self.number(item, f"{key}[{index}]", _line(value, index) or line, ranges[index])
             except ConfigError as exc:
                 errors.append(exc)
         if errors:
             raise ConfigErrors(errors)
         return np.array(value, dtype=float)
+
+    def declared(self, node: dict, path: str, name: str, prefix: str | None = None) -> Any:
+        """Key ``name`` of mapping ``node`` read as :data:`SECTIONS` ``[path]`` declares it (a
+        number in its range, a choice, a whole number, a list of numbers), or its declared
+        default when absent (None without one). ``prefix`` is the mapping's key path when
+        it differs from ``path`` (a list index: ``trajectory.waypoints[2]``)."""
+        spec = SECTIONS[path].field(name)
+        key = _join(path if prefix is None else prefix, name)
+        if name not in node:
+            return None if spec.default is NO_DEFAULT else spec.default
+        value, line = node[name], _line(node, name)
+        if spec.kind == "choice":
+            return self.choice(value, spec.choices(), key, line)
+        if spec.kind == "vector":
+            items = spec.item if isinstance(spec.item, tuple) else (spec.item,) * spec.size
+            ranges = tuple(ITEMS[item].range for item in items)
+            return self.vector(value, len(items), key, line, ranges)
+        if spec.kind == "integer":  # 2.0 is one, as for JSON Schema's integer
+            low, high = spec.bounds
+            if isinstance(value, float) and value.is_integer():
+                value = int(value)
+            if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+                expected = f"a whole number from {low} to {high}"
+                raise self.error(
+                    f"expected {expected}, found {_show(value)}", key, line, expected, _show(value)
+                )
+            return value
+        if spec.kind != "number":
+            raise TypeError(f"{key}: a {spec.kind} is read by its own code")
+        number = self.number(value, key, line, spec.range)
+        if spec.whole and number != int(number):
+            what = spec.range.bare_unit or "units"
+            raise self.error(
+                f"expected a whole number of {what}, found {number:g}",
+                key,
+                line,
+                f"a whole number of {what}",
+                f"{number:g}",
+            )
+        return number
+
+    def section(self, node: dict, path: str, name: str) -> dict[str, Any]:
+        """The mapping ``node[name]`` (a ``section`` field of ``path``), its keys checked
+        and each number or choice read as declared (:meth:`declared`); what could be read,
+        every problem recorded. Empty when absent."""
+        if name not in node:
+            return {}
+        inner = section_of(path, name)
+        key = _join(path, name)
+        mapping = self.attempt(
+            lambda: self.mapping(node[name], key, _line(node, name), KEYS[inner]), None
+        )
+        values: dict[str, Any] = {}
+        for each in SECTIONS[inner].fields if mapping is not None else ():
+            if each.name in mapping:
+                value = self.attempt(lambda each=each: self.declared(mapping, inner, each.name))
+                if value is not None:
+                    values[each.name] = value
+        return values
 
     def choice(self, value: Any, options: tuple[str, ...], key: str, line: int | None) -> str:
         if not isinstance(value, str) or value not in options:
@@ -674,14 +699,16 @@ def _show(value: Any) -> str:
 
 @dataclass(frozen=True)
 class Requirements:
-    position_m: float = 0.0
-    orientation_deg: float = 0.0
-    velocity: float = 0.0
-    min_singularity_margin: float = 0.0
+    """``requirements``; the defaults are the declared ones (``qverify.config_fields``)."""
+
+    position_m: float = field("requirements.initial_error.position_m").default
+    orientation_deg: float = field("requirements.initial_error.orientation_deg").default
+    velocity: float = field("requirements.initial_error.velocity").default
+    min_singularity_margin: float = field("requirements.min_singularity_margin").default
     control_rate_hz: float | None = None
     settle_time_s: float | None = None
-    tolerance_position_m: float = 1e-3
-    tolerance_orientation_deg: float = 0.1
+    tolerance_position_m: float = field("requirements.tolerance.position_m").default
+    tolerance_orientation_deg: float = field("requirements.tolerance.orientation_deg").default
     has_initial_error: bool = False
     computation_delay_samples: int = 0  # whole control periods (seconds rounded up)
 
@@ -701,62 +728,15 @@ class GateConfig:
     start_q: np.ndarray
     trajectory: Any  # qverify.trajectory.Trajectory
     requirements: Requirements
-    payload_scale: float = 1.0
-    simulation_runs: int = 4
-    raw: dict = field(default_factory=dict)
+    payload_scale: float = field("controller_model.payload_scale").default
+    simulation_runs: int = DEFAULT_SIMULATION_RUNS
+    raw: dict = dataclass_field(default_factory=dict)
 
 
-TOP_KEYS = {
-    "arm": True,
-    "end_effector": False,
-    "controller": True,
-    "task": False,
-    "orientation_lift": False,
-    "hysteresis": False,
-    "gains": True,
-    "trajectory": True,
-    "requirements": False,
-    "controller_model": False,
-    "simulation": False,
-}
-
-KEYS: dict[str, dict[str, bool]] = {
-    "": TOP_KEYS,
-    "trajectory": {"start_q": True, "interpolation": False, "time_law": False, "waypoints": False},
-    "trajectory.waypoints[]": {
-        "position": False,
-        "delta_position": False,
-        "orientation": False,
-        "delta_orientation": False,
-        "duration": True,
-    },
-    "orientation": {"wxyz": False, "axis_angle_deg": False, "rpy_deg": False},
-    "requirements": {
-        "initial_error": False,
-        "min_singularity_margin": False,
-        "control_rate_hz": False,
-        "settle_time_s": False,
-        "tolerance": False,
-        "computation_delay": False,
-    },
-    "requirements.initial_error": {
-        "position_m": False,
-        "orientation_deg": False,
-        "velocity": False,
-    },
-    "requirements.tolerance": {"position_m": False, "orientation_deg": False},
-    "requirements.computation_delay": {"samples": False, "seconds": False},
-    "controller_model": {"payload_scale": False},
-    "simulation": {"runs": False},
-}
-"""The keys of every mapping of a gains.yaml (name -> required), by key path; ``[]`` stands
-for any list index, ``orientation`` for both ``orientation`` and ``delta_orientation`` of a
-waypoint. The gains are :data:`qverify.gains.ALL_GAINS`. The published JSON Schema
-(``qverify/schema/gains.schema.json``) is tested against this table."""
-
-MAX_SIMULATION_RUNS = 64
-DEFAULT_SIMULATION_RUNS = 4
-DEFAULT_HYSTERESIS = 0.4
+TOP_KEYS = KEYS[""]
+"""The top-level keys (name -> required); every mapping's are :data:`KEYS`, declared in
+:data:`qverify.config_fields.SECTIONS` with the rest of each field (kind, range, choices,
+default, description), from which the published JSON Schema is generated."""
 
 
 def schema_path() -> Path:
@@ -827,11 +807,11 @@ def parse_config(text: str, file: str = "<string>", base: Path | None = None) ->
     if document is None:
         raise reader.error(
             "the file is empty; expected a mapping with keys "
-            f"{sorted(k for k, r in TOP_KEYS.items() if r)}",
+            f"{sorted(k for k, r in KEYS[''].items() if r)}",
             "",
             1,
         )
-    top = reader.mapping(document, "", 1, TOP_KEYS)
+    top = reader.mapping(document, "", 1, KEYS[""])
     return _build(reader, top, base or Path("."))
 
 
@@ -841,47 +821,26 @@ def _build(reader: _Reader, top: dict, base: Path) -> GateConfig:
     A problem that makes a later check meaningless skips that check only: without a chain
     (a wrong ``arm``), the gains and the trajectory are not read."""
     from qverify.gains import ALL_GAINS, TASK_GAINS
-    from qverify.kinematics import TASK_ROWS
-    from qverify.trajectory import INTERPOLATIONS
 
     chain = reader.attempt(lambda: _chain(reader, top, base)) if "arm" in top else None
     controller = None
     if "controller" in top:
-        controller = reader.attempt(
-            lambda: reader.choice(
-                top["controller"], ("rmrc", "rac"), "controller", _line(top, "controller")
-            )
-        )
-    task = reader.attempt(
-        lambda: reader.choice(top.get("task", "pose"), tuple(TASK_ROWS), "task", _line(top, "task"))
-    )
-    if task == "pose" and chain is not None and chain.dof < 6:
+        controller = reader.attempt(lambda: reader.declared(top, "", "controller"))
+    task = reader.attempt(lambda: reader.declared(top, "", "task"))
+    if task is not None and chain is not None and task not in tasks_for_joints(chain.dof):
+        others = " or ".join(f"task: {name}" for name in tasks_for_joints(chain.dof))
         reader.record(
             reader.error(
-                f"the pose task needs 6 joints; arm {quote(chain.name)} has {chain.dof}: "
-                "use task: orientation or task: position",
+                f"the {task} task needs {task_rows(task)} joints; arm {quote(chain.name)} has "
+                f"{chain.dof}" + (f": use {others}" if others else ""),
                 "task",
                 _line(top, "task") or _line(top, "arm"),
-                "6 joints or more",
+                f"{task_rows(task)} joints or more",
                 f"{chain.dof} joints",
             )
         )
-    lift = reader.attempt(
-        lambda: reader.choice(
-            top.get("orientation_lift", "continuous"),
-            ("continuous", "hybrid"),
-            "orientation_lift",
-            _line(top, "orientation_lift"),
-        )
-    )
-    hysteresis = reader.attempt(
-        lambda: reader.number(
-            top.get("hysteresis", DEFAULT_HYSTERESIS),
-            "hysteresis",
-            _line(top, "hysteresis"),
-            LIMITS["hysteresis"],
-        )
-    )
+    lift = reader.attempt(lambda: reader.declared(top, "", "orientation_lift"))
+    hysteresis = reader.attempt(lambda: reader.declared(top, "", "hysteresis"))
 
     gains: dict[str, Any] = {}
     if "gains" in top and controller is not None and task is not None:
@@ -900,7 +859,7 @@ def _build(reader: _Reader, top: dict, base: Path) -> GateConfig:
                     "'Kn'",
                 )
             )
-            accepted["Kn"] = False  # reported above, not again as an unknown key
+            accepted[SELF_MOTION_GAIN] = False  # reported above, not again as unknown
         node = reader.attempt(
             lambda: reader.mapping(gains_node, "gains", _line(top, "gains"), accepted)
         )
@@ -911,77 +870,34 @@ def _build(reader: _Reader, top: dict, base: Path) -> GateConfig:
                     if value is not None:
                         gains[name] = value
 
-    if "Kn" in gains and chain is not None and task is not None:
-        rows = _task_row_count(task)
+    if SELF_MOTION_GAIN in gains and chain is not None and task is not None:
+        rows = task_rows(task)
         if chain.dof <= rows:
             reader.record(
                 reader.error(
                     f"arm {quote(chain.name)} has {chain.dof} joints and the {task} task "
                     f"{rows} rows: there is no self-motion (I - J^+ J = 0), so Kn would never "
                     "act; remove it (Kn is for a redundant arm, more joints than task rows)",
-                    "gains.Kn",
-                    _line(top["gains"], "Kn"),
+                    f"gains.{SELF_MOTION_GAIN}",
+                    _line(top["gains"], SELF_MOTION_GAIN),
                     f"no Kn on an arm of at most {rows} joints",
                     f"Kn on {chain.dof} joints",
                 )
             )
-            del gains["Kn"]
+            del gains[SELF_MOTION_GAIN]
     if chain is not None and task is not None:
         reader.attempt(lambda: _check_controlled_rows(reader, top, chain, task))
 
     start_q = trajectory = None
     if "trajectory" in top and chain is not None:
         start_q, trajectory = reader.attempt(
-            lambda: _trajectory(reader, top, chain, INTERPOLATIONS), (None, None)
+            lambda: _trajectory(reader, top, chain), (None, None)
         )
     requirements = reader.attempt(lambda: _requirements(reader, top))
-    payload_scale = 1.0
-    if "controller_model" in top:
-        model = reader.attempt(
-            lambda: reader.mapping(
-                top["controller_model"],
-                "controller_model",
-                _line(top, "controller_model"),
-                KEYS["controller_model"],
-            ),
-            {},
-        )
-        if "payload_scale" in model:
-            payload_scale = reader.attempt(
-                lambda: reader.number(
-                    model["payload_scale"],
-                    "controller_model.payload_scale",
-                    _line(model, "payload_scale"),
-                    LIMITS["payload_scale"],
-                )
-            )
-    runs = DEFAULT_SIMULATION_RUNS
-    if "simulation" in top:
-        sim = reader.attempt(
-            lambda: reader.mapping(
-                top["simulation"], "simulation", _line(top, "simulation"), KEYS["simulation"]
-            ),
-            {},
-        )
-        if "runs" in sim:
-            value = sim["runs"]
-            if (
-                isinstance(value, bool)
-                or not isinstance(value, int)
-                or not 1 <= value <= MAX_SIMULATION_RUNS
-            ):
-                expected = f"a whole number from 1 to {MAX_SIMULATION_RUNS}"
-                reader.record(
-                    reader.error(
-                        f"expected {expected}, found {_show(value)}",
-                        "simulation.runs",
-                        _line(sim, "runs"),
-                        expected,
-                        _show(value),
-                    )
-                )
-            else:
-                runs = value
+    model = reader.section(top, "", "controller_model")
+    payload_scale = model.get("payload_scale", field("controller_model.payload_scale").default)
+    sim = reader.section(top, "", "simulation")
+    runs = sim.get("runs", field("simulation.runs").default)
     if reader.problems:
         raise ConfigErrors(reader.problems)
     return GateConfig(
@@ -1029,7 +945,7 @@ def _chain(reader: _Reader, top: dict, base: Path):
         )
     arm_path = arm_value
     if arm_value not in BUNDLED_ARMS:
-        if not arm_value.lower().endswith(".urdf"):
+        if not re.search(URDF_PATTERN, arm_value):
             close = (
                 difflib.get_close_matches(arm_value, list(BUNDLED_ARMS), n=1, cutoff=0.6)
                 if len(arm_value) <= 100
@@ -1080,11 +996,6 @@ def _chain(reader: _Reader, top: dict, base: Path):
     return chain
 
 
-def _task_row_count(task: str) -> int:
-    """How many rows of ``J = [J_p; J_o]`` the task controls (6, or 3)."""
-    from qverify.kinematics import TASK_ROWS
-
-    return TASK_ROWS[task].stop - TASK_ROWS[task].start
 
 
 ZERO_ROW_TOLERANCE = 1e-9
@@ -1150,22 +1061,24 @@ def load_chain(arm: str, end_effector: str | None):
 
 
 def _gain(reader: _Reader, gains_node: dict, name: str, chain):
+    """Gain ``name`` in the forms :data:`qverify.config_fields.GAINS` declares for it."""
     line = _line(gains_node, name)
     value = gains_node[name]
-    if name == "kv":
-        if isinstance(value, list) and not all(isinstance(row, list) for row in value):
-            # Kvo = kv I: a diagonal of three numbers is not a form of kv (the schema agrees)
-            expected = "a number (Kvo = kv I) or a 3x3 matrix equal to kv I"
+    declared = GAINS[name]
+    size = chain.dof if declared.joint_sized else 3
+    key = f"gains.{name}"
+    if isinstance(value, list) and not all(isinstance(row, list) for row in value):
+        if not declared.diagonal:
+            # kv: Kvo = kv I, a diagonal of three numbers is not one of its forms
+            expected = f"a number (Kvo = {name} I) or a {size}x{size} matrix equal to {name} I"
             found = f"a list of {len(value)} numbers"
             raise reader.error(
-                f"expected {expected}, found {found}; write one number", "gains.kv", line,
+                f"expected {expected}, found {found}; write one number", key, line,
                 expected, found,
             )
-        if isinstance(value, list):
-            return reader.gain(value, 3, "gains.kv", line)  # gains_valid checks kv I
-        return reader.number(value, "gains.kv", line, LIMITS["gain"])
-    size = chain.dof if name in ("Kv", "Kn") else 3
-    return reader.gain(value, size, f"gains.{name}", line)
+    if declared.number_kept and not isinstance(value, list):
+        return reader.number(value, key, line, declared.range)
+    return reader.gain(value, size, key, line)  # gains_valid checks kv I
 
 
 def _orientation(reader: _Reader, value: Any, key: str, line: int | None) -> np.ndarray:
@@ -1175,7 +1088,7 @@ def _orientation(reader: _Reader, value: Any, key: str, line: int | None) -> np.
     count = len(reader.problems)
     reader.mapping(value, key, line, forms)
     reader.stop_if_failed_since(count)  # an unknown form: nothing more to read
-    if len(value) != 1:
+    if SECTIONS["orientation"].exactly_one and len(value) != 1:
         raise reader.error(
             f"give exactly one of {sorted(forms)}, found {sorted(value)}",
             key,
@@ -1185,21 +1098,20 @@ def _orientation(reader: _Reader, value: Any, key: str, line: int | None) -> np.
         )
     ((form, data),) = value.items()
     data_line = _line(value, form) or line
+    values = reader.declared(value, "orientation", form, key)
     if form == "wxyz":
-        xi = reader.vector(data, 4, f"{key}.wxyz", data_line, LIMITS["quaternion"])
-        norm = float(np.linalg.norm(xi))
-        if abs(norm - 1.0) > 1e-3:
+        norm = float(np.linalg.norm(values))
+        if abs(norm - 1.0) > UNIT_NORM_TOLERANCE:
+            unit = f"a unit quaternion (norm 1 within {exponent_text(UNIT_NORM_TOLERANCE)})"
             raise reader.error(
-                f"expected a unit quaternion (norm 1 within 1e-3), found norm {norm:.6g}",
+                f"expected {unit}, found norm {norm:.6g}",
                 f"{key}.wxyz",
                 data_line,
-                "a unit quaternion (norm 1 within 1e-3)",
+                unit,
                 f"norm {norm:.6g}",
             )
-        return xi / norm
+        return values / norm
     if form == "axis_angle_deg":
-        values = reader.vector(data, 4, f"{key}.axis_angle_deg", data_line, LIMITS["axis"])
-        reader.number(data[3], f"{key}.axis_angle_deg[3]", data_line, LIMITS["angle_deg"])
         if np.linalg.norm(values[:3]) < 1e-12:
             raise reader.error(
                 "expected a non-zero axis [ux, uy, uz, angle_deg]",
@@ -1209,8 +1121,7 @@ def _orientation(reader: _Reader, value: Any, key: str, line: int | None) -> np.
                 "a zero axis",
             )
         return quaternion_from_axis_angle(values[:3], math.radians(values[3]))
-    angles = reader.vector(data, 3, f"{key}.rpy_deg", data_line, LIMITS["angle_deg"])
-    return quaternion_from_rpy(np.radians(angles))
+    return quaternion_from_rpy(np.radians(values))
 
 
 def _check_inside_limits(reader: _Reader, chain, q: np.ndarray, given: Any, line) -> None:
@@ -1240,12 +1151,11 @@ def _check_inside_limits(reader: _Reader, chain, q: np.ndarray, given: Any, line
     raise reader.error(message, "trajectory.start_q", line)
 
 
-def _trajectory(reader: _Reader, top: dict, chain, interpolations):
+def _trajectory(reader: _Reader, top: dict, chain):
     """``(start_q, Trajectory)``; every waypoint and field is checked, each on its own. A
     waypoint after a wrong position is still checked, but the positions reached from it (a
     ``delta_position`` adds to it) are not."""
     from qverify.quaternion import _product
-    from qverify.timelaw import TIME_LAWS
     from qverify.trajectory import Trajectory, Waypoint
 
     count = len(reader.problems)
@@ -1255,28 +1165,17 @@ def _trajectory(reader: _Reader, top: dict, chain, interpolations):
     start_q = None
     if "start_q" in node:
         start_q = reader.attempt(lambda: _start_q(reader, node, chain))
-    interpolation = reader.attempt(
-        lambda: reader.choice(
-            node.get("interpolation", "slerp"),
-            tuple(interpolations),
-            "trajectory.interpolation",
-            _line(node, "interpolation"),
-        )
-    )
-    time_law = reader.attempt(
-        lambda: reader.choice(
-            node.get("time_law", "quintic"),
-            TIME_LAWS,
-            "trajectory.time_law",
-            _line(node, "time_law"),
-        )
-    )
+    interpolation = reader.attempt(lambda: reader.declared(node, "trajectory", "interpolation"))
+    time_law = reader.attempt(lambda: reader.declared(node, "trajectory", "time_law"))
     position = quaternion = None
     if start_q is not None:
         position, quaternion = chain.forward_kinematics(start_q)
-    raw_waypoints = node.get("waypoints", [])
+    waypoints_field = field("trajectory.waypoints")
+    raw_waypoints = node.get("waypoints", waypoints_field.default)
     if raw_waypoints is None:
         raw_waypoints = []
+    waypoint_path = section_of("trajectory", "waypoints")
+    waypoint_section = SECTIONS[waypoint_path]
     if not isinstance(raw_waypoints, list):
         raise reader.error(
             f"expected a list of waypoints, found {_show(raw_waypoints)}",
@@ -1285,12 +1184,12 @@ def _trajectory(reader: _Reader, top: dict, chain, interpolations):
             "a list of waypoints",
             _show(raw_waypoints),
         )
-    if len(raw_waypoints) > MAX_WAYPOINTS:
+    if len(raw_waypoints) > waypoints_field.size:
         raise reader.error(
-            f"expected at most {MAX_WAYPOINTS} waypoints, found {len(raw_waypoints)}",
+            f"expected at most {waypoints_field.size} waypoints, found {len(raw_waypoints)}",
             "trajectory.waypoints",
             _line(node, "waypoints"),
-            f"at most {MAX_WAYPOINTS} waypoints",
+            f"at most {waypoints_field.size} waypoints",
             f"{len(raw_waypoints)}",
         )
     elapsed = 0.0
@@ -1302,56 +1201,44 @@ def _trajectory(reader: _Reader, top: dict, chain, interpolations):
         if (
             reader.attempt(
                 lambda item=item, key=key, line=line: reader.mapping(
-                    item, key, line, KEYS["trajectory.waypoints[]"]
+                    item, key, line, KEYS[waypoint_path]
                 )
             )
             is None
         ):
             position = quaternion = None  # not known from here on
             continue
-        if "position" in item and "delta_position" in item:
-            reader.record(reader.error("give position or delta_position, not both", key, line))
+        both = [pair for pair in waypoint_section.exclusive if all(k in item for k in pair)]
+        for first, second in both:
+            reader.record(reader.error(f"give {first} or {second}, not both", key, line))
+        if ("position", "delta_position") in both:
             position = None
         elif "position" in item:
             position = reader.attempt(
-                lambda item=item, key=key: reader.vector(
-                    item["position"],
-                    3,
-                    f"{key}.position",
-                    _line(item, "position"),
-                    LIMITS["position"],
-                )
+                lambda item=item, key=key: reader.declared(item, waypoint_path, "position", key)
             )
         elif "delta_position" in item:
             delta_line = _line(item, "delta_position")
             delta = reader.attempt(
-                lambda item=item, key=key, delta_line=delta_line: reader.vector(
-                    item["delta_position"],
-                    3,
-                    f"{key}.delta_position",
-                    delta_line,
-                    LIMITS["position"],
+                lambda item=item, key=key: reader.declared(
+                    item, waypoint_path, "delta_position", key
                 )
             )
             position = None if position is None or delta is None else position + delta
-            if position is not None and not all(
-                LIMITS["position"].contains(float(x)) for x in position
-            ):
+            reached = field(f"{waypoint_path}.position").range  # where a delta may lead
+            if position is not None and not all(reached.contains(float(x)) for x in position):
                 reader.record(
                     reader.error(
                         f"the position reached, {np.round(position, 6).tolist()} m, leaves "
-                        f"{LIMITS['position'].describe()}",
+                        f"{reached.describe()}",
                         f"{key}.delta_position",
                         delta_line,
-                        LIMITS["position"].describe(),
+                        reached.describe(),
                         f"{np.round(position, 6).tolist()} m",
                     )
                 )
                 position = None
-        if "orientation" in item and "delta_orientation" in item:
-            reader.record(
-                reader.error("give orientation or delta_orientation, not both", key, line)
-            )
+        if ("orientation", "delta_orientation") in both:
             quaternion = None
         elif "orientation" in item:
             quaternion = reader.attempt(
@@ -1374,9 +1261,7 @@ def _trajectory(reader: _Reader, top: dict, chain, interpolations):
         duration = None
         if "duration" in item:
             duration = reader.attempt(
-                lambda item=item, key=key: reader.number(
-                    item["duration"], f"{key}.duration", _line(item, "duration"), LIMITS["duration"]
-                )
+                lambda item=item, key=key: reader.declared(item, waypoint_path, "duration", key)
             )
         if duration is not None:
             elapsed += duration
@@ -1415,109 +1300,87 @@ def _start_q(reader: _Reader, node: dict, chain) -> np.ndarray:
         start_q = chain.named_pose(start_value)
     else:
         start_q = reader.vector(
-            start_value, chain.dof, "trajectory.start_q", line, LIMITS["start_q"]
+            start_value, chain.dof, "trajectory.start_q", line, field("trajectory.start_q").range
         )
     _check_inside_limits(reader, chain, start_q, start_value, line)
     return start_q
 
 
+_REQUIREMENT_ATTRIBUTES = {"initial_error": "", "tolerance": "tolerance_"}
+"""How each section of ``requirements`` names its values in :class:`Requirements`."""
+
+
 def _requirements(reader: _Reader, top: dict) -> Requirements:
+    """``requirements``, each field read as declared, in the declared order."""
     if "requirements" not in top:
         return Requirements()
     count = len(reader.problems)
     node = reader.mapping(
         top["requirements"], "requirements", _line(top, "requirements"), KEYS["requirements"]
     )
+    section = SECTIONS["requirements"]
     values: dict[str, Any] = {}
-
-    def read(mapping: dict, name: str, key: str, limits: Range, into: str) -> None:
-        number = reader.attempt(
-            lambda: reader.number(mapping[name], key, _line(mapping, name), limits)
+    for each in section.fields:
+        if each.name not in node or each.name == "computation_delay":
+            continue
+        if each.kind == "section":
+            prefix = _REQUIREMENT_ATTRIBUTES.get(each.name, f"{each.name}_")
+            read = reader.section(node, "requirements", each.name)
+            values.update({f"{prefix}{name}": value for name, value in read.items()})
+            if each.name == "initial_error":
+                values["has_initial_error"] = True
+        else:
+            number = reader.attempt(
+                lambda each=each: reader.declared(node, "requirements", each.name)
+            )
+            if number is not None:
+                values[each.name] = number
+    missing = {
+        key: (needed, why)
+        for key, needed, why in section.needs
+        if key in node and needed not in node
+    }
+    for key, (needed, why) in missing.items():
+        reader.record(
+            reader.error(
+                f"needs requirements.{needed} ({why})",
+                f"requirements.{key}",
+                _line(node, key),
+                f"requirements.{needed} given",
+                "none",
+            )
         )
-        if number is not None:
-            values[into] = number
-
-    if "initial_error" in node:
-        error = reader.attempt(
-            lambda: reader.mapping(
-                node["initial_error"],
-                "requirements.initial_error",
-                _line(node, "initial_error"),
-                KEYS["requirements.initial_error"],
-            ),
-            {},
-        )
-        for name in KEYS["requirements.initial_error"]:
-            if name in error:
-                read(
-                    error,
-                    name,
-                    f"requirements.initial_error.{name}",
-                    LIMITS[f"initial_error.{name}"],
-                    name,
-                )
-        values["has_initial_error"] = True
-    for name in ("min_singularity_margin", "control_rate_hz", "settle_time_s"):
-        if name in node:
-            read(node, name, f"requirements.{name}", LIMITS[name], name)
-    if "tolerance" in node:
-        tolerance = reader.attempt(
-            lambda: reader.mapping(
-                node["tolerance"],
-                "requirements.tolerance",
-                _line(node, "tolerance"),
-                KEYS["requirements.tolerance"],
-            ),
-            {},
-        )
-        for name in KEYS["requirements.tolerance"]:
-            if name in tolerance:
-                read(
-                    tolerance,
-                    name,
-                    f"requirements.tolerance.{name}",
-                    LIMITS[f"tolerance.{name}"],
-                    f"tolerance_{name}",
-                )
     if "computation_delay" in node:
         delay = _computation_delay(reader, node, values.get("control_rate_hz"))
         if delay is not None:
             values["computation_delay_samples"] = delay
     reader.stop_if_failed_since(count)
-    return Requirements(**values)
+    known = {f.name for f in dataclass_fields(Requirements)}
+    return Requirements(**{k: v for k, v in values.items() if k in known})
 
 
 def _computation_delay(reader, node: dict, rate: float | None) -> int | None:
     """``requirements.computation_delay``: ``{samples: d}`` (a whole number of periods) or
     ``{seconds: s}`` (rounded up to whole periods of ``control_rate_hz``); exactly one."""
-    key = "requirements.computation_delay"
+    path = "requirements.computation_delay"
     line = _line(node, "computation_delay")
     delay = reader.attempt(
-        lambda: reader.mapping(node["computation_delay"], key, line,
-                               KEYS["requirements.computation_delay"]),
-        None,
+        lambda: reader.mapping(node["computation_delay"], path, line, KEYS[path]), None
     )
     if delay is None:
         return None
-    given = [name for name in ("samples", "seconds") if name in delay]
-    if len(given) != 1:
-        reader.record(reader.error(f"expected exactly one of 'samples' or 'seconds', found "
-                                   f"{given or 'neither'}", key, line))
+    names = list(KEYS[path])
+    given = [name for name in names if name in delay]
+    if SECTIONS[path].exactly_one and len(given) != 1:
+        choices = " or ".join(repr(name) for name in names)
+        reader.record(reader.error(f"expected exactly one of {choices}, found "
+                                   f"{given or 'neither'}", path, line))
         return None
     name = given[0]
-    number = reader.attempt(lambda: reader.number(
-        delay[name], f"{key}.{name}", _line(delay, name), LIMITS[f"computation_delay.{name}"]))
-    if number is None:
-        return None
-    if rate is None:
-        reader.record(reader.error("a computation delay needs requirements.control_rate_hz (a "
-                                   "continuous controller has no samples)", key, line))
+    number = reader.attempt(lambda: reader.declared(delay, path, name))
+    if number is None or rate is None:  # no rate: refused above, or invalid
         return None
     if name == "samples":
-        if number != int(number):
-            reader.record(reader.error(f"expected a whole number of samples, found {number:g}",
-                                       f"{key}.samples", _line(delay, name)))
-            return None
         return int(number)
     return int(math.ceil(number * rate - 1e-9))
 
@@ -1562,10 +1425,10 @@ def apply_overrides(
                     label,
                     None,
                 )
-            if name == "Kn" and config.chain.dof <= _task_row_count(config.task):
+            if name == SELF_MOTION_GAIN and config.chain.dof <= task_rows(config.task):
                 raise reader.error(
                     f"arm {quote(config.chain.name)} has {config.chain.dof} joints and the "
-                    f"{config.task} task {_task_row_count(config.task)} rows: there is no "
+                    f"{config.task} task {task_rows(config.task)} rows: there is no "
                     "self-motion, so Kn would never act (every row would be the same)",
                     label,
                     None,
@@ -1574,10 +1437,13 @@ def apply_overrides(
             if name in gains:
                 size = np.shape(gains[name])[0] if np.ndim(gains[name]) else 0
             else:  # a gain the file leaves at its default (Kn) or the task does not use
-                size = 0 if name == "kv" else (config.chain.dof if name in ("Kv", "Kn") else 3)
+                declared = GAINS[name]
+                size = 0 if declared.number_kept else 3
+                if declared.joint_sized:
+                    size = config.chain.dof
             gains[name] = number if size == 0 else number * np.eye(size)
         elif key == "requirements.control_rate_hz":
-            rate = reader.number(value, label, None, LIMITS["control_rate_hz"])
+            rate = reader.number(value, label, None, field("requirements.control_rate_hz").range)
             requirements = replace(requirements, control_rate_hz=rate)
         else:
             raise reader.error(

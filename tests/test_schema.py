@@ -1,11 +1,15 @@
 """The JSON Schema of gains.yaml (``qverify/schema/gains.schema.json``): it is a valid draft
 2020-12 schema, it accepts every example, it refuses the invalid files of the CLI tests, and
-it agrees with ``qverify/config.py`` on every key, enum, range and default (so the two
-cannot drift apart)."""
+it agrees with ``qverify/config.py`` on every key, enum, range and default, it is the
+generator's output from the declarations the validator reads (``qverify/config_fields.py``),
+a declaration changed or added changes both, and the schema and ``check`` accept the same
+documents over every example and every case of the suite."""
 
 from __future__ import annotations
 
 import copy
+import dataclasses
+import inspect
 import json
 import pathlib
 
@@ -13,6 +17,7 @@ import jsonschema
 import pytest
 import yaml
 
+from qverify import config_fields as fields
 from qverify.arms import BUNDLED_ARMS, load_arm
 from qverify.cli import main
 from qverify.config import (
@@ -30,6 +35,7 @@ from qverify.config import (
 )
 from qverify.gains import ALL_GAINS, TASK_GAINS
 from qverify.kinematics import TASK_ROWS
+from qverify.schema import generate
 from qverify.timelaw import TIME_LAWS
 from qverify.trajectory import INTERPOLATIONS
 from tests.test_gate_cli import BASE as SMALL_BASE
@@ -425,10 +431,75 @@ def _suite_cases() -> list[tuple[str, str]]:
              "controller: rac", "controller: rac\ntask: position")),
         ("pose task on the wrist", wrist.replace("task: orientation", "task: pose")),
     ]
+    return cases + _arm_cases() + _rule_cases()
+
+
+def _arm_cases() -> list[tuple[str, str]]:
+    """Per bundled arm (the branches generated from each model): what the schema says of it
+    (joint counts, named poses, flange, tasks, the self-motion gain) against qverify."""
+    cases = []
+    for arm in BUNDLED_ARMS:
+        chain = load_arm(arm)
+        pose = sorted(chain.named_poses)[0]
+        task = "pose" if chain.dof >= 6 else "orientation"
+        rac = ("{Kpp: 100, Kvp: 20, Kpo: 100, kv: 20}" if task == "pose"
+               else "{Kpo: 100, kv: 20}")  # fmt: skip
+
+        def text(gains=rac, controller="rac", start=pose, task=task, extra="", arm=arm):
+            return (f"arm: {arm}\ncontroller: {controller}\ntask: {task}\ngains: {gains}\n"
+                    f"trajectory:\n  start_q: {start}\n  waypoints: []\n{extra}")  # fmt: skip
+
+        n = chain.dof
+        cases += [
+            (f"{arm}: valid", text()),
+            (f"{arm}: the flange named", text(extra=f"end_effector: {chain.tool_name}\n")),
+            (f"{arm}: unknown pose", text(start="nowhere")),
+            (f"{arm}: start_q of n + 1", text(start=str([0.0] * (n + 1)))),
+            (f"{arm}: Kn", text(gains=rac.replace("}", ", Kn: 3}"))),
+            (f"{arm}: Kn diagonal of n", text(gains=rac.replace("}", f", Kn: {[3] * n}}}"))),
+            (f"{arm}: Kn diagonal of n - 1",
+             text(gains=rac.replace("}", f", Kn: {[3] * (n - 1)}}}"))),
+            (f"{arm}: rmrc Kv diagonal of n",
+             text(gains=f"{{Kp: 8, Ko: 8, Kv: {[40] * n}}}", controller="rmrc")),
+            (f"{arm}: rmrc Kv matrix of n - 1",
+             text(gains=f"{{Kp: 8, Ko: 8, Kv: {[[40] * (n - 1)] * (n - 1)}}}",
+                  controller="rmrc")),
+            (f"{arm}: pose task", text(gains="{Kpp: 100, Kvp: 20, Kpo: 100, kv: 20}",
+                                        task="pose")),
+            (f"{arm}: no task", text(gains="{Kpp: 100, Kvp: 20, Kpo: 100, kv: 20}")
+             .replace(f"task: {task}\n", "")),
+        ]
     return cases
 
 
-@pytest.mark.parametrize(("name", "text"), _suite_cases(), ids=[n for n, _ in _suite_cases()])
+def _rule_cases() -> list[tuple[str, str]]:
+    """The rules between keys (exactly one of, not both, needs) and whole numbers."""
+    assert "control_rate_hz" in EXAMPLE_BASE and "[0, 0, 1, 30]}" in EXAMPLE_BASE
+    delay = EXAMPLE_BASE.replace("requirements:\n", "requirements:\n  computation_delay: {}\n", 1)
+    no_rate = "\n".join(line for line in EXAMPLE_BASE.splitlines()
+                        if "control_rate_hz" not in line) + "\n"  # fmt: skip
+    return [
+        ("delay: samples", delay.replace("{}", "{samples: 2}")),
+        ("delay: samples 2.0", delay.replace("{}", "{samples: 2.0}")),
+        ("delay: samples 1.5", delay.replace("{}", "{samples: 1.5}")),
+        ("delay: seconds", delay.replace("{}", "{seconds: 0.002}")),
+        ("delay: both", delay.replace("{}", "{samples: 1, seconds: 0.001}")),
+        ("delay: neither", delay),
+        ("delay without a rate",
+         no_rate.replace("requirements:\n", "requirements:\n  computation_delay: {samples: 1}\n")),
+        ("orientation: two forms",
+         EXAMPLE_BASE.replace("[0, 0, 1, 30]}", "[0, 0, 1, 30], rpy_deg: [0, 0, 0]}", 1)),
+        ("orientation: no form",
+         EXAMPLE_BASE.replace("{axis_angle_deg: [0, 0, 1, 30]}", "{}", 1)),
+        ("simulation.runs 2.0", EXAMPLE_BASE + "simulation: {runs: 2.0}\n"),
+        ("simulation.runs 65", EXAMPLE_BASE + f"simulation: {{runs: {MAX_SIMULATION_RUNS + 1}}}\n"),
+    ]
+
+
+SUITE_CASES = _suite_cases()
+
+
+@pytest.mark.parametrize(("name", "text"), SUITE_CASES, ids=[n for n, _ in SUITE_CASES])
 def test_the_schema_and_check_accept_the_same_documents(name, text):
     """Every example and every case of the suite: the schema accepts a document exactly when
     qverify reads it, except where the reason lies beyond a JSON Schema (named in
@@ -444,44 +515,137 @@ def test_the_schema_and_check_accept_the_same_documents(name, text):
     assert _valid(document) == accepted, (name, accepted)
 
 
-def _generator():
-    import importlib.util
-
-    path = pathlib.Path(__file__).parents[1] / "qverify" / "schema" / "generate.py"
-    spec = importlib.util.spec_from_file_location("qverify_schema_generate", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+def test_the_cases_cover_both_verdicts_and_every_bundled_arm():
+    """The comparison above is not vacuous: both verdicts occur, per arm too."""
+    verdicts = {_accepted_by_qverify(text) for _, text in SUITE_CASES}
+    assert verdicts == {True, False}
+    for arm in BUNDLED_ARMS:
+        mine = [text for name, text in SUITE_CASES if name.startswith(f"{arm}: ")]
+        assert {_accepted_by_qverify(text) for text in mine} == {True, False}, arm
 
 
 def test_the_shipped_schema_is_what_the_generator_writes():
-    """One source of truth (issue 20 item 6): the schema's ranges, keys, enums and defaults
-    are generated from config.py's declarations; the file must be the generator's output,
-    byte for byte (rerun qverify/schema/generate.py after changing a declaration)."""
-    generator = _generator()
+    """One source of truth (issue 20 item 6): every node of the schema is generated from the
+    declarations the validator reads (qverify/config_fields.py, qverify.gains, the bundled
+    arms' models); the file must be the generator's output, byte for byte (rerun
+    ``python -m qverify.schema.generate`` after changing a declaration)."""
     text = schema_path().read_text(encoding="utf-8")
-    assert generator.schema_text(generator.generate(json.loads(text))) == text
-    assert generator.main(["--check"]) == 0
+    assert generate.schema_text(generate.generate()) == text
+    assert generate.main(["--check"]) == 0
+    # Nothing hand-written is left to read: the generator takes no template.
+    assert "template" not in inspect.signature(generate.generate).parameters
+    assert not inspect.signature(generate.generate).parameters
 
 
-def test_the_generator_follows_the_declarations(monkeypatch):
-    """A changed declaration changes the generated node (the file is then stale), and a
-    declared key with no prose in the template is refused by name."""
-    import qverify.config as config_module
+def _with_field(monkeypatch, path: str, new: fields.Field) -> None:
+    section = fields.SECTIONS[path]
+    monkeypatch.setitem(
+        fields.SECTIONS, path, dataclasses.replace(section, fields=(*section.fields, new))
+    )
 
-    generator = _generator()
-    changed = dict(LIMITS, duration=Range(1e-3, 900.0, "s"),
-                   gain=Range(-2e4, 2e4, "(1/s)", tiny=1e-5))  # fmt: skip
-    monkeypatch.setattr(config_module, "LIMITS", changed)
-    schema = generator.generate(SCHEMA)
+
+def test_a_field_declared_once_appears_in_the_schema_and_the_validator(monkeypatch):
+    """A new number declared in the table (with a new range) is a key of the generated schema,
+    with its title, description, unit and range, and the validator reads it: in range both
+    accept the file; out of range both refuse it, qverify naming the key, the line, what was
+    expected and what was found."""
+    monkeypatch.setitem(fields.LIMITS, "max_torque_ratio", Range(0.0, 2.0, "(ratio)"))
+    _with_field(monkeypatch, "requirements", fields.Field(
+        "max_torque_ratio", "number", "Largest torque over the limit.",
+        limit="max_torque_ratio", default=1.0))  # fmt: skip
+    schema = generate.generate()
+    node = schema["properties"]["requirements"]["properties"]["max_torque_ratio"]
+    assert node == {"title": "max_torque_ratio",
+                    "description": "Largest torque over the limit. Unit: ratio.",
+                    "type": "number", "minimum": 0.0, "maximum": 2.0, "default": 1.0}  # fmt: skip
+    assert "max_torque_ratio" in KEYS["requirements"]  # the validator's keys follow
+    validator = jsonschema.Draft202012Validator(schema)
+    good = EXAMPLE_BASE.replace("  settle_time_s: 4.5", "  settle_time_s: 4.5\n"
+                                "  max_torque_ratio: 1.5")  # fmt: skip
+    bad = good.replace("max_torque_ratio: 1.5", "max_torque_ratio: 3.5")
+    assert validator.is_valid(yaml.safe_load(good))
+    parse_config(good, "g.yaml")
+    assert not validator.is_valid(yaml.safe_load(bad))
+    with pytest.raises(ConfigError) as info:
+        parse_config(bad, "g.yaml")
+    line = 1 + bad.splitlines().index("  max_torque_ratio: 3.5")
+    (error,) = info.value.errors
+    assert (error.key, error.line, error.expected, error.found) == (
+        "requirements.max_torque_ratio", line, "a number in [0, 2] (ratio)", "3.5")
+    assert str(error) == (f"g.yaml:{line}: requirements.max_torque_ratio: expected a number in "
+                          "[0, 2] (ratio), found 3.5")  # fmt: skip
+    assert generate.main(["--check"]) == 1  # the shipped file is stale now
+
+
+def test_a_changed_declaration_changes_both(monkeypatch):
+    """A range, a gain and a rule changed in the declarations change the generated schema
+    and what the validator accepts, the same way."""
+    monkeypatch.setitem(fields.LIMITS, "duration", Range(1e-3, 900.0, "s"))
+    monkeypatch.setitem(fields.LIMITS, "gain", Range(-2e4, 2e4, "(1/s)", tiny=1e-5))
+    schema = generate.generate()
     duration = schema["$defs"]["waypoint"]["properties"]["duration"]
     assert (duration["minimum"], duration["maximum"]) == (1e-3, 900.0)
-    assert _same(_schema_range(schema["$defs"]["gain_entry"]), changed["gain"])
+    assert _same(_schema_range(schema["$defs"]["gain_entry"]), fields.LIMITS["gain"])
     assert schema["$defs"]["gain_off_diagonal"]["maximum"] == 2e4
-    assert schema != SCHEMA and generator.generate(copy.deepcopy(schema)) == schema
-    assert generator.main(["--check"]) == 1
-    keys = copy.deepcopy(KEYS)
-    keys["requirements"]["max_torque_ratio"] = False
-    monkeypatch.setattr(config_module, "KEYS", keys)
-    with pytest.raises(ValueError, match=r"requirements: .*'max_torque_ratio'"):
-        generator.generate(SCHEMA)
+    long = EXAMPLE_BASE.replace("duration: 2.0", "duration: 700.0").replace("Kv: 40", "Kv: 15000")
+    assert jsonschema.Draft202012Validator(schema).is_valid(yaml.safe_load(long))
+    assert not _valid(yaml.safe_load(long))  # the shipped schema: the old ranges
+    with pytest.raises(ConfigError) as info:  # beyond the schema: only the total length
+        parse_config(long, "g.yaml")
+    assert [e.detail for e in info.value.errors] == [
+        "the trajectory lasts 700 s up to this waypoint; the limit is 600 s"]  # Kv is in range
+    # A new gain of the RAC: in the controller's branch and its forms, read by check.
+    from qverify import gains as gains_module
+
+    monkeypatch.setitem(gains_module.ALL_GAINS, "rac", (*gains_module.ALL_GAINS["rac"], "Kf"))
+    monkeypatch.setitem(fields.GAINS, "Kf", fields.Gain("gain_squared", False, "A gain."))
+    schema = generate.generate()
+    assert schema["properties"]["gains"]["properties"]["Kf"]["title"] == "Kf (1/s²)"
+    rac = next(b for b in schema["allOf"] if b["if"]["properties"].get("controller") ==
+               {"const": "rac"} and "task" not in b["if"]["properties"])  # fmt: skip
+    assert "Kf" in rac["then"]["properties"]["gains"]["properties"]
+    text = (ROOT / "examples" / "puma560_rac.yaml").read_text()
+    with_kf = text.replace("gains:\n", "gains:\n  Kf: [1.0e+6, 1, 1]\n", 1)
+    wrong_kf = with_kf.replace("[1.0e+6, 1, 1]", "[1, 1]")
+    assert jsonschema.Draft202012Validator(schema).is_valid(yaml.safe_load(with_kf))
+    assert parse_config(with_kf, "g.yaml", ROOT / "examples").gains["Kf"][0, 0] == 1e6
+    assert not jsonschema.Draft202012Validator(schema).is_valid(yaml.safe_load(wrong_kf))
+    with pytest.raises(ConfigError, match=r"gains\.Kf: expected a list of 3 numbers"):
+        parse_config(wrong_kf, "g.yaml", ROOT / "examples")
+    # A rule: waypoints limited to one, by the declaration both read.
+    trajectory = fields.SECTIONS["trajectory"]
+    monkeypatch.setitem(fields.SECTIONS, "trajectory", dataclasses.replace(
+        trajectory, fields=tuple(dataclasses.replace(f, size=1) if f.name == "waypoints" else f
+                                 for f in trajectory.fields)))  # fmt: skip
+    schema = generate.generate()
+    assert schema["properties"]["trajectory"]["properties"]["waypoints"]["maxItems"] == 1
+    assert not jsonschema.Draft202012Validator(schema).is_valid(yaml.safe_load(EXAMPLE_BASE))
+    with pytest.raises(ConfigError, match="expected at most 1 waypoints, found 2"):
+        parse_config(EXAMPLE_BASE, "g.yaml")
+
+
+def test_a_declared_key_with_an_unknown_kind_or_range_is_refused():
+    with pytest.raises(ValueError, match="unknown kind"):
+        fields.Field("x", "matrix", "?")
+    with pytest.raises(ValueError, match="no range 'nowhere'"):
+        fields.Field("x", "number", "?", limit="nowhere")
+
+
+def test_every_declared_key_has_its_row_in_the_reference():
+    """docs/gains_yaml.md lists every key the declarations hold (a mapping given in one row,
+    an orientation's forms and the delay's two keys, is named by its own row)."""
+    rows = [line.split("|")[1].strip() for line in
+            (ROOT / "docs" / "gains_yaml.md").read_text().splitlines() if line.startswith("| `")]
+    for path, section in fields.SECTIONS.items():
+        if path == "orientation" or section.exactly_one:
+            continue
+        for each in section.fields:
+            if each.kind == "section":
+                continue
+            key = f"{path}.{each.name}" if path else each.name
+            key = key.replace("trajectory.waypoints[].", "waypoints[i].")
+            assert f"`{key}`" in rows, key
+    gains_row = next(line for line in (ROOT / "docs" / "gains_yaml.md").read_text().splitlines()
+                     if line.startswith("| `gains` |"))
+    for name in fields.GAINS:
+        assert f"`{name}`" in gains_row, name
