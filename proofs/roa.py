@@ -630,7 +630,9 @@ def _numba_threads(count: int | None):
     """numba's thread count set to ``count`` (all of them if None) for the block."""
     import numba
 
-    previous = numba.get_num_threads()
+    from qverify.kernels import launch_worker_threads
+
+    previous = launch_worker_threads()
     wanted = numba.config.NUMBA_NUM_THREADS if count is None else count
     numba.set_num_threads(max(1, min(int(wanted), numba.config.NUMBA_NUM_THREADS)))
     try:

@@ -1128,7 +1128,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     finally:
         for signum, handler in previous.items():
             signal.signal(signum, handler)
-        sys.unraisablehook = previous_hook
+        if not _signals_received:  # else the interpreter's exit may still meet the exception
+            sys.unraisablehook = previous_hook
 
 
 def _main(args, debug: bool) -> int:
@@ -1138,14 +1139,28 @@ def _main(args, debug: bool) -> int:
             _raise_if_signalled()
             sys.stdout.flush()  # a full device fails here, not at the interpreter's exit
             return code
-    except QverifyError as exc:
+    except KeyboardInterrupt as exc:
+        return _interrupted(exc)
+    except Exception as exc:  # noqa: BLE001 — sorted by _error_exit
+        if _signals_received:
+            # The signal's exception became another one on its way up through a library (an
+            # ImportError from an extension's initialisation, a numba SystemError): the
+            # recorded signal decides the outcome.
+            return _interrupted(_interruption_for(_signals_received[0]))
+        return _error_exit(exc, debug)
+
+
+def _error_exit(exc: Exception, debug: bool) -> int:
+    """Say what went wrong and return the exit code: invalid input, an OS refusal or a broken
+    installation is exit 2; anything else is a bug of ours (exit 4)."""
+    if isinstance(exc, QverifyError):
         _say_errors(exc)
         return EXIT_INVALID
-    except OSError as exc:  # the standard output on a full or broken device, a file the OS refused
+    if isinstance(exc, OSError):  # the standard output on a full or broken device, a refused file
         return _os_error(exc)
-    except ImportError as exc:  # a numeric library that does not load (a broken installation)
+    if isinstance(exc, ImportError):  # a numeric library that does not load
         if debug:
-            traceback.print_exc(file=sys.stderr)
+            traceback.print_exception(exc, file=sys.stderr)
         library = exc.name or "a library"
         _say(
             f"qverify: error: cannot load {library} ({type(exc).__name__}: {clip(str(exc), 200)}); "
@@ -1154,24 +1169,21 @@ def _main(args, debug: bool) -> int:
             "are readable"
         )
         return EXIT_INVALID
-    except KeyboardInterrupt as exc:
-        return _interrupted(exc)
-    except Exception as exc:  # noqa: BLE001 — anything else is a bug of ours
-        interrupt = _interruption(exc)
-        if interrupt is not None:  # Ctrl-C inside a compiled kernel (numba's SystemError)
-            return _interrupted(interrupt)
-        if debug:
-            traceback.print_exc(file=sys.stderr)
-        _say(
-            f"qverify: internal error (a bug in qverify, not a problem with your input): "
-            f"{type(exc).__name__}: {clip(str(exc), 200)}; "
-            + (
-                "the traceback is above; please report it"
-                if debug
-                else "rerun with --debug for the traceback, and please report it"
-            )
+    interrupt = _interruption(exc)
+    if interrupt is not None:  # Ctrl-C inside a compiled kernel (numba's SystemError)
+        return _interrupted(interrupt)
+    if debug:
+        traceback.print_exception(exc, file=sys.stderr)
+    _say(
+        f"qverify: internal error (a bug in qverify, not a problem with your input): "
+        f"{type(exc).__name__}: {clip(str(exc), 200)}; "
+        + (
+            "the traceback is above; please report it"
+            if debug
+            else "rerun with --debug for the traceback, and please report it"
         )
-        return EXIT_INTERNAL
+    )
+    return EXIT_INTERNAL
 
 
 def main_entry() -> None:

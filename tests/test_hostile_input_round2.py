@@ -608,21 +608,30 @@ def test_ctrl_c_inside_a_compiled_kernel_stops_a_local_sweep_not_an_error_row(
 
 
 @pytest.mark.parametrize(
-    ("signal_name", "phase", "code"),
-    [("SIGTERM", "falsification", 143), ("SIGTERM", "proofs", 143)],
-    ids=["SIGTERM in the compiled falsification", "SIGTERM in the proofs"],
+    ("signal_name", "phase", "code", "delay", "simulate"),
+    [
+        ("SIGTERM", "falsification", 143, 0.5, False),
+        ("SIGINT", "falsification", 130, 1.2, False),
+        ("SIGTERM", "proofs", 143, 0.5, False),
+        ("SIGINT", "proofs", 130, 0.3, False),
+        ("SIGINT", "simulation 2", 130, 0.3, True),
+    ],
+    ids=["SIGTERM in the compiled falsification", "SIGINT in the compiled falsification",
+         "SIGTERM in the proofs", "SIGINT in the proofs", "SIGINT in a Drake run"],
 )
 def test_a_real_signal_at_a_phase_is_its_exit_code_and_writes_nothing(
-    signal_name, phase, code, tmp_path
+    signal_name, phase, code, delay, simulate, tmp_path
 ):
     """The installed command, signalled once its progress names the phase (a CI log: one
-    line per step on stderr)."""
+    line per step on stderr). A signal inside a compiled kernel once corrupted the call
+    (segmentation faults, wrong objects): it now waits for the kernel call to end."""
     import signal
     import subprocess
 
     junit = tmp_path / "j.xml"
+    mode = [] if simulate else ["--no-sim"]
     process = subprocess.Popen(
-        [sys.executable, "-m", "qverify.cli", "check", str(RRR), "--no-sim", "--samples", "0",
+        [sys.executable, "-m", "qverify.cli", "check", str(RRR), *mode, "--samples", "0",
          "--junit", str(junit)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
@@ -630,7 +639,7 @@ def test_a_real_signal_at_a_phase_is_its_exit_code_and_writes_nothing(
     for line in process.stderr:
         seen.append(line)
         if phase in line:
-            time.sleep(0.5)  # inside the phase
+            time.sleep(delay)  # inside the phase
             process.send_signal(getattr(signal, signal_name))
             break
     out, err = process.communicate(timeout=60)
@@ -639,3 +648,26 @@ def test_a_real_signal_at_a_phase_is_its_exit_code_and_writes_nothing(
     assert "internal error" not in err and "Traceback" not in err and "Warning" not in err
     assert "no output of this run was written" in err
     assert not junit.exists() and list(tmp_path.iterdir()) == []
+
+
+def test_a_signal_during_a_compiled_call_is_handed_over_after_it_returns():
+    """The held call finishes with its own result, then the handler the signal would have met
+    runs (here Python's Ctrl-C handler): nothing is raised inside the call."""
+    import signal
+
+    from qverify.kernels import signals_held
+
+    finished = []
+
+    def kernel(x):
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(0.2)  # a handler that raised would raise in here
+        finished.append(x)
+        return x + 1
+
+    held = signals_held(kernel)
+    with pytest.raises(KeyboardInterrupt):
+        held(41)
+    assert finished == [41]
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert held.kernel is kernel

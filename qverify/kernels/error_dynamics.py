@@ -22,9 +22,10 @@ evaluates them once per state, vectorised, which costs a fraction of a percent o
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 from numba import njit, prange
+
+from qverify.kernels import launch_worker_threads, signals_held
 
 __all__ = ["stage_times", "rmrc_rk4_batch", "rac_rk4_batch", "integrate_rmrc", "integrate_rac"]
 
@@ -142,7 +143,7 @@ def rmrc_rk4_batch(p_err, eta_err, eps_err, v_err, vectors, coupling, decay, Kp,
     ``eps_err`` (B, 3), ``v_err`` (B, n), ``w_d`` (B, 3); ``Kv = V Λ V^T`` with ``vectors``
     ``V`` (n, n), ``coupling`` (6, n) ``[J_p; J_o] V`` and ``decay`` (2N + 1, n)
     ``exp(-λ (t0 + τ))`` at :func:`stage_times`.
-    ``threads``: chunks (``numba.get_num_threads()``). Returns the final ``(p~, eta~, eps~)``.
+    ``threads``: chunks (``launch_worker_threads()``). Returns the final ``(p~, eta~, eps~)``.
     """
     batch = p_err.shape[0]
     p_out = np.empty((batch, 3))
@@ -247,7 +248,7 @@ def integrate_rmrc(p_err, eta_err, eps_err, v_err, Kp, Ko, Kv, j_p, j_o, w_d, st
     decay = _rows(np.exp(-values[None, :] * (start + stage_times(steps))[:, None]))
     return rmrc_rk4_batch(
         _rows(p_err), _rows(eta_err), _rows(eps_err), _rows(v_err), _rows(vectors), coupling,
-        decay, _rows(Kp), _rows(Ko), _rows(w_d), steps, int(threads or numba.get_num_threads()),
+        decay, _rows(Kp), _rows(Ko), _rows(w_d), steps, int(threads or launch_worker_threads()),
     )  # fmt: skip
 
 
@@ -259,5 +260,9 @@ def integrate_rac(eta_err, eps_err, w_err, Kpo, kv, w_d, horizon: float, step: f
     count = int(np.ceil(horizon / step))
     return rac_rk4_batch(
         _rows(eta_err), _rows(eps_err), _rows(w_err), _rows(Kpo), float(kv), _rows(w_d),
-        horizon / count, count, int(threads or numba.get_num_threads()),
+        horizon / count, count, int(threads or launch_worker_threads()),
     )  # fmt: skip
+
+# Signals wait for these parallel kernels (see qverify.kernels.signals_held).
+rmrc_rk4_batch = signals_held(rmrc_rk4_batch)
+rac_rk4_batch = signals_held(rac_rk4_batch)

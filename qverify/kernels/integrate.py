@@ -33,12 +33,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 from math import ceil
 
-import numba
 import numpy as np
 from numba import njit, prange
 
 from qverify.errors import ModelError, ShapeError
 from qverify.gains import RacGains, RmrcGains
+from qverify.kernels import launch_worker_threads, signals_held
 from qverify.kernels.control import RMRC, _acceleration_into, _scratch, gain_pack, task_range
 from qverify.kernels.dynamics import dynamics_pack, inverse_dynamics_into
 from qverify.kernels.kinematics import CompiledChain, compiled_chain, jacobian_into
@@ -54,6 +54,9 @@ _TORQUE, _TORQUE_JOINT, _TORQUE_AT, _V_FIRST_RISE_AT = range(15, 19)
 _TORQUE_PEAK_AT, _TORQUE_VALUE, _SPEED, _SPEED_JOINT, _SPEED_AT, _SPEED_VALUE = range(19, 25)
 _SPEED_EXCEEDED_AT, _MARGIN, _MARGIN_JOINT, _MARGIN_AT, _MARGIN_VALUE = range(25, 30)
 _SIGMA0, _SIGMA_AT = range(30, 32)
+RUNS_PER_THREAD_PER_CALL = 64
+"""Runs per thread in one kernel call of :func:`simulate_batch`: a signal waits for the call
+to end (a second or so for 5 s runs), and the call overhead stays negligible."""
 _MONITORS = 32
 
 # Entries of the ``lyapunov`` parameter vector of :func:`rk4_batch` (0 turns a monitor off).
@@ -416,7 +419,7 @@ def rk4_batch(
     ``V`` above its initial value (invariance of a sublevel set) and the largest excess of
     ``V(t) e^{γ t} / V(0)`` over 1 (a certified decay rate γ). ``trace`` is (B, N + 1, 2n) to
     record the state at every grid point, or (B, 0, 2n) to record nothing. ``threads`` is the
-    number of chunks the runs are split into (``numba.get_num_threads()``; passed in so the
+    number of chunks the runs are split into (``launch_worker_threads()``; passed in so the
     kernel can be cached).
 
     Returns ``(q, q_dot, lift_signs, monitors)``: final states (B, n), final ``h`` (B,), and
@@ -665,14 +668,22 @@ def simulate_batch(
         raise ModelError(
             f"velocity_tolerance: expected a non-negative number, found {velocity_tolerance}"
         )
-    q, q_dot, h, monitors = rk4_batch(
-        code, g1, g2, g3, gn, kv, null, start, stop, *compiled.arrays, desired, float(step),
-        q0, q_dot0, signs, float(hysteresis or 0.0), np.ascontiguousarray(lower, dtype=float),
-        np.ascontiguousarray(upper, dtype=float), float(max_joint_speed), bool(monitor_sigma),
-        float(sigma_exact_below), lyapunov_vector, kpo_inverse, bool(monitor_torque), mass, com,
-        inertia, reflected, gravity, effort, speed_limit, float(velocity_tolerance), trace,
-        numba.get_num_threads(),
-    )  # fmt: skip
+    threads = launch_worker_threads()
+    q = np.empty((batch, n))
+    q_dot = np.empty((batch, n))
+    h = np.empty(batch)
+    monitors = np.empty((batch, _MONITORS))
+    per_call = RUNS_PER_THREAD_PER_CALL * threads
+    for first in range(0, batch, per_call):  # Ctrl-C waits for one call (see signals_held)
+        part = slice(first, min(batch, first + per_call))
+        q[part], q_dot[part], h[part], monitors[part] = rk4_batch(
+            code, g1, g2, g3, gn, kv, null, start, stop, *compiled.arrays, desired, float(step),
+            q0[part], q_dot0[part], signs[part], float(hysteresis or 0.0),
+            np.ascontiguousarray(lower, dtype=float), np.ascontiguousarray(upper, dtype=float),
+            float(max_joint_speed), bool(monitor_sigma), float(sigma_exact_below),
+            lyapunov_vector, kpo_inverse, bool(monitor_torque), mass, com, inertia, reflected,
+            gravity, effort, speed_limit, float(velocity_tolerance), trace[part], threads,
+        )  # fmt: skip
     return BatchResult(
         q=q,
         q_dot=q_dot,
@@ -712,3 +723,6 @@ def simulate_batch(
         sigma_min_start=monitors[:, _SIGMA0],
         sigma_min_at=monitors[:, _SIGMA_AT],
     )
+
+# Signals wait for these parallel kernels (see qverify.kernels.signals_held).
+rk4_batch = signals_held(rk4_batch)

@@ -30,6 +30,7 @@ import numpy as np
 from numba import njit, prange
 
 from qverify.errors import ShapeError, UnknownFrameError
+from qverify.kernels import signals_held
 from qverify.kinematics import SerialChain
 
 __all__ = [
@@ -378,3 +379,6 @@ def compiled_chain(chain: SerialChain) -> CompiledChain:
         np.ascontiguousarray(chain.tool_quaternion, dtype=np.float64),
     )
     return CompiledChain(chain.name, chain.dof, arrays, chain)
+
+# Signals wait for these parallel kernels (see qverify.kernels.signals_held).
+forward_kinematics_batch = signals_held(forward_kinematics_batch)

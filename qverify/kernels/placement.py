@@ -21,6 +21,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+from qverify.kernels import signals_held
 from qverify.kernels.control import RMRC, _rmrc_into, _scratch, _task_matrix, _task_solve
 from qverify.kernels.kinematics import _kinematics_into
 
@@ -160,3 +161,7 @@ def nominal_velocity_batch(
             for j in range(n):
                 out[b, j] = result[j]
     return out
+
+# Signals wait for these parallel kernels (see qverify.kernels.signals_held).
+place_batch = signals_held(place_batch)
+nominal_velocity_batch = signals_held(nominal_velocity_batch)
