@@ -2,8 +2,26 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _private_cache_dir(tmp_path_factory):
+    """Stored Jacobian-bound partitions go to one directory of this test run (shared by the
+    xdist workers and the CLI subprocesses; writes are atomic), not the user's cache."""
+    root = tmp_path_factory.getbasetemp()
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        root = root.parent  # the run's root, above each worker's own directory
+    previous = os.environ.get("QVERIFY_CACHE_DIR")
+    os.environ["QVERIFY_CACHE_DIR"] = str(root / "qverify-cache")
+    yield
+    if previous is None:
+        os.environ.pop("QVERIFY_CACHE_DIR", None)
+    else:
+        os.environ["QVERIFY_CACHE_DIR"] = previous
 
 
 @pytest.fixture

@@ -671,3 +671,30 @@ def test_a_signal_during_a_compiled_call_is_handed_over_after_it_returns():
     assert finished == [41]
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
     assert held.kernel is kernel
+
+
+@pytest.mark.parametrize("executor", ["dask", "local"])
+def test_sigterm_of_a_two_worker_sweep_is_143_with_no_leak_warning(executor, tmp_path):
+    """A cancelled CI job (SIGTERM) during a two-worker sweep: exit 143, no CSV or JSON, and
+    no raw warning from the workers' shutdown (resource_tracker, leaked semaphores)."""
+    import signal
+    import subprocess
+
+    prefix = tmp_path / "out"
+    process = subprocess.Popen(
+        [sys.executable, "-m", "qverify.cli", "sweep", str(RRR), "--grid", "gains.Kv=30:40:8",
+         "--workers", "2", "--executor", executor, "-o", str(prefix)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    seen = []
+    for line in process.stderr:
+        seen.append(line)
+        if "points" in line:  # the first point is in
+            process.send_signal(signal.SIGTERM)
+            break
+    out, err = process.communicate(timeout=60)
+    err = "".join(seen) + err
+    assert process.returncode == 143, err
+    assert "Traceback" not in err and "Warning" not in err and "leaked" not in err, err
+    assert "no output of this run was written" in err
+    assert list(tmp_path.iterdir()) == []
