@@ -260,11 +260,14 @@ def replay_command(result_json: str, run: str | None, port: int | None) -> int:
     except QverifyError as exc:
         print(f"qverify: error: {exc}", file=sys.stderr)
         return 2
-    meshcat = new_meshcat(port)
-    record_run(replay, meshcat)
-    print(f"qverify replay: {data.get('arm')}, {replay.label}", flush=True)
-    print(f"MeshCat at {meshcat.web_url()} (the recording plays there; Ctrl-C stops)", flush=True)
     try:
+        meshcat = new_meshcat(port)
+        record_run(replay, meshcat)
+        print(f"qverify replay: {data.get('arm')}, {replay.label}", flush=True)
+        print(
+            f"MeshCat at {meshcat.web_url()} (the recording plays there; Ctrl-C stops)",
+            flush=True,
+        )
         while True:
             time.sleep(0.5)
     except KeyboardInterrupt:

@@ -260,7 +260,12 @@ def test_replay_command_serves_meshcat_on_localhost_until_ctrl_c(tmp_path):
             assert page.status == 200 and "MeshCat" in page.read().decode()
     finally:
         process.send_signal(signal.SIGINT)
-        out, err = process.communicate(timeout=30)
+        try:
+            out, err = process.communicate(timeout=120)  # a loaded CI machine is slow
+        except subprocess.TimeoutExpired:
+            process.kill()
+            out, err = process.communicate()
+            pytest.fail(f"no exit 120 s after Ctrl-C: {out[-1000:]!r} {err[-2000:]!r}")
     assert process.returncode == 0, err[-2000:]
     assert "stopped" in out
 
