@@ -12,6 +12,7 @@ $(STAMP): pyproject.toml requirements.lock
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
 	$(BIN)/pip install --quiet -c requirements.lock -e ".[dev]"
+	$(BIN)/qverify prepare
 	touch $(STAMP)
 
 # Debian's headless Chromium, for the report test (needs root, as on CI).

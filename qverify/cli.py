@@ -515,6 +515,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--port", type=_port, metavar="N", help="MeshCat's port (1 to 65535; default: Drake's)"
     )
 
+    sub.add_parser(
+        "prepare",
+        help="compile the kernels now (make does it at install), not in the first check",
+        parents=[debug],
+    )
+
     schema = sub.add_parser(
         "schema",
         help="print the JSON Schema of gains.yaml (for editors and check-jsonschema)",
@@ -1009,6 +1015,14 @@ def _dispatch(args, debug: bool) -> int:
         else:
             _print_arm(summary)
         return EXIT_OK
+    if args.command == "prepare":
+        from qverify.kernels.prepare import prepare_kernels
+
+        seconds = prepare_kernels(say=_say)
+        _say(f"qverify prepare: done in {seconds:.0f} s; later checks load the compiled kernels")
+        return EXIT_OK
+    if args.command in ("check", "report", "sweep", "tune", "replay"):
+        _say_if_compiling()
     if args.command == "check":
         return _run_check(
             args.files,
@@ -1043,6 +1057,18 @@ def _dispatch(args, debug: bool) -> int:
             falsify=not args.no_falsify,
         )
     raise UsageError(f"unknown command {args.command!r}")
+
+
+def _say_if_compiling() -> None:
+    """A first run after an install or an upgrade compiles the kernels: say so, once, before
+    the silence (``qverify prepare`` does it ahead)."""
+    from qverify.kernels.prepare import cache_is_cold
+
+    if cache_is_cold():
+        _say(
+            "qverify: compiling the kernels (first run after an install or an upgrade; about "
+            "a minute of CPU, once; `qverify prepare` does it ahead)"
+        )
 
 
 @contextlib.contextmanager
