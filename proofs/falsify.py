@@ -50,7 +50,8 @@ __all__ = ["FalsificationResult", "falsify", "DEFAULT_RUNS", "choose_step"]
 
 DEFAULT_RUNS = 1000
 STEP_BUDGET = 6e5  # runs × RK4 steps of one falsification (1000 runs of 6 s at 10 ms)
-MAX_CONFIRMATIONS = 40  # candidates re-run at a quarter step
+MAX_CONFIRMATIONS = 40  # candidates re-run at a quarter step, at most
+CONFIRMATION_BATCH = 8  # candidates re-run together, until one is confirmed
 PLACEMENT_TOLERANCE = 1e-9  # task error residual below which a start counts as placed
 PLACEMENT_ROUNDS = 4  # draws per family to reach its count of placed starts
 RISE_TOLERANCE = 1e-7  # relative rise of V (RK4 round-off is orders of magnitude below)
@@ -78,7 +79,7 @@ class FalsificationResult:
     max_decay_excess: float
     unwound: int  # near_2pi runs with the continuous lift that crossed to E1's side
     notes: list[str] = field(default_factory=list)
-    untested: int = 0  # candidates beyond MAX_CONFIRMATIONS, not re-run
+    untested: int = 0  # candidates not re-run: beyond MAX_CONFIRMATIONS, or after a confirmed one
     peak_torque_ratio: float = math.nan  # max |tau_i| / limit_i over the judged envelope runs
     samples: dict = field(default_factory=dict)  # per start: theta_rad, position_m, velocity,
     #                                              family, outcome (for the report's ROA plot)
@@ -130,7 +131,9 @@ class FalsificationResult:
                 Status.FAIL,
                 f"counterexample ({first['family']} start {first['index']}): {first['what']}"
                 + (f" (and {more} more)" if more else "")
-                + f"; confirmed at {self.step_s / 4:g} s and {self.step_s / 16:g} s steps",
+                + f"; confirmed at {self.step_s / 4:g} s and {self.step_s / 16:g} s steps"
+                + (f"; {self.untested} more candidate runs were not re-run (one confirmed "
+                   "counterexample decides)" if self.untested else ""),
                 details,
             )
         if self.untested:
@@ -721,6 +724,42 @@ def _worst_limits(setup: _Setup, families, result, finest_run, q0, q_dot0, step)
     return out
 
 
+def _confirm(setup, batch, families, starts, result, q0, q_dot0, signs, horizon_s, step,
+             finest_run) -> list[dict]:
+    """The counterexamples among the candidate runs ``batch``: two finer steps (h/4, then h/16
+    for what h/4 keeps) must both reproduce a violation before it counts, since a fast
+    transient a step cannot resolve fools one. Records each re-run in ``finest_run``."""
+    fine = _integrate(setup, q0[batch], q_dot0[batch], horizon_s, step / 4, signs[batch])
+    fine_verdicts = _verdicts(setup, [families[b] for b in batch], fine, q_dot0[batch])
+    finest_run.update({b: (fine, row) for row, b in enumerate(batch)})
+    kept = [b for b, (what, _, _) in zip(batch, fine_verdicts, strict=True) if what]
+    if kept:
+        finer = _integrate(setup, q0[kept], q_dot0[kept], horizon_s, step / 16, signs[kept])
+        finest = dict(zip(kept, _verdicts(setup, [families[b] for b in kept], finer,
+                                          q_dot0[kept]), strict=True))
+        finest_run.update({b: (finer, row) for row, b in enumerate(kept)})
+        fine_verdicts = [finest.get(b, (None, True, None)) for b in batch]
+    confirmed = []
+    for b, (what, _, detail) in zip(batch, fine_verdicts, strict=True):
+        if what is None:
+            continue
+        confirmed.append({
+            "family": families[b],
+            "index": int(b),
+            "what": what,
+            "limit": detail,
+            "q0": q0[b].tolist(),
+            "q_dot0": q_dot0[b].tolist(),
+            "initial_error": {
+                "position_m": float(np.linalg.norm(starts.p_err[b])),
+                "orientation_deg": float(np.degrees(starts.angle[b])),
+                "axis": starts.axis[b].tolist(),
+            },
+            "V0": float(result.v0[b]) if np.isfinite(result.v0[b]) else None,
+        })  # fmt: skip
+    return confirmed
+
+
 def falsify(
     chain,
     controller: str,
@@ -847,45 +886,19 @@ def falsify(
     verdicts = _verdicts(setup, families, result, q_dot0)
     candidates = [b for b, (what, _, _) in enumerate(verdicts) if what is not None]
     confirmed: list[dict] = []
-    untested = max(0, len(candidates) - MAX_CONFIRMATIONS)
-    candidates = candidates[:MAX_CONFIRMATIONS]
-    fine_verdicts: list = []
     # The limit figures of a candidate come from its finest re-run (the coarse step's are
     # what the finer steps overrule): (result, row) per run index.
     finest_run: dict[int, tuple[Any, int]] = {}
-    if candidates:
-        # Two finer steps (h/4, then h/16 for what h/4 keeps) must both reproduce a
-        # violation before it counts: a fast transient a step cannot resolve fools one.
-        fine = _integrate(setup, q0[candidates], q_dot0[candidates], horizon_s, step / 4,
-                          signs[candidates])
-        fine_verdicts = _verdicts(setup, [families[b] for b in candidates], fine,
-                                  q_dot0[candidates])
-        finest_run.update({b: (fine, row) for row, b in enumerate(candidates)})
-        kept = [b for b, (what, _, _) in zip(candidates, fine_verdicts, strict=True) if what]
-        if kept:
-            finer = _integrate(setup, q0[kept], q_dot0[kept], horizon_s, step / 16,
-                               signs[kept])
-            finest = dict(zip(kept, _verdicts(setup, [families[b] for b in kept], finer,
-                                              q_dot0[kept]), strict=True))
-            finest_run.update({b: (finer, row) for row, b in enumerate(kept)})
-            fine_verdicts = [finest.get(b, (None, True, None)) for b in candidates]
-        for b, (what, _, detail) in zip(candidates, fine_verdicts, strict=True):
-            if what is None:
-                continue
-            confirmed.append({
-                "family": families[b],
-                "index": int(b),
-                "what": what,
-                "limit": detail,
-                "q0": q0[b].tolist(),
-                "q_dot0": q_dot0[b].tolist(),
-                "initial_error": {
-                    "position_m": float(np.linalg.norm(starts.p_err[b])),
-                    "orientation_deg": float(np.degrees(starts.angle[b])),
-                    "axis": starts.axis[b].tolist(),
-                },
-                "V0": float(result.v0[b]) if np.isfinite(result.v0[b]) else None,
-            })
+    tried: list[int] = []
+    # Candidates are re-run a batch at a time until one is confirmed: one counterexample
+    # decides the fail, and the rest count as untested (a diverging loop makes every run a
+    # candidate, and each re-run costs 20 coarse runs).
+    while len(tried) < min(len(candidates), MAX_CONFIRMATIONS) and not confirmed:
+        batch = candidates[len(tried) : min(len(tried) + CONFIRMATION_BATCH, MAX_CONFIRMATIONS)]
+        tried.extend(batch)
+        confirmed.extend(_confirm(setup, batch, families, starts, result, q0, q_dot0, signs,
+                                  horizon_s, step, finest_run))  # fmt: skip
+    untested = len(candidates) - len(tried)
     confirmed_starts = {c["index"] for c in confirmed}
     outcome = [
         "counterexample" if b in confirmed_starts else ("ok" if judged_run else "not judged")
@@ -942,7 +955,7 @@ def falsify(
         judged=judged,
         unjudged=unjudged,
         counterexamples=confirmed,
-        unconfirmed=len(candidates) - len(confirmed),
+        unconfirmed=len(tried) - len(confirmed),
         untested=untested,
         step_s=step,
         horizon_s=horizon_s,

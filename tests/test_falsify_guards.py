@@ -181,6 +181,35 @@ def test_a_candidate_the_finer_steps_do_not_reproduce_is_not_counted(puma, monke
     assert f"{result.unconfirmed} candidate(s) not confirmed at a finer step" in check.reason
 
 
+def test_one_confirmed_batch_decides_the_fail_and_the_rest_are_untested(puma, monkeypatch):
+    """Every run of every step breaks an effort limit: the first batch of candidates is
+    confirmed, and the other candidates are counted as not re-run rather than re-run at
+    twenty times the cost."""
+    config, certificate, gains = puma
+    sizes = []
+
+    def violation(result, call):
+        count = result.q.shape[0]
+        sizes.append(count)
+        return replace(
+            result, torque_ratio=np.full(count, 2.0), torque_joint=np.zeros(count),
+            torque_exceeded_at=np.full(count, 0.5), torque_peak_at=np.full(count, 0.5),
+            torque_value=np.full(count, 2.0 * config.chain.effort_limits[0]),
+        )  # fmt: skip
+
+    _patched_integrate(monkeypatch, violation)
+    result = _falsify(config, certificate, gains, runs=40)
+    check = result.check()
+    candidates = result.placed["envelope"]
+    assert candidates > falsify_module.CONFIRMATION_BATCH
+    assert sizes[1:] == [falsify_module.CONFIRMATION_BATCH] * 2  # h/4 and h/16 of one batch
+    assert len(result.counterexamples) == falsify_module.CONFIRMATION_BATCH
+    assert result.untested == candidates - falsify_module.CONFIRMATION_BATCH
+    assert result.unconfirmed == 0
+    assert check.status is Status.FAIL
+    assert f"{result.untested} more candidate runs were not re-run" in check.reason
+
+
 # ------------------------------------------------------------------------------- Lyapunov rise
 def test_a_rise_of_one_thousandth_of_v0_in_the_certified_set_is_counted(puma, monkeypatch):
     """Every step reports V rising by 1e-3 V(0) at t = 1 s: certified-set runs inside the
