@@ -372,6 +372,43 @@ def probe_scheduler(address: str, timeout_s: float) -> None:
         )
 
 
+def _tls_security(address: str):
+    """Dask's ``Security`` for a ``tls://`` or ``wss://`` scheduler, from Dask's own
+    configuration (``distributed.comm.tls.ca-file`` and ``.client.cert``/``.client.key``, or
+    their ``DASK_DISTRIBUTED__COMM__TLS__...`` variables); None for the other schemes. Raises
+    :class:`ConfigError` (``--scheduler``) when the certificates are not configured, or a
+    configured file cannot be read, instead of Dask's ``TypeError`` about an SSL context."""
+    scheme = address.partition("://")[0]
+    if scheme not in ("tls", "wss"):
+        return None
+    from distributed.security import Security
+
+    security = Security()
+    missing = [
+        key
+        for key, value in (
+            ("distributed.comm.tls.ca-file", security.tls_ca_file),
+            ("distributed.comm.tls.client.cert", security.tls_client_cert),
+        )
+        if not value
+    ]
+    if missing:
+        raise ConfigError(
+            f"{address!r} is a {scheme}:// scheduler, which needs TLS certificates, and Dask's "
+            f"configuration has no {' and no '.join(missing)} (set them in ~/.config/dask/"
+            "distributed.yaml or as DASK_DISTRIBUTED__COMM__TLS__CA_FILE and "
+            "DASK_DISTRIBUTED__COMM__TLS__CLIENT__CERT / __KEY), or use a tcp:// scheduler",
+            key="--scheduler",
+        )
+    for value in (security.tls_ca_file, security.tls_client_cert, security.tls_client_key):
+        if value and not os.access(value, os.R_OK):
+            raise ConfigError(
+                f"the TLS file {clip(value, 200)!r} configured for {address!r} cannot be read",
+                key="--scheduler",
+            )
+    return security
+
+
 def connect(address: str, timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S):
     """A ``distributed.Client`` to the scheduler at ``address``, or :class:`ConfigError`
     (``--scheduler``) after ``timeout_s`` seconds if nothing answers; the connection and the
@@ -380,16 +417,17 @@ def connect(address: str, timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S):
     timeout_s = check_connect_timeout(timeout_s)
     started = time.monotonic()
     probe_scheduler(address, timeout_s)
+    security = _tls_security(address)
     from distributed import Client
 
     left = max(0.5, timeout_s - (time.monotonic() - started))
     try:
-        return Client(address, timeout=left)
-    except (OSError, ValueError) as exc:  # TimeoutError is an OSError
+        return Client(address, timeout=left, security=security)
+    except (OSError, ValueError, TypeError) as exc:  # TimeoutError is an OSError; ssl.SSLError too
         raise ConfigError(
             f"cannot reach a Dask scheduler at {address!r} within {timeout_s:g} s "
-            f"({clip(str(exc), 120)}); is it running? check the address and port, or leave "
-            "out --scheduler to use a LocalCluster",
+            f"({clip(str(exc) or type(exc).__name__, 120)}); is it running? check the address "
+            "and port, or leave out --scheduler to use a LocalCluster",
             key="--scheduler",
         ) from None
 

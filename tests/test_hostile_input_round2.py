@@ -470,6 +470,60 @@ def test_a_server_that_is_not_dask_is_exit_2_naming_it_within_the_deadline(
     assert not list(tmp_path.iterdir())  # nothing written
 
 
+def test_a_tls_scheduler_without_certificates_is_exit_2_naming_the_settings(
+    tmp_path, capsys, monkeypatch, no_checks_may_run
+):
+    for name in ("CA_FILE", "CLIENT__CERT", "CLIENT__KEY"):
+        monkeypatch.delenv(f"DASK_DISTRIBUTED__COMM__TLS__{name}", raising=False)
+    code, out, err = _run(capsys, "sweep", RRR, "--grid", "gains.Kv=30:40:2", "--samples", "0",
+                          "--scheduler", "tls://127.0.0.1:9", "-o", tmp_path / "out")
+    assert code == EXIT_INVALID, err
+    (line,) = _error_lines(err)
+    assert "needs TLS certificates" in line and "distributed.comm.tls.ca-file" in line, line
+    assert "internal error" not in err and not list(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("behaviour", ["silent", "http", "closes"])
+def test_a_tls_server_that_is_not_dask_is_exit_2_within_the_deadline(
+    behaviour, tmp_path, capsys, monkeypatch, no_checks_may_run
+):
+    """With certificates configured (a self-signed pair made by openssl), a tls:// address
+    whose server stays silent, answers HTTP or closes is bounded by --connect-timeout."""
+    import shutil
+    import subprocess
+
+    if shutil.which("openssl") is None:
+        pytest.skip("needs the openssl command to make a self-signed certificate")
+    key, cert = tmp_path / "key.pem", tmp_path / "cert.pem"
+    subprocess.run(["openssl", "req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout",
+                    str(key), "-out", str(cert), "-days", "1", "-subj", "/CN=localhost"],
+                   check=True, capture_output=True)  # fmt: skip
+    monkeypatch.setenv("DASK_DISTRIBUTED__COMM__TLS__CA_FILE", str(cert))
+    monkeypatch.setenv("DASK_DISTRIBUTED__COMM__TLS__CLIENT__CERT", str(cert))
+    monkeypatch.setenv("DASK_DISTRIBUTED__COMM__TLS__CLIENT__KEY", str(key))
+    import dask.config
+
+    dask.config.refresh()  # Dask reads its environment variables at import
+    output = tmp_path / "out"
+    try:
+        with _fake_server(behaviour) as address:
+            address = address.replace("tcp://", "tls://")
+            started = time.monotonic()
+            code, out, err = _run(capsys, "sweep", RRR, "--grid", "gains.Kv=30:40:2",
+                                  "--samples", "0", "--scheduler", address,
+                                  "--connect-timeout", "1", "-o", output)  # fmt: skip
+            elapsed = time.monotonic() - started
+    finally:
+        monkeypatch.undo()
+        dask.config.refresh()
+    assert code == EXIT_INVALID, err
+    (line,) = _error_lines(err)
+    assert address in line and "--scheduler" in line, line
+    assert "()" not in line  # a reason is given, even when Dask's exception has no text
+    assert elapsed < 6.0  # the 1 s deadline, Dask's TLS set-up and the file's validation
+    assert not output.with_suffix(".csv").exists()
+
+
 def test_the_probe_accepts_a_real_dask_scheduler_and_a_stuck_point_is_bounded():
     from distributed import Client, LocalCluster
 
