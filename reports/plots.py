@@ -43,9 +43,11 @@ GIDS = {
     "torque-peaks": ("torque-peaks-bar-{i}", "torque-peaks-limit", "torque-peaks-legend"),
     "joints": ("joints-limit-{i}-lower", "joints-limit-{i}-upper", "joints-margin-{i}",
                "joints-legend"),
-    "roa": ("roa-boundary-{along}", "roa-envelope-{along}", "roa-largest-{along}",
-            "roa-sampled-extent-{along}", "roa-samples-stop-{along}", "roa-certified-scale",
-            "roa-samples-stop-scale", "roa-legend-{along}", "roa-legend-scale"),
+    "roa": ("roa-boundary-{along}", "roa-shadow-velocity", "roa-envelope-{along}",
+            "roa-largest-{along}", "roa-sampled-extent-{along}", "roa-samples-stop-{along}",
+            "roa-counterexamples-{along}",
+            "roa-full-arm-{outcome}-{along}", "roa-reach-{along}", "roa-certified-scale",
+            "roa-samples-stop-scale", "roa-legend"),
     "lyapunov": ("lyapunov-curve", "lyapunov-zero", "lyapunov-bound", "lyapunov-chosen",
                  "lyapunov-legend"),
     "unwinding": ("unwinding-e1", "unwinding-e2", "unwinding-turn", "unwinding-legend-eta",
@@ -457,11 +459,25 @@ def _rmrc_boundary(region: RmrcRegion, theta: np.ndarray, along: str) -> np.ndar
     return np.sqrt(np.maximum(2 * (region.level / region.alpha - orientation), 0.0))
 
 
-def _rac_boundary(region: RacRegion, theta: np.ndarray) -> np.ndarray:
-    """``V_o = 4``: ``2 - 2cos(θ/2) + λ |w~|²/2 + β |sin(θ/2)| |w~| = 4``, ``λ = λmax(Kpo⁻¹)``,
-    solved for ``|w~| >= 0``."""
-    lam = 1.0 / float(np.linalg.eigvalsh(region.Kpo)[0])
-    s = np.abs(np.sin(theta / 2))
+def _rac_boundary(region: RacRegion, theta: np.ndarray, best: bool = False) -> np.ndarray:
+    """``|w~|`` where ``V_o = level`` at orientation angle θ, for the worst or the best directions.
+
+    ``V_o = 2 - 2cos(θ/2) + w~^T Kpo⁻¹ w~ / 2 + β eps~^T w~`` with ``|eps~| = |sin(θ/2)|``
+    depends on the directions of the axis and of ``w~``, not only on ``θ`` and ``|w~|``.
+
+    * ``best=False``: ``w~`` along ``eps~`` and along Kpo's softest axis (``λ = λmax(Kpo⁻¹)``,
+      cross term ``+β |sin(θ/2)| |w~|``): the largest ``V_o`` of all states with this ``θ`` and
+      ``|w~|``. It is the boundary of the certified set on that slice, and below it every state
+      with these magnitudes is certified.
+    * ``best=True``: ``w~`` against ``eps~`` and along Kpo's stiffest axis (``λ = λmin(Kpo⁻¹)``,
+      cross term ``-β |sin(θ/2)| |w~|``): the smallest ``V_o``. Below it some state with these
+      magnitudes is certified, above it none: the boundary of the certified set's projection
+      (its shadow) onto ``(θ, |w~|)``.
+
+    Each solves ``2 - 2cos(θ/2) + λ r²/2 ± β |sin(θ/2)| r = level`` for its root ``r >= 0``."""
+    eigenvalues = np.linalg.eigvalsh(region.Kpo)
+    lam = 1.0 / float(eigenvalues[-1] if best else eigenvalues[0])
+    s = np.abs(np.sin(theta / 2)) * (-1.0 if best else 1.0)
     c = 2 - 2 * np.cos(theta / 2)
     disc = (region.beta * s) ** 2 + 2 * lam * np.maximum(region.level - c, 0)
     return (-region.beta * s + np.sqrt(disc)) / lam
@@ -485,25 +501,54 @@ def roa_slices(
     region, empirical, envelope, controller: str, certified_scale=None, full_arm=None,
     reach=None,
 ) -> str:
-    """Certified boundary ``V = V(E2)`` against the sampled initial states, in slices, and the
-    converged fraction by envelope scale out to (and past) the certified scale.
+    """The region of attraction figure of :func:`roa_figure`, as SVG."""
+    figure, rect = roa_figure(
+        region, empirical, envelope, controller, certified_scale, full_arm, reach
+    )
+    return _svg(figure, rect=rect)
 
-    Each sample is drawn at its own magnitudes (projected onto the slice); it is coloured by
-    whether it converged and whether it lies in the certified set. Where the samples stop
-    short of the boundary, the extent they reach is drawn and said.
+
+# The scatter of each group of samples carries the matplotlib gid ``roa-samples-<group>-<along>``
+# in :func:`roa_figure` (rasterized, it has no id in the SVG).
+ROA_SAMPLE_GROUPS = ("certified", "not-certified", "not-converged")
+
+
+def roa_figure(
+    region, empirical, envelope, controller: str, certified_scale=None, full_arm=None,
+    reach=None,
+):
+    """Certified boundary ``V = V(E2)`` against the sampled initial states, and the converged
+    fraction by envelope scale out to (and past) the certified scale; returns the figure and
+    the ``tight_layout`` rectangle that leaves room for the legend.
 
     The axes are the reduced model's error coordinates in a user's units (θ in degrees,
-    ``|p~|`` in mm, velocities in rad/s). For the RMRC every point is drawn at the slice
-    coordinate with its own value of ``V`` (``|v~|_eq = sqrt(|v~|² + α |p~|²)`` on the
-    ``p~ = 0`` slice, ``|p~|_eq = sqrt(|p~|² + |v~|²/α)`` on the ``v~ = 0`` one), so a point is
-    inside the drawn boundary exactly when it is in the certified set; the envelope boxes
-    use the same coordinate for their worst corner. ``reach`` (:func:`error_reach`) limits
-    the vertical axes to errors the arm can have.
+    ``|p~|`` in mm, velocities in rad/s); ``reach`` (:func:`error_reach`) limits the vertical
+    axes to errors the arm can have.
+
+    **RMRC**: ``V = α (|p~|²/2 + 2 - 2cos(θ/2)) + |v~|²/2`` depends on the magnitudes only, so
+    each sample is drawn *on the slice* at its own θ and its own ``V``: at ``|v~|_eq =
+    sqrt(|v~|² + α |p~|²)`` on the ``p~ = 0`` slice, at ``|p~|_eq = sqrt(|p~|² + |v~|²/α)`` on
+    the ``v~ = 0`` one. The slice state drawn has the sample's ``V``, so a point is inside the
+    drawn boundary exactly when its sample is certified. The envelope boxes use the same
+    coordinate for their worst corner.
+
+    **RAC**: ``V_o`` depends on the directions of the rotation axis and of ``w~`` as well
+    (:func:`_rac_boundary`), which the samples' record (θ and ``|w~|``) does not keep, so a
+    sample cannot be put on a slice with its own ``V_o``. Each is drawn at its **projection**
+    ``(θ, |w~(0)|)``, with the two curves that bound what a projection can say: solid, ``V_o =
+    4`` for the worst directions (a slice; below it every state is certified) and dashed, the
+    boundary of the certified set's projection (its shadow; above it no state is certified).
+    A certified sample is drawn below the dashed curve, an uncertified one above the solid
+    curve; between them certification depends on the directions.
+
+    On a log axis, samples below its floor (a tenth of a per cent of the axis' top or less)
+    are drawn on the floor; a sample the floor would lift past its group's curve is left out
+    and counted in the legend.
 
     ``full_arm``: the starts of the full-arm falsification runs, if the gate gives them: a dict
     of equal-length sequences ``theta_rad``, ``position_m`` (``|p~(0)|``), ``velocity``
     (``|v~(0)|`` or ``|w~(0)|``), ``family`` and ``outcome`` (``"ok"``, ``"counterexample"``
-    or ``"not judged"``); drawn as diamonds."""
+    or ``"not judged"``); drawn as diamonds, at the same coordinates as the samples."""
     is_rmrc = isinstance(region, RmrcRegion)
     panels = 3 if is_rmrc else 2
     figure, axes = plt.subplots(1, panels, figsize=(11 if is_rmrc else 9, 5.6))
@@ -538,20 +583,31 @@ def roa_slices(
             return np.sqrt(velocity**2 + region.alpha * position_m**2)
         return 1000.0 * np.sqrt(position_m**2 + velocity**2 / region.alpha)
 
+    def curve(along: str, angle: np.ndarray, best: bool = False) -> np.ndarray:
+        """The certified boundary (RAC, ``best``: of the projection) in the plotted units."""
+        if not is_rmrc:
+            return _rac_boundary(region, angle, best=best)
+        radius = _rmrc_boundary(region, angle, along)
+        return 1000.0 * radius if along == "position" else radius
+
     for axis, (along, ylabel) in zip(axes, slices, strict=False):
-        boundary = (
-            _rmrc_boundary(region, theta, along) if is_rmrc else _rac_boundary(region, theta)
-        )
-        if along == "position":
-            boundary = 1000.0 * boundary
+        boundary = curve(along, theta)
         if is_rmrc:
             other = "p~ = 0" if along == "velocity" else "v~ = 0"
-            name = f"certified boundary V = V(E2) at {other}"
+            name = f"certified boundary V = V(E2) on the {other} slice"
         else:  # the RAC's position loop is global and decoupled: the orientation part alone
-            name = "certified boundary V_o = V_o(E2) = 4"
+            name = ("V_o = 4 for the worst directions (w~ along eps~ and Kpo's softest axis, "
+                    "a slice): below it every state is certified")
         axis.plot(np.degrees(theta), boundary, "k-", lw=1.6, label=name,
                   gid=f"roa-boundary-{along}")
         top = float(np.max(boundary))
+        if not is_rmrc:
+            shadow = curve(along, theta, best=True)
+            axis.plot(np.degrees(theta), shadow, "k--", lw=1.3,
+                      label="boundary of the certified set's projection onto (θ, |w~|) (best "
+                            "directions): above it no state is certified",
+                      gid=f"roa-shadow-{along}")
+            top = max(top, float(np.max(shadow)))
         values = None
         if empirical is not None and empirical.velocity is not None and (
             empirical.position is not None or not is_rmrc
@@ -567,24 +623,43 @@ def roa_slices(
         log_axis = bool(positive.size) and 0 < reach < 0.15 * top
         floor = max(float(np.min(positive)), top * 1e-4) / 2 if log_axis else 0.0
         if values is not None and shown.size:
+            where = "" if is_rmrc else " at its (θ, |w~|)"
+            level = "V(E2)" if is_rmrc else "4"
+            v_name = "V" if is_rmrc else "V_o"
             groups = (
-                (empirical.converged & empirical.certified, "tab:green", "converged, certified"),
-                (empirical.converged & ~empirical.certified, "tab:blue",
-                 "converged, not certified"),
-                (~empirical.converged, "tab:red", "not converged in the horizon"),
+                (empirical.converged & empirical.certified, "tab:green", "certified",
+                 f"converged, certified ({v_name} < {level})"),
+                (empirical.converged & ~empirical.certified, "tab:blue", "not-certified",
+                 f"converged, not certified ({v_name} ≥ {level})"),
+                (~empirical.converged, "tab:red", "not-converged",
+                 "not converged in the horizon (certified or not)"),
             )
-            for mask, color, name in groups:
+            for mask, color, group, name in groups:
                 chosen = shown[mask[shown]]
+                drawn = np.maximum(values[chosen], floor)
+                # The floor must not lift a certified sample past the curve that bounds it
+                # (the boundary; the projection's for the RAC) — leave those out, and say so.
+                if group == "certified" and log_axis:
+                    keep = drawn < curve(along, empirical.theta[chosen], best=not is_rmrc)
+                    lifted = int(np.count_nonzero(~keep))
+                    chosen, drawn = chosen[keep], drawn[keep]
+                else:
+                    lifted = 0
                 if chosen.size:
                     axis.scatter(
-                        np.degrees(empirical.theta[chosen]), np.maximum(values[chosen], floor),
+                        np.degrees(empirical.theta[chosen]), drawn,
                         s=3 if color != "tab:red" else 8, c=color, alpha=0.5, rasterized=True,
-                        label=f"sampled: {name} ({chosen.size})",
+                        label=f"sampled{where}: {name} ({chosen.size}"
+                              + (f"; {lifted} below the axis left out" if lifted else "")
+                              + ")",
+                        gid=f"roa-samples-{group}-{along}",
                     )
             if counterexample_ids.size:
                 axis.scatter(
-                    np.degrees(empirical.theta[counterexample_ids]), values[counterexample_ids],
-                    s=40, marker="X", c="k", label="confirmed counterexample",
+                    np.degrees(empirical.theta[counterexample_ids]),
+                    np.maximum(values[counterexample_ids], floor),
+                    s=40, marker="X", c="k", label=f"confirmed counterexample{where}",
+                    gid=f"roa-counterexamples-{along}",
                 )
             reach_theta = float(np.degrees(np.max(empirical.theta, initial=0.0)))
             reach_value = float(np.max(values, initial=0.0))
@@ -597,13 +672,14 @@ def roa_slices(
                 )
             )
             if reach_value < top * 0.98 or reach_theta < 359:
-                where = []
+                stops = []
                 if reach_value < top * 0.98:
-                    where.append(f"{ylabel.split(' (')[0]} ≤ {reach_value:.3g}")
+                    stops.append(f"{ylabel.split(' (')[0]} ≤ {reach_value:.3g}")
                 if reach_theta < 359:
-                    where.append(f"θ ≤ {reach_theta:.0f}°")
+                    stops.append(f"θ ≤ {reach_theta:.0f}°")
                 axis.annotate(
-                    "samples stop at " + ", ".join(where) + f"\n(boundary reaches {top:.3g})",
+                    "samples stop at " + ", ".join(stops)
+                    + f"\n(the certified set reaches {top:.3g})",
                     xy=(reach_theta, reach_value), xytext=(0.97, 0.62),
                     textcoords="axes fraction", ha="right", fontsize=7, color="0.25",
                     arrowprops=dict(arrowstyle="->", color="0.45"), gid=f"roa-samples-stop-{along}",
@@ -646,12 +722,13 @@ def roa_slices(
             axis.axhline(cap, color="0.3", lw=0.8, ls="-", gid=f"roa-reach-{along}",
                          label="largest error the arm can have")
             axis.annotate(f"axis ends at the arm's largest error {cap:.3g}\n(the certified "
-                          f"boundary reaches {top:.3g})", xy=(0.02, 0.985),
+                          f"set reaches {top:.3g})", xy=(0.02, 0.985),
                           xycoords="axes fraction", va="top", fontsize=6.5, color="0.3")
         axis.set_title(
             "reduced model: "
-            + (f"{other} slice, each point at its own V" if is_rmrc
-               else "orientation part V_o (the position loop is global)")
+            + (f"{other} slice,\neach sample at its own θ and V" if is_rmrc
+               else "orientation part V_o (the position loop is global);\nsamples projected "
+                    "onto (θ, |w~|)")
             + (", log axis" if log_axis else ""), fontsize=8
         )
     # Last panel: the fraction by envelope scale, against the certified scale.
@@ -695,7 +772,7 @@ def roa_slices(
     legend.set_gid("roa-legend")
     height_px = figure.get_figheight() * figure.dpi
     figure.suptitle("Region of attraction around E1: certified against sampled")
-    return _svg(figure, rect=(0, (rows * 13 + 14) / height_px, 1, 0.97))
+    return figure, (0, (rows * 13 + 14) / height_px, 1, 0.97)
 
 
 def _slice_cap(along: str, reach: dict, is_rmrc: bool, region, velocity_factor: float) -> float:

@@ -9,6 +9,7 @@ import re
 import xml.etree.ElementTree as ET
 
 import control
+import matplotlib.pyplot as plt
 import numpy as np
 import pytest
 from qverify.proofs.roa import RmrcRegion
@@ -359,3 +360,183 @@ def test_sweep_axes_show_how_small_a_spread_is():
     # A wide spread keeps its own range (with a margin).
     low, high, _ = _spread(np.array([1.0, 3.0]))
     assert low < 1.0 and high > 3.0 and high - low < 2.5
+
+
+# ------------------------------------------------- the ROA figure: every point where its label says
+
+
+def _panda_rac_samples(kpo=None):
+    """The Panda RAC example's gains, β of (64), envelope and ``||w_d||_M``, sampled directly
+    (not through the gate): ``kJo`` is a sampled ``max ||J_o(q)||`` (it only sizes the
+    envelope's ``|w~|``); ``kpo`` replaces Kpo (an anisotropic one tells the directions apart)."""
+    from qverify.proofs.gain_conditions import check_condition_64
+    from qverify.proofs.roa import RacRegion, sample_rac_convergence
+
+    from qverify.gains import RacGains
+    from qverify.gate import envelope_of
+
+    config = load_config(ROOT / "examples" / "panda_rac.yaml")
+    chain = config.chain
+    values = [config.gains[k] for k in ("Kpp", "Kvp", "Kpo", "kv")]
+    if kpo is not None:
+        values[2] = kpo
+    gains = RacGains.from_values(*values)
+    w_d_max = config.trajectory.peak_angular_speed().value
+    q = np.random.default_rng(0).uniform(chain.lower_limits, chain.upper_limits, (60, chain.dof))
+    kjo = max(np.linalg.norm(chain.jacobian(row)[3:], 2) for row in q)
+    region = RacRegion(check_condition_64(gains, w_d_max).chosen, gains.Kpo, float(kjo))
+    envelope = envelope_of(config)
+    empirical = sample_rac_convergence(
+        gains, region, envelope, w_d_max, count=900, scale_max=1.2 * region.reach(envelope),
+        density="stratified",
+    )
+    return region, empirical, envelope, plots.error_reach(chain, samples=500)
+
+
+@pytest.fixture(scope="module")
+def panda_rac():
+    return _panda_rac_samples()
+
+
+@pytest.fixture(scope="module")
+def anisotropic_rac():
+    return _panda_rac_samples(np.diag([9.0, 25.0, 64.0]))
+
+
+def _artist(figure, gid: str):
+    found = [a for axis in figure.axes for a in (*axis.collections, *axis.lines)
+             if a.get_gid() == gid]
+    return found[0] if found else None
+
+
+def _drawn(figure, gid: str) -> np.ndarray:
+    """The (θ in degrees, height) of a scatter's points, as drawn (no points: 0 rows)."""
+    artist = _artist(figure, gid)
+    return np.zeros((0, 2)) if artist is None else np.asarray(artist.get_offsets(), float)
+
+
+def _below_line(figure, gid: str, points: np.ndarray) -> np.ndarray:
+    """Whether each point is below the drawn line ``gid`` at its θ (linear interpolation)."""
+    x, y = _artist(figure, gid).get_data()
+    return points[:, 1] < np.interp(points[:, 0], x, y)
+
+
+def _on_axis(theta: np.ndarray, axis: np.ndarray, rows: int = 1):
+    """``eta~``, ``eps~`` of rotations by θ about a unit axis (one or per row)."""
+    return np.cos(theta / 2), np.sin(theta / 2)[:, None] * np.broadcast_to(axis, (rows, 3))
+
+
+def _check_groups_drawn(figure, empirical, along: str) -> None:
+    """Every shown sample of each group is drawn, or counted in the legend as left out."""
+    shown = plots._sample_indices(empirical.samples)
+    masks = {"certified": empirical.converged & empirical.certified,
+             "not-certified": empirical.converged & ~empirical.certified,
+             "not-converged": ~empirical.converged}
+    for group, mask in masks.items():
+        artist = _artist(figure, f"roa-samples-{group}-{along}")
+        drawn = 0 if artist is None else len(artist.get_offsets())
+        left = 0
+        if artist is not None:
+            match = re.search(r"; (\d+) below the axis left out\)", artist.get_label())
+            left = int(match.group(1)) if match else 0
+        assert drawn + left == int(mask[shown].sum()), (group, along)
+
+
+def test_rmrc_roa_points_sit_where_their_labels_say(passing):
+    """On each RMRC slice, a point labelled certified is a slice state with V < 4α at the
+    coordinates it is drawn at (V of Section 5.2, recomputed), and one labelled not certified has
+    V >= 4α there; each lies on its side of the drawn boundary."""
+    from qverify.error_dynamics import rmrc_lyapunov
+    from qverify.gate import envelope_of
+
+    evidence = passing.evidence
+    region, empirical = evidence["region"], evidence["empirical_samples"]
+    figure, _ = plots.roa_figure(
+        region, empirical, envelope_of(passing.config), "rmrc",
+        passing.certificate["largest_envelope_scale"], evidence.get("falsification_samples"),
+        plots.error_reach(passing.config.chain, samples=500),
+    )
+    try:
+        dof = passing.config.chain.dof
+        counted = 0
+        for along in ("velocity", "position"):
+            _check_groups_drawn(figure, empirical, along)
+            for group, inside in (("certified", True), ("not-certified", False)):
+                points = _drawn(figure, f"roa-samples-{group}-{along}")
+                theta, height = np.radians(points[:, 0]), points[:, 1]
+                p, v = np.zeros((theta.size, 3)), np.zeros((theta.size, dof))
+                if along == "velocity":
+                    v[:, 0] = height
+                else:
+                    p[:, 0] = height / 1000.0
+                eta, eps = _on_axis(theta, np.array([0.0, 0.0, 1.0]), theta.size)
+                value = rmrc_lyapunov(region.alpha, p, eta, eps, v)
+                assert np.all(value < region.level if inside else value >= region.level), (
+                    along, group)
+                below = _below_line(figure, f"roa-boundary-{along}", points)
+                assert np.all(below == inside), (along, group)
+                counted += theta.size
+        assert counted > 500
+    finally:
+        plt.close(figure)
+
+
+@pytest.mark.parametrize("example", ["panda_rac", "anisotropic_rac"])
+def test_rac_roa_points_sit_where_their_labels_say(example, request):
+    """The RAC's samples are drawn at their projection (θ, |w~|). A point labelled certified has
+    a state at those coordinates with V_o < 4 (w~ against eps~ along Kpo's stiffest axis) and lies
+    below the dashed projection boundary; one labelled not certified has a state there with
+    V_o >= 4 (w~ along eps~ and the softest axis) and lies above the solid curve. The curves
+    themselves: just below the solid one every direction is certified, just above the dashed one
+    none is (V_o of Section 5.3 recomputed, 400 random directions per point)."""
+    from qverify.error_dynamics import rac_orientation_lyapunov
+
+    region, empirical, envelope, reach = request.getfixturevalue(example)
+    figure, _ = plots.roa_figure(region, empirical, envelope, "rac", 2.0, None, reach)
+    try:
+        kpo_inverse = np.linalg.inv(region.Kpo)
+        _, vectors = np.linalg.eigh(region.Kpo)
+        soft, stiff = vectors[:, 0], vectors[:, -1]
+
+        def v_o(theta, axis, w):
+            eta, eps = _on_axis(theta, axis, theta.size)
+            return rac_orientation_lyapunov(region.beta, eta, eps, w, kpo_inverse)
+
+        _check_groups_drawn(figure, empirical, "velocity")
+        certified = _drawn(figure, "roa-samples-certified-velocity")
+        uncertified = _drawn(figure, "roa-samples-not-certified-velocity")
+        assert len(certified) > 100 and len(uncertified) > 20
+        theta, speed = np.radians(certified[:, 0]), certified[:, 1]
+        assert np.all(v_o(theta, stiff, -speed[:, None] * stiff) < region.level)
+        assert np.all(_below_line(figure, "roa-shadow-velocity", certified))
+        theta, speed = np.radians(uncertified[:, 0]), uncertified[:, 1]
+        assert np.all(v_o(theta, soft, speed[:, None] * soft) >= region.level)
+        assert not np.any(_below_line(figure, "roa-boundary-velocity", uncertified))
+        # With a direction-dependent V_o some certified samples are past the solid curve: the
+        # reason the projection's boundary is drawn.
+        assert np.any(~_below_line(figure, "roa-boundary-velocity", certified))
+
+        rng = np.random.default_rng(1)
+        directions = rng.normal(size=(2, 400, 3))
+        directions /= np.linalg.norm(directions, axis=-1, keepdims=True)
+        for gid, axis, sign, factor in (("roa-boundary-velocity", soft, 1.0, 0.999),
+                                         ("roa-shadow-velocity", stiff, -1.0, 1.001)):
+            x, y = _artist(figure, gid).get_data()
+            for angle, height in zip(np.radians(x[10:-10:40]), y[10:-10:40], strict=True):
+                angles = np.full(400, angle)
+                # The curve's own directions put V_o = 4 on it: certified just below, not above.
+                witness = v_o(angles[:2], axis, sign * np.outer([0.999, 1.001], axis) * height)
+                assert witness[0] < region.level <= witness[1], (gid, angle)
+                # Every other direction: certified below the solid curve, nowhere certified
+                # above the dashed one.
+                values = v_o(angles, directions[0], directions[1] * height * factor)
+                if gid == "roa-boundary-velocity":
+                    assert np.all(values < region.level), angle
+                else:
+                    assert np.all(values >= region.level), angle
+        words = " ".join(t.get_text() for t in figure.legends[0].get_texts())
+        assert "at its (θ, |w~|)" in words and "projection" in words
+        assert "below it every state is certified" in words
+        assert "above it no state is certified" in words
+    finally:
+        plt.close(figure)
