@@ -1147,6 +1147,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     previous_hook = sys.unraisablehook
     if threading.current_thread() is threading.main_thread():
         for signum in (signal.SIGINT, signal.SIGTERM):
+            if signal.getsignal(signum) in (signal.SIG_IGN, None):
+                continue  # ignored by whoever started us (a background job), or not Python's
             previous[signum] = signal.signal(signum, _on_signal)
         sys.unraisablehook = _unraisable_hook(previous_hook)
     try:

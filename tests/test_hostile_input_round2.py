@@ -558,6 +558,15 @@ def test_task_timeout_out_of_range_is_a_usage_error(value, capsys, no_checks_may
 # ---------------------------------- item 2: interruption is an outcome; outputs all or none
 
 
+def _ctrl_c_as_on_a_terminal() -> None:
+    """In the child before exec: SIGINT as a terminal's foreground job has it. A test worker
+    (pytest-xdist) ignores SIGINT, and an ignored signal stays ignored across exec, which
+    qverify, like any well-behaved command, then leaves alone."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _interrupt_in_the_gate(monkeypatch, how: str):
     """The gate interrupted: by Ctrl-C inside a compiled kernel (numba turns it into a
     SystemError whose context is the KeyboardInterrupt), or by a real SIGTERM."""
@@ -688,6 +697,7 @@ def test_a_real_signal_at_a_phase_is_its_exit_code_and_writes_nothing(
         [sys.executable, "-m", "qverify.cli", "check", str(RRR), *mode, "--samples", "0",
          "--junit", str(junit)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        preexec_fn=_ctrl_c_as_on_a_terminal,
     )
     seen = []
     for line in process.stderr:
@@ -720,11 +730,35 @@ def test_a_signal_during_a_compiled_call_is_handed_over_after_it_returns():
         return x + 1
 
     held = signals_held(kernel)
-    with pytest.raises(KeyboardInterrupt):
-        held(41)
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)  # as in a terminal
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            held(41)
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    finally:
+        signal.signal(signal.SIGINT, previous)
     assert finished == [41]
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
     assert held.kernel is kernel
+
+
+def test_an_ignored_signal_stays_ignored_during_a_compiled_call():
+    """A background job of a non-interactive shell ignores SIGINT: the held call neither
+    raises nor replaces that."""
+    import signal
+
+    from qverify.kernels import signals_held
+
+    def kernel():
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(0.1)
+        return "done"
+
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        assert signals_held(kernel)() == "done"
+        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 @pytest.mark.parametrize("executor", ["dask", "local"])
@@ -739,6 +773,7 @@ def test_sigterm_of_a_two_worker_sweep_is_143_with_no_leak_warning(executor, tmp
         [sys.executable, "-m", "qverify.cli", "sweep", str(RRR), "--grid", "gains.Kv=30:40:8",
          "--workers", "2", "--executor", executor, "-o", str(prefix)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        preexec_fn=_ctrl_c_as_on_a_terminal,
     )
     seen = []
     for line in process.stderr:
@@ -749,6 +784,8 @@ def test_sigterm_of_a_two_worker_sweep_is_143_with_no_leak_warning(executor, tmp
     out, err = process.communicate(timeout=60)
     err = "".join(seen) + err
     assert process.returncode == 143, err
-    assert "Traceback" not in err and "Warning" not in err and "leaked" not in err, err
+    # (Dask's own log lines about slow workers may appear on a loaded machine; the raw
+    # warnings of the issue may not.)
+    assert "Traceback" not in err and "resource_tracker" not in err and "leaked" not in err, err
     assert "no output of this run was written" in err
     assert list(tmp_path.iterdir()) == []

@@ -245,6 +245,9 @@ def test_replay_command_serves_meshcat_on_localhost_until_ctrl_c(tmp_path):
          f"sys.exit(replay_command({str(result)!r}, None, {port}))"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT,
         env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        # Ctrl-C as a terminal's foreground job has it: a pytest-xdist worker ignores SIGINT,
+        # and an ignored signal stays ignored across exec.
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )  # fmt: skip
     try:
         lines = []

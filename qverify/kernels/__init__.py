@@ -93,6 +93,8 @@ class _SignalsHeld:
             return self
         for name in _HELD_SIGNALS:
             signum = getattr(signal, name)
+            if signal.getsignal(signum) is None:
+                continue  # a handler installed outside Python: it cannot be put back
             self.previous[signum] = signal.signal(signum, self._record)
         return self
 
