@@ -900,8 +900,12 @@ def falsify(
                                   horizon_s, step, finest_run))  # fmt: skip
     untested = len(candidates) - len(tried)
     confirmed_starts = {c["index"] for c in confirmed}
+    # Candidates not re-run broke a claim at the coarse step: never drawn as clean runs.
+    untested_starts = set(candidates) - set(tried)
     outcome = [
-        "counterexample" if b in confirmed_starts else ("ok" if judged_run else "not judged")
+        "counterexample" if b in confirmed_starts
+        else "not re-run" if b in untested_starts
+        else "ok" if judged_run else "not judged"
         for b, (_, judged_run, _) in enumerate(verdicts)
     ]
     kept = np.arange(len(families))

@@ -127,6 +127,7 @@ _FINEST_TOLERANCE = 0.001
 _ON_AXIS = 1e-9  # a tool point this close to an axis (relative to the arm scale) is on it
 _UNIT_ROUNDOFF = float(np.finfo(float).eps) / 2.0
 _CHUNK = 1 << 14  # vertex evaluations per vectorised batch (fits the caches)
+_MAX_PARTITION_BYTES = 1 << 26  # a stored partition's split codes, decompressed, at most
 
 
 class JacobianBoundsError(QverifyError, ValueError):
@@ -1207,8 +1208,12 @@ def _reverify_norm(
                             converged, (empty, empty), point=point)
     if method != "branch_and_bound":
         return None
-    codes = np.frombuffer(zlib.decompress(base64.b64decode(stored["partition"],
-                                                           validate=True)), dtype=np.uint8)
+    inflater = zlib.decompressobj()
+    raw = inflater.decompress(base64.b64decode(stored["partition"], validate=True),
+                              _MAX_PARTITION_BYTES)  # fmt: skip
+    if inflater.unconsumed_tail:  # more split codes than any search writes: not ours
+        raise ValueError("stored partition larger than any search writes")
+    codes = np.frombuffer(raw, dtype=np.uint8)
     per_box = _vertex_count(problem)
     initial = _initial_boxes(problem)[0].shape[0]
     lower_box, upper_box = _partition_leaves(

@@ -447,8 +447,7 @@ class OutputPlan:
         other with SIGINT and SIGTERM held back, so that an interruption or a failed write
         (a full disk) leaves every previous file as it was and no temporary behind. A
         signal held back is delivered after the renames. Raises :class:`OutputError`."""
-        import signal
-        import threading
+        from qverify.signals import SignalsHeld
 
         staged: list[tuple[str, Path, Path, bool, int]] = []
         try:
@@ -479,20 +478,16 @@ class OutputPlan:
                     ) from None
             if self.checkpoint is not None:
                 self.checkpoint()
-            held = {signal.SIGINT, signal.SIGTERM}
-            main_thread = threading.current_thread() is threading.main_thread()
-            if main_thread:
-                signal.pthread_sigmask(signal.SIG_BLOCK, held)
-            try:
+            # SIGINT and SIGTERM wait for the renames (qverify.signals: blocking them in this
+            # thread would not stop another thread from taking them).
+            with SignalsHeld():
                 replaced = []
-                for name, target, temporary, existed, _ in staged:
-                    os.replace(temporary, target)
-                    replaced.append((name, existed))
-            except OSError as exc:
-                raise OutputError(f"cannot write {name!r}: {exc.strerror or exc}") from None
-            finally:
-                if main_thread:
-                    signal.pthread_sigmask(signal.SIG_UNBLOCK, held)
+                try:
+                    for name, target, temporary, existed, _ in staged:
+                        os.replace(temporary, target)
+                        replaced.append((name, existed))
+                except OSError as exc:
+                    raise OutputError(f"cannot write {name!r}: {exc.strerror or exc}") from None
         finally:
             for _, _, temporary, _, _ in staged:
                 if os.path.exists(temporary):

@@ -547,8 +547,9 @@ def roa_figure(
 
     ``full_arm``: the starts of the full-arm falsification runs, if the gate gives them: a dict
     of equal-length sequences ``theta_rad``, ``position_m`` (``|p~(0)|``), ``velocity``
-    (``|v~(0)|`` or ``|w~(0)|``), ``family`` and ``outcome`` (``"ok"``, ``"counterexample"``
-    or ``"not judged"``); drawn as diamonds, at the same coordinates as the samples."""
+    (``|v~(0)|`` or ``|w~(0)|``), ``family`` and ``outcome`` (``"ok"``, ``"counterexample"``,
+    ``"not re-run"``: a candidate left once another was confirmed, or ``"not judged"``); drawn
+    at the same coordinates as the samples."""
     is_rmrc = isinstance(region, RmrcRegion)
     panels = 3 if is_rmrc else 2
     figure, axes = plt.subplots(1, panels, figsize=(11 if is_rmrc else 9, 5.6))
@@ -809,6 +810,8 @@ def _full_arm_starts(axis, full_arm, along: str, floor: float, to_slice=None) ->
          "full-arm run start: no counterexample"),
         ("not judged", dict(marker="D", s=10, facecolors="none", edgecolors="0.6", lw=0.6),
          "full-arm run start: not judged"),
+        ("not re-run", dict(marker="x", s=24, c="0.35", lw=0.8),
+         "full-arm run: violation at the coarse step, not re-run"),
         ("counterexample", dict(marker="X", s=50, c="k"), "full-arm run: counterexample"),
     )
     for name, style, label in styles:

@@ -208,6 +208,9 @@ def test_one_confirmed_batch_decides_the_fail_and_the_rest_are_untested(puma, mo
     assert result.unconfirmed == 0
     assert check.status is Status.FAIL
     assert f"{result.untested} more candidate runs were not re-run" in check.reason
+    outcomes = result.samples["outcome"]
+    assert outcomes.count("not re-run") == result.untested  # never drawn as clean runs
+    assert outcomes.count("counterexample") == len(result.counterexamples)
 
 
 # ------------------------------------------------------------------------------- Lyapunov rise

@@ -789,3 +789,68 @@ def test_sigterm_of_a_two_worker_sweep_is_143_with_no_leak_warning(executor, tmp
     assert "Traceback" not in err and "resource_tracker" not in err and "leaked" not in err, err
     assert "no output of this run was written" in err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_held_signals_put_every_handler_back_and_deliver_each_signal():
+    """SIGINT and SIGTERM both arrive in a held block: afterwards both handlers are the
+    previous ones and both signals reach them, once each, in arrival order."""
+    import signal
+
+    from qverify.signals import SignalsHeld
+
+    seen = []
+    handler = lambda signum, frame: seen.append(signum)  # noqa: E731
+    previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        with SignalsHeld() as held:
+            os.kill(os.getpid(), signal.SIGTERM)
+            os.kill(os.getpid(), signal.SIGINT)
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(0.05)
+            assert seen == []  # nothing reaches the handlers inside
+        time.sleep(0.05)
+        assert held.received == [signal.SIGTERM, signal.SIGINT, signal.SIGTERM]
+        assert seen == [signal.SIGTERM, signal.SIGINT]
+        assert all(signal.getsignal(s) is handler for s in previous)
+    finally:
+        for signum, old in previous.items():
+            signal.signal(signum, old)
+
+
+def test_a_handler_raising_while_the_block_restores_leaves_no_stale_handler(monkeypatch):
+    """A SIGINT that arrives between putting back SIGINT's handler and SIGTERM's runs inside
+    the second signal.signal() (Python runs pending handlers there); its handler raises, and
+    SIGTERM's handler must still be put back (not left recording for the rest of the run)."""
+    import signal
+    import types
+
+    import qverify.signals as signals_module
+    from qverify.signals import SignalsHeld
+
+    def raising(signum, frame):
+        raise KeyboardInterrupt
+
+    restores = []
+
+    def patched_signal(signum, handler):
+        result = signal.signal(signum, handler)
+        if handler is raising:  # a restore
+            restores.append(signum)
+            if len(restores) == 1:
+                os.kill(os.getpid(), signal.SIGINT)  # lands before the next restore
+        return result
+
+    proxy = types.SimpleNamespace(**{k: getattr(signal, k) for k in dir(signal)
+                                     if not k.startswith("__")})  # fmt: skip
+    proxy.signal = patched_signal
+    previous = {s: signal.signal(s, raising) for s in (signal.SIGINT, signal.SIGTERM)}
+    monkeypatch.setattr(signals_module, "signal", proxy)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            with SignalsHeld():
+                pass
+        assert all(signal.getsignal(s) is raising for s in previous), {
+            s: signal.getsignal(s) for s in previous}
+    finally:
+        for signum, old in previous.items():
+            signal.signal(signum, old)

@@ -3,6 +3,8 @@ files numba writes, and the CLI says when a run is about to compile."""
 
 from __future__ import annotations
 
+import sys
+
 import pytest
 
 import qverify.kernels.prepare as prepare
@@ -14,7 +16,10 @@ def test_the_cache_is_cold_until_the_main_kernel_has_stored_code(tmp_path, monke
     assert prepare.cache_is_cold()
     (tmp_path / "control.controller_output_into-418.py311.nbi").write_bytes(b"")
     assert prepare.cache_is_cold()  # another kernel's code is not the falsification's
-    (tmp_path / "integrate.rk4_batch-406.py311.nbi").write_bytes(b"")
+    (tmp_path / "integrate.rk4_batch-406.py27.nbi").write_bytes(b"")
+    assert prepare.cache_is_cold()  # another Python's code is not this one's
+    tag = f"py{sys.version_info.major}{sys.version_info.minor}"
+    (tmp_path / f"integrate.rk4_batch-406.{tag}.nbi").write_bytes(b"")
     assert not prepare.cache_is_cold()
 
 

@@ -66,64 +66,17 @@ def _drop_stale_cache() -> None:
 _drop_stale_cache()
 
 
-_HELD_SIGNALS = ("SIGINT", "SIGTERM")
-
-
-class _SignalsHeld:
-    """SIGINT and SIGTERM held back while a compiled parallel kernel runs, and handed to the
-    handler they would have met when it returns.
-
-    Python runs a signal's handler in the main thread at the next bytecode boundary, which
-    during a kernel call lies inside numba's dispatcher (argument typing, result boxing): an
-    exception raised there corrupts the call (``SystemError ... returned a result with an
-    exception set``, and with numba 0.68 segmentation faults on a freed result tuple). Blocking
-    the signal in this thread is not enough, since another thread takes it and Python still
-    runs the handler here. So for the call the handlers only record the signal, and the
-    previous handler gets it afterwards, in ordinary Python code. Ctrl-C thus waits for the
-    kernel; callers keep each call short (a few hundred runs). Inert outside the main thread,
-    whose signals Python never handles."""
-
-    def __enter__(self):
-        import signal
-        import threading
-
-        self.previous = {}
-        self.received: list[int] = []
-        if threading.current_thread() is not threading.main_thread():
-            return self
-        for name in _HELD_SIGNALS:
-            signum = getattr(signal, name)
-            if signal.getsignal(signum) is None:
-                continue  # a handler installed outside Python: it cannot be put back
-            self.previous[signum] = signal.signal(signum, self._record)
-        return self
-
-    def _record(self, signum, frame) -> None:
-        self.received.append(signum)
-
-    def __exit__(self, *exc):
-        import os
-        import signal
-
-        for signum, handler in self.previous.items():
-            signal.signal(signum, handler)
-        for signum in dict.fromkeys(self.received):  # each signal once, in arrival order
-            handler = self.previous[signum]
-            if callable(handler):
-                handler(signum, None)  # Ctrl-C's KeyboardInterrupt, or the CLI's own handler
-            elif handler == signal.SIG_DFL:
-                os.kill(os.getpid(), signum)  # the default action, now that it is restored
-        return False
-
-
 def signals_held(kernel):
-    """``kernel`` (a numba dispatcher) called with SIGINT/SIGTERM held back (see
-    :class:`_SignalsHeld`)."""
+    """``kernel`` (a numba dispatcher) called with SIGINT/SIGTERM held back and delivered when
+    it returns (:class:`qverify.signals.SignalsHeld`: a signal's exception raised inside a
+    kernel call corrupts it). Ctrl-C thus waits for the call; callers keep calls short."""
     import functools
+
+    from qverify.signals import SignalsHeld
 
     @functools.wraps(kernel)
     def call(*args, **kwargs):
-        with _SignalsHeld():
+        with SignalsHeld():
             return kernel(*args, **kwargs)
 
     call.kernel = kernel
@@ -135,5 +88,7 @@ def launch_worker_threads() -> int:
     return their number."""
     import numba
 
-    with _SignalsHeld():
+    from qverify.signals import SignalsHeld
+
+    with SignalsHeld():
         return numba.get_num_threads()

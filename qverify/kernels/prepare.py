@@ -12,6 +12,7 @@ is then compiled with the argument types the real runs use, and later processes 
 
 from __future__ import annotations
 
+import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -29,9 +30,10 @@ def _cache_dir() -> Path:
 
 
 def cache_is_cold() -> bool:
-    """True when the main kernel has no stored machine code, so that the next run compiles
-    (the first run after an install or an upgrade: about a minute of CPU)."""
-    return not any(_cache_dir().glob(f"{_MAIN_KERNEL}*.nbi"))
+    """True when the main kernel has no stored machine code for this Python, so that the next
+    run compiles (the first run after an install or an upgrade: about a minute of CPU)."""
+    tag = f"py{sys.version_info.major}{sys.version_info.minor}"
+    return not any(_cache_dir().glob(f"{_MAIN_KERNEL}*.{tag}.nbi"))
 
 
 def _examples_dir() -> Path | None:
