@@ -700,12 +700,36 @@ def _evaluate_all(
             }
             collect_rows(futures, grid, rows, progress, task_timeout)
         finally:
-            client.close()
-            if cluster is not None:
-                cluster.close()
+            interrupted = isinstance(sys.exc_info()[1], KeyboardInterrupt)
+            _close_dask(client, cluster, CLOSE_TIMEOUT_INTERRUPTED_S if interrupted
+                        else CLOSE_TIMEOUT_S)  # fmt: skip
     else:  # checked above
         raise AssertionError(executor)
     return rows, used, time.perf_counter() - started
+
+
+CLOSE_TIMEOUT_S = 30.0
+"""Seconds a finished sweep waits for its LocalCluster to shut down before its workers are
+killed."""
+CLOSE_TIMEOUT_INTERRUPTED_S = 3.0
+"""The same after Ctrl-C or SIGTERM: a worker busy in a point (compiling kernels, a Drake run)
+does not answer a close, and an interrupted run must end now."""
+
+
+def _close_dask(client, cluster, timeout_s: float) -> None:
+    """Close ``client`` and, if this run started it, ``cluster`` within ``timeout_s`` each;
+    worker processes still alive then are killed, so nothing outlives the command."""
+    import multiprocessing
+
+    with contextlib.suppress(Exception):
+        client.close(timeout=timeout_s)
+    if cluster is None:
+        return
+    with contextlib.suppress(Exception):
+        cluster.close(timeout=timeout_s)
+    for child in multiprocessing.active_children():  # the nannies and their workers
+        child.kill()
+        child.join(1.0)
 
 
 def _error_row(point: dict[str, float], message: str) -> dict[str, Any]:

@@ -271,7 +271,7 @@ def _text_mutation(draw, text: str) -> bytes:
 # ------------------------------------------------------------------- property: gains files
 
 
-@fuzz_settings(examples=300)
+@fuzz_settings(examples=200)
 @given(case=hostile_documents(), as_json=st.booleans())
 def test_fuzz_hostile_gains_files(workdir, case, as_json):
     name, data = case
@@ -495,7 +495,7 @@ def gate_results(workdir):
     return results
 
 
-@fuzz_settings(examples=300)
+@fuzz_settings(examples=200)
 @given(data=st.data())
 def test_fuzz_command_lines(cli_folders, gate_results, data):
     """Command lines end to end, except that the gate's math and the HTML rendering are

@@ -854,3 +854,29 @@ def test_a_handler_raising_while_the_block_restores_leaves_no_stale_handler(monk
     finally:
         for signum, old in previous.items():
             signal.signal(signum, old)
+
+
+def _sleep_for_a_minute():
+    time.sleep(60)
+
+
+def test_an_interrupted_sweep_does_not_wait_for_a_busy_worker():
+    """A worker busy in a point does not answer the cluster's close (seen: a SIGTERMed sweep
+    whose workers were compiling waited in LocalCluster.close for over 25 minutes). The close
+    is bounded, and a worker process still alive then is killed."""
+    import multiprocessing
+
+    from qverify.sweep import _close_dask
+
+    class Stuck:
+        def close(self, timeout=None):
+            time.sleep(timeout)
+            raise TimeoutError(f"not closed within {timeout} s")
+
+    worker = multiprocessing.get_context("spawn").Process(target=_sleep_for_a_minute)
+    worker.start()
+    started = time.monotonic()
+    _close_dask(Stuck(), Stuck(), 0.5)
+    elapsed = time.monotonic() - started
+    assert not worker.is_alive()
+    assert elapsed < 5.0  # two bounded closes and the kill, not the worker's minute
