@@ -9,10 +9,12 @@ simple shapes of :func:`qverify.urdf.visual_shapes`, registered by :func:`AddArm
 
 from __future__ import annotations
 
+import contextlib
+import logging
 from pathlib import Path
 
 import numpy as np
-from pydrake.geometry import Meshcat, MeshcatVisualizer, Rgba
+from pydrake.geometry import Meshcat, MeshcatParams, MeshcatVisualizer, Rgba
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
 from pydrake.systems.framework import DiagramBuilder
@@ -30,9 +32,21 @@ MeshCat's own ~2.2 MB viewer)."""
 _PATH = "/qverify"
 
 
-def new_meshcat(port: int | None = None) -> Meshcat:
-    """A MeshCat server on localhost (``port``, or the first free one from 7000)."""
-    return Meshcat(port) if port is not None else Meshcat()
+def new_meshcat(port: int | None = None, *, quiet: bool = False) -> Meshcat:
+    """A MeshCat server listening on localhost only (``port``, or the first free one from
+    7000; Drake's default listens on every interface). ``quiet`` drops Drake's "listening"
+    line: a recording written into a report serves no one."""
+    params = MeshcatParams()
+    params.host = "localhost"
+    if port is not None:
+        params.port = port
+    drake_log = logging.getLogger("drake")
+    previous = drake_log.level
+    with contextlib.ExitStack() as stack:
+        if quiet:
+            drake_log.setLevel(logging.WARNING)
+            stack.callback(drake_log.setLevel, previous)
+        return Meshcat(params)
 
 
 def _urdf_with_visuals(chain: SerialChain) -> Path | None:
@@ -87,7 +101,7 @@ def record_run(replay, meshcat=None, *, fps: float = FRAMES_PER_SECOND):
     """Record ``replay`` (a :class:`qverify.replay.ReplayRun`) into ``meshcat`` (a new local
     ``Meshcat`` by default) with a ``MeshcatVisualizer``, publish the recording, draw the tool
     paths and aim the camera. Returns the ``Meshcat``."""
-    meshcat = Meshcat() if meshcat is None else meshcat
+    meshcat = new_meshcat(quiet=True) if meshcat is None else meshcat
     builder = DiagramBuilder()
     plant, scene_graph, positions, drawn_from = visual_plant(builder, replay.chain)
     visualizer = MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat)

@@ -292,3 +292,21 @@ def test_the_report_links_a_recording_written_next_to_it(tmp_path, capsys):
     capsys.readouterr()
     assert not bare.with_suffix(".meshcat.html").exists()
     assert "no recording: no Drake run" in bare.read_text(encoding="utf-8")
+
+
+def test_a_recording_serves_no_one_and_says_nothing(caplog):
+    """The Meshcat behind a report's recording listens on localhost only (Drake's default is
+    every interface) and logs no "listening" line into a CI log; a replay's still does."""
+    import logging
+    import urllib.parse
+
+    from qverify.systems.visualization import new_meshcat
+
+    with caplog.at_level(logging.INFO, logger="drake"):
+        quiet = new_meshcat(quiet=True)
+        assert logging.getLogger("drake").level == logging.INFO  # put back
+        assert not [r for r in caplog.records if "listening" in r.getMessage()]
+        served = new_meshcat()
+        assert [r for r in caplog.records if "listening" in r.getMessage()]
+    for meshcat in (quiet, served):
+        assert urllib.parse.urlparse(meshcat.web_url()).hostname == "localhost"
