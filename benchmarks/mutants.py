@@ -80,8 +80,8 @@ MUTANTS = (
     ),
     Mutant(
         "falsify_confirmation_off", "proofs/falsify.py",
-        "            fine_verdicts = [finest.get(b, (None, True, None)) for b in candidates]",
-        "            fine_verdicts = [(\"planted\", True, None) for b in candidates]",
+        "        fine_verdicts = [finest.get(b, (None, True, None)) for b in batch]",
+        "        fine_verdicts = [(\"planted\", True, None) for b in batch]",
         ("tests/test_falsify_guards.py",),
         "a candidate the finer steps do not reproduce still counts",
     ),
