@@ -641,6 +641,11 @@ def _numba_threads(count: int | None):
         numba.set_num_threads(previous)
 
 
+COMPILED_STATES_PER_CALL = 50_000
+"""States per compiled kernel call of a local pass (a fraction of a second): a signal waits
+for the call to end (:func:`qverify.kernels.signals_held`)."""
+
+
 class _Engine:
     """Where the chunks of a pass run: the numpy reference in ``workers`` processes, or the
     compiled kernel in one call on ``workers`` numba threads; on a Dask ``client`` either way
@@ -656,8 +661,8 @@ class _Engine:
     def splits(self, count: int) -> list[np.ndarray]:
         if self.client is not None:
             parts = max(1, len(self.client.scheduler_info()["workers"]))
-        elif self.compiled:
-            parts = 1
+        elif self.compiled:  # one kernel call per 50 000 states: Ctrl-C waits for a call
+            parts = max(1, math.ceil(count / COMPILED_STATES_PER_CALL))
         else:
             parts = self.workers or min(2, os.cpu_count() or 1)
         return np.array_split(np.arange(count), parts)

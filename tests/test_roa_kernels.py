@@ -131,6 +131,27 @@ def test_compiled_and_numpy_engines_agree_in_the_sampler():
         roa.sample_rac_convergence(rac, rac_region, envelope, 0.5, count=10, engine="fortran")
 
 
+def test_a_compiled_pass_in_several_calls_equals_one_call(monkeypatch):
+    """A local compiled pass is cut into calls of COMPILED_STATES_PER_CALL states (so that
+    Ctrl-C waits for one call only): the samples' outcomes are those of a single call."""
+    gains, region, j_p, j_o = _puma_like_rmrc()
+    envelope = roa.Envelope(0.05, math.radians(45), 0.5)
+
+    def run():
+        return roa.sample_rmrc_convergence(gains, region, envelope, j_p, j_o, 0.5, count=300,
+                                           scale_max=4.0, workers=1, engine="compiled")
+
+    whole = run()
+    monkeypatch.setattr(roa, "COMPILED_STATES_PER_CALL", 70)  # 5 calls
+    calls = []
+    real = roa._rmrc_chunk_compiled
+    monkeypatch.setattr(roa, "_rmrc_chunk_compiled", lambda a: calls.append(1) or real(a))
+    split = run()
+    assert len(calls) >= 5
+    assert np.array_equal(whole.converged, split.converged)
+    assert np.array_equal(whole.scale, split.scale)
+
+
 def test_reach_is_where_each_axis_meets_the_boundary():
     """At ``reach`` along its farthest axis the closed-form worst V equals the level."""
     region = roa.RmrcRegion(30.0, "condition_59")
