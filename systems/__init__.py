@@ -9,6 +9,13 @@ from __future__ import annotations
 
 import importlib
 
+from qverify.signals import SignalsHeld as _SignalsHeld
+
+# Every module here needs pydrake. Its initialisation, interrupted by Ctrl-C, logs a CRITICAL
+# "Could not initialize pydrake" and leaves it half-loaded: the signal waits for it (~1 s).
+with _SignalsHeld():
+    import pydrake  # noqa: F401
+
 _EXPORTS = {
     "RmrcController": "qverify.systems.controllers",
     "RacController": "qverify.systems.controllers",

@@ -678,9 +678,11 @@ def test_ctrl_c_inside_a_compiled_kernel_stops_a_local_sweep_not_an_error_row(
         ("SIGTERM", "proofs", 143, 0.5, False),
         ("SIGINT", "proofs", 130, 0.3, False),
         ("SIGINT", "simulation 2", 130, 0.3, True),
+        ("SIGINT", "proofs", 130, 0.2, True),
     ],
     ids=["SIGTERM in the compiled falsification", "SIGINT in the compiled falsification",
-         "SIGTERM in the proofs", "SIGINT in the proofs", "SIGINT in a Drake run"],
+         "SIGTERM in the proofs", "SIGINT in the proofs", "SIGINT in a Drake run",
+         "SIGINT while pydrake loads"],
 )
 def test_a_real_signal_at_a_phase_is_its_exit_code_and_writes_nothing(
     signal_name, phase, code, delay, simulate, tmp_path
@@ -710,6 +712,7 @@ def test_a_real_signal_at_a_phase_is_its_exit_code_and_writes_nothing(
     err = "".join(seen) + err
     assert process.returncode == code, err
     assert "internal error" not in err and "Traceback" not in err and "Warning" not in err
+    assert "CRITICAL" not in err and "Could not initialize" not in err  # pydrake's own log
     assert "no output of this run was written" in err
     assert not junit.exists() and list(tmp_path.iterdir()) == []
 
@@ -880,3 +883,4 @@ def test_an_interrupted_sweep_does_not_wait_for_a_busy_worker():
     elapsed = time.monotonic() - started
     assert not worker.is_alive()
     assert elapsed < 5.0  # two bounded closes and the kill, not the worker's minute
+
