@@ -11,10 +11,9 @@ second ``certify_jacobian_bounds`` on a freshly
 loaded copy of the arm (the cache is keyed by geometry and limits, not by object). The table
 ends with the arms whose cache entries coincide (bit-identical geometry and limits), then the
 interval confirmation of every norm (boxes confirmed by the a-priori round-off bound / vertex by
-vertex / in all, and its time), then the Lipschitz constant of J per task: the proved
-``full_rank.jacobian_lipschitz`` against the sampled supremum of ``sup_{|v|=1} ||dJ(q)[v]||``
-over the whole circle (random configurations, power iteration over ``v``, local moves), a
-lower estimate.
+vertex / in all, and its time). The Lipschitz constant of J is tabled by
+``benchmarks/bench_lipschitz.py``, with the sampler :func:`_sampled_derivative_norm` defined
+here (random configurations, power iteration over ``v``, local moves: a lower estimate).
 
 The first table is the re-verification of a stored partition against a fresh search, side by
 side, per bundled arm (the tool point, and the payload's centre of mass with model_error's
@@ -37,7 +36,6 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
-from qverify.proofs.full_rank import jacobian_lipschitz
 from qverify.proofs.jacobian_bounds import (
     certify_jacobian_bounds,
     chain_geometry_key,
@@ -47,7 +45,6 @@ from qverify.proofs.jacobian_bounds import (
 )
 
 from qverify.arms import BUNDLED_ARMS, load_arm
-from qverify.kinematics import task_rows
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples" / "urdf"
 ARMS = [(name, None, name) for name in BUNDLED_ARMS] + [
@@ -110,7 +107,6 @@ def main() -> None:
     shared = [" = ".join(labels) for labels in keys.values() if len(labels) > 1]
     print(f"arms sharing one cache entry: {'; '.join(shared) or 'none'}")
     _interval_table()
-    _lipschitz_table(args.samples)
 
 
 def _payload_chain(chain):
@@ -203,24 +199,6 @@ def _sampled_derivative_norm(chain, rows: slice, samples: int, seed: int = 0) ->
             better = trial_values > values
             q[better], values[better] = trial[better], trial_values[better]
     return float(values.max())
-
-
-def _lipschitz_table(samples: int) -> None:
-    print("\n| arm | task | L proved | sampled sup ||dJ[v]|| | ratio | proof time (s) |")
-    print("|---|---|---|---|---|---|")
-    for name in BUNDLED_ARMS:
-        chain = load_arm(name)
-        for task in ("pose", "position", "orientation"):
-            rows = task_rows(task)
-            started = time.perf_counter()
-            bound = jacobian_lipschitz(chain, rows)
-            spent = time.perf_counter() - started
-            sampled = _sampled_derivative_norm(chain, rows, max(samples // 10, 500))
-            assert sampled <= bound, (name, task, sampled, bound)
-            print(
-                f"| {name} | {task} | {bound:.3f} | {sampled:.3f} | {_ratio(bound, sampled)} "
-                f"| {spent:.1e} |"
-            )
 
 
 if __name__ == "__main__":

@@ -827,6 +827,19 @@ class _Search:
     best_point: Array | None = None
 
 
+def _halve(lower: Array, upper: Array, split: NDArray[np.intp]) -> tuple[Array, Array]:
+    """Each box halved along its ``split`` variable: the left halves, then the right ones.
+    The search and the replay of a stored partition both split here, so the replay rebuilds
+    the search's boxes bit for bit."""
+    rows = np.arange(lower.shape[0])
+    middle = 0.5 * (lower[rows, split] + upper[rows, split])
+    left_upper = upper.copy()
+    left_upper[rows, split] = middle
+    right_lower = lower.copy()
+    right_lower[rows, split] = middle
+    return np.concatenate([lower, right_lower]), np.concatenate([left_upper, upper])
+
+
 def _branch_and_bound(
     problem: _Problem,
     tolerance: float,
@@ -915,14 +928,7 @@ def _branch_and_bound(
         added = _vertex_values(problem, lower_box, upper_box, split)
         search.evaluations += added.size
         left, right = _children_values(problem, values, added, split)
-        rows = np.arange(lower_box.shape[0])
-        middle = 0.5 * (lower_box[rows, split] + upper_box[rows, split])
-        left_upper = upper_box.copy()
-        left_upper[rows, split] = middle
-        right_lower = lower_box.copy()
-        right_lower[rows, split] = middle
-        lower_box = np.concatenate([lower_box, right_lower])
-        upper_box = np.concatenate([left_upper, upper_box])
+        lower_box, upper_box = _halve(lower_box, upper_box, split)
         values = np.concatenate([left, right])
         centres = _centre_values(problem, lower_box, upper_box)
         if float(np.max(centres)) > best:
@@ -1152,14 +1158,7 @@ def _partition_leaves(
         closed += int(np.count_nonzero(leaf))
         lower, upper = lower[~leaf], upper[~leaf]
         split = code[~leaf].astype(np.intp) - 1
-        rows = np.arange(lower.shape[0])
-        middle = 0.5 * (lower[rows, split] + upper[rows, split])
-        left_upper = upper.copy()
-        left_upper[rows, split] = middle
-        right_lower = lower.copy()
-        right_lower[rows, split] = middle
-        lower = np.concatenate([lower, right_lower])
-        upper = np.concatenate([left_upper, upper])
+        lower, upper = _halve(lower, upper, split)
     if position != codes.size:
         raise _StoredPartitionError("the partition has codes left over")
     return np.concatenate(closed_lower), np.concatenate(closed_upper)

@@ -23,14 +23,18 @@ def test_the_cache_is_cold_until_the_main_kernel_has_stored_code(tmp_path, monke
     assert not prepare.cache_is_cold()
 
 
-def test_the_installed_cache_is_warm_after_a_check_ran():
-    """The suite has run compiled kernels by now in this process or an earlier one (make
-    runs ``qverify prepare`` at install), so the real cache directory holds the main kernel."""
-    from qverify.kernels.integrate import simulate_batch  # noqa: F401 — loads or compiles
+def test_the_cold_test_looks_where_numba_stores_the_main_kernel():
+    """The file name and folder cache_is_cold looks for are those numba itself uses for the
+    falsification's kernel (its cache object's own index name and path)."""
+    import fnmatch
+    from pathlib import Path
 
-    stored = list(prepare._cache_dir().glob("integrate.rk4_batch-*.nbi"))
-    assert stored or prepare.cache_is_cold()
-    assert prepare.cache_is_cold() == (not stored)
+    from qverify.kernels.integrate import rk4_batch
+
+    cache = rk4_batch.kernel._cache
+    assert Path(cache._cache_path) == prepare._cache_dir()
+    tag = f"py{sys.version_info.major}{sys.version_info.minor}"
+    assert fnmatch.fnmatch(cache._cache_file._index_name, f"{prepare._MAIN_KERNEL}*.{tag}.nbi")
 
 
 @pytest.mark.parametrize("cold", [True, False])
