@@ -58,6 +58,7 @@ from numpy.typing import NDArray
 from qverify.errors import ModelError
 from qverify.kinematics import SerialChain
 from qverify.quaternion import _matrix
+from qverify.quaternion import skew as skew_matrix
 
 Array = NDArray[np.float64]
 
@@ -81,10 +82,6 @@ def clear_lipschitz_cache() -> None:
     """Forget the bounds computed in this process."""
     with _lock:
         _cache.clear()
-
-
-def _skew(a: Array) -> Array:
-    return np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
 
 
 def _geometry(chain: SerialChain) -> tuple[Array, Array, Array, NDArray[np.bool_], Array]:
@@ -114,7 +111,7 @@ def derivative_tensor_multiaffine(chain: SerialChain, values: list[Array]) -> Ar
             w = np.asarray(values[i], dtype=float)
             if w.shape != (batch, 2):
                 raise ModelError(f"values[{i}]: expected shape ({batch}, 2), found {w.shape}")
-            outer, skew = np.outer(axes[i], axes[i]), _skew(axes[i])
+            outer, skew = np.outer(axes[i], axes[i]), skew_matrix(axes[i])
             c, s = w[:, 0, None, None], w[:, 1, None, None]
             motions.append((outer + c * (eye - outer) + s * skew, c * skew - s * (eye - outer)))
         else:
@@ -156,7 +153,7 @@ def derivative_tensor_multiaffine(chain: SerialChain, values: list[Array]) -> Ar
     tensor = np.zeros((batch, n, 6, n))
     for j in range(n):
         if revolute[j]:
-            skew = _skew(axes[j])
+            skew = skew_matrix(axes[j])
             # k < j: ∂_k A_j (a_j × ℓ_j) and ∂_k A_j a_j; k >= j: A_j (a_j × ∂_k ℓ_j).
             tensor[:, :, :3, j] = np.einsum("bkij,bj->bki", d_prefix[j], ell[j] @ skew.T)
             tensor[:, :, 3:, j] = d_prefix[j] @ axes[j]
