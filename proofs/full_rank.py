@@ -163,33 +163,32 @@ def _interval_speed(extents, t0: float, t1: float) -> float:
 
 
 def refine_path(chain, trajectory, rows, t, q, lipschitz: float, extents, depth: int = 10):
-    """Insert inverse-kinematics samples (warm-started) where an interval is too long for
-    :func:`path_sigma_lower_bound` to give at least 90% of its end samples' ``σ_min``."""
-    from qverify.inverse_kinematics import track_trajectory
+    """Insert inverse-kinematics samples (warm-started from the left end) where an interval is
+    too long for :func:`path_sigma_lower_bound` to give at least 90% of its end samples'
+    ``σ_min``. Each round's midpoints are solved together (:func:`newton_batch`); a midpoint
+    the batch leaves unconverged gets the sequential solve, which raises when the path is not
+    reachable there."""
+    from qverify.inverse_kinematics import newton_batch, track_trajectory
 
-    t, q = list(t), list(q)
+    t, q = np.asarray(t, dtype=float), np.asarray(q, dtype=float)
     for _ in range(depth):
-        sigmas = singularity_margin(chain.jacobian(np.array(q))[:, rows, :])
-        additions = []
-        for k in range(len(t) - 1):
-            speed = _interval_speed(extents, t[k], t[k + 1])
-            sigma = min(sigmas[k], sigmas[k + 1])
-            # s >= 0.9 σ needs 4 L v h <= 0.36 σ^2 (from s = (σ + sqrt(σ^2 - 4 L v h)) / 2).
-            if 4.0 * lipschitz * speed * 0.5 * (t[k + 1] - t[k]) > 0.09 * sigma**2:
-                additions.append(k)
-        if not additions or len(t) > 20000:
+        sigmas = singularity_margin(chain.jacobian(q)[:, rows, :])
+        speed = np.array([_interval_speed(extents, a, b) for a, b in zip(t[:-1], t[1:],
+                                                                          strict=True)])
+        sigma = np.minimum(sigmas[:-1], sigmas[1:])
+        # s >= 0.9 σ needs 4 L v h <= 0.36 σ^2 (from s = (σ + sqrt(σ^2 - 4 L v h)) / 2).
+        marked = np.flatnonzero(4.0 * lipschitz * speed * 0.5 * np.diff(t) > 0.09 * sigma**2)
+        if marked.size == 0 or len(t) > 20000:
             break
-        new_t, new_q = [t[0]], [q[0]]
-        marked = set(additions)
-        for k in range(len(t) - 1):
-            if k in marked:
-                middle = 0.5 * (t[k] + t[k + 1])
-                new_t.append(middle)
-                new_q.append(track_trajectory(chain, q[k], trajectory, np.array([middle]), rows)[0])
-            new_t.append(t[k + 1])
-            new_q.append(q[k + 1])
-        t, q = new_t, new_q
-    return np.array(t), np.array(q)
+        middle = 0.5 * (t[marked] + t[marked + 1])
+        desired = trajectory.evaluate(middle)
+        solved, residual = newton_batch(chain, q[marked], desired.p, desired.xi, rows)
+        for j in np.flatnonzero(~(residual < 1e-8)):
+            solved[j] = track_trajectory(chain, q[marked[j]], trajectory, middle[j:j + 1],
+                                         rows)[0]
+        t = np.insert(t, marked + 1, middle)
+        q = np.insert(q, marked + 1, solved, axis=0)
+    return t, q
 
 
 def full_rank_tube(

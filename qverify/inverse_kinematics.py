@@ -14,7 +14,7 @@ from qverify.kinematics import SerialChain
 from qverify.quaternion import _product, quaternion_from_axis_angle
 from qverify.trajectory import Trajectory
 
-__all__ = ["IKError", "solve_ik_continuation", "track_trajectory"]
+__all__ = ["IKError", "solve_ik_continuation", "track_trajectory", "newton_batch"]
 
 _CONJ = np.array([1.0, -1.0, -1.0, -1.0])
 
@@ -38,6 +38,41 @@ def _newton(chain, q, p_goal, xi_goal, rows, iterations=50, tolerance=1e-13, bou
         if bounds is not None:
             q = np.clip(q, bounds[0], bounds[1])
     return q, float(np.linalg.norm(residual))
+
+
+def newton_batch(chain, q, p_goal, xi_goal, rows, iterations=50, tolerance=1e-13):
+    """:func:`_newton` on a batch: ``q`` (B, n) warm starts to ``(p_goal, xi_goal)`` (B, 3),
+    (B, 4), each on its own sheet. Returns ``(q, residual norms)``; every row takes the same
+    damped steps as a lone call would (a converged row stops moving)."""
+    q = np.array(q, dtype=float, copy=True)
+    residual_norm = np.full(len(q), np.inf)
+    active = np.arange(len(q))
+    damping = None
+    for _ in range(iterations):
+        if active.size == 0:
+            break
+        p, xi = chain.forward_kinematics(q[active])
+        error_q = _product(xi_goal[active], xi * _CONJ)
+        residual = np.concatenate([p_goal[active] - p, 2.0 * error_q[:, 1:]], axis=1)[:, rows]
+        norms = np.linalg.norm(residual, axis=1)
+        residual_norm[active] = norms
+        moving = norms >= tolerance
+        active, residual = active[moving], residual[moving]
+        if active.size == 0:
+            break
+        jac = chain.jacobian(q[active])[:, rows, :]
+        if damping is None:
+            damping = 1e-6 * np.eye(jac.shape[1])
+        gram = jac @ np.swapaxes(jac, 1, 2) + damping
+        step = np.linalg.solve(gram, residual[..., None])[..., 0]
+        q[active] += np.einsum("bji,bj->bi", jac, step)
+    else:
+        if active.size:
+            p, xi = chain.forward_kinematics(q[active])
+            error_q = _product(xi_goal[active], xi * _CONJ)
+            residual = np.concatenate([p_goal[active] - p, 2.0 * error_q[:, 1:]], axis=1)
+            residual_norm[active] = np.linalg.norm(residual[:, rows], axis=1)
+    return q, residual_norm
 
 
 def solve_ik_continuation(

@@ -6,12 +6,17 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from qverify.proofs.full_rank import _task_extents, jacobian_lipschitz, path_sigma_lower_bound
+from qverify.proofs.full_rank import (
+    _task_extents,
+    jacobian_lipschitz,
+    path_sigma_lower_bound,
+    refine_path,
+)
 from qverify.proofs.roa import Envelope
 from qverify.proofs.suite import ProofInputs, prove
 
 from qverify.arms import BUNDLED_ARMS, load_arm
-from qverify.inverse_kinematics import track_trajectory
+from qverify.inverse_kinematics import _newton, newton_batch, track_trajectory
 from qverify.kinematics import singularity_margin, task_rows
 from qverify.quaternion import quaternion_from_axis_angle, quaternion_product
 from qverify.trajectory import Trajectory, Waypoint
@@ -57,6 +62,53 @@ def test_path_sigma_bound_is_below_a_dense_path(puma):
                                                                     rows)))
     assert 0 < bound <= np.min(dense_sigma)
     assert bound > 0.9 * np.min(dense_sigma)
+
+
+@pytest.mark.parametrize("name", ["puma560", "panda"])
+def test_batched_newton_matches_one_solve_per_row(name):
+    """The batch takes each row's own damped steps: it lands where a lone solve lands, on the
+    same branch, for a square and a redundant arm."""
+    chain = load_arm(name)
+    rng = np.random.default_rng(4)
+    lower, upper = _box(chain)
+    start = rng.uniform(0.7 * lower, 0.7 * upper, size=(200, chain.dof))
+    start = start[singularity_margin(chain.jacobian(start)) > 0.1][:12]  # Newton converges
+    goal_q = start + rng.normal(scale=0.05, size=start.shape)
+    p_goal, xi_goal = chain.forward_kinematics(goal_q)
+    rows = slice(0, 6)
+    batch, residual = newton_batch(chain, start, p_goal, xi_goal, rows)
+    for k in range(len(start)):
+        alone, alone_residual = _newton(chain, start[k], p_goal[k], xi_goal[k], rows)
+        assert np.allclose(batch[k], alone, atol=1e-10)
+        assert residual[k] < 1e-10 and alone_residual < 1e-10
+    p, xi = chain.forward_kinematics(batch)
+    assert np.allclose(p, p_goal, atol=1e-11) and np.allclose(xi, xi_goal, atol=1e-11)
+
+
+def test_refined_path_solves_the_path_and_meets_its_interval_rule(puma):
+    """Every refined sample reaches the desired pose at its time, stays on the continuation
+    branch of a sequential solve, and every interval satisfies the refinement's rule."""
+    q0 = puma.named_pose("qn")
+    p, xi = puma.forward_kinematics(q0)
+    turn = quaternion_product(quaternion_from_axis_angle([1, 0, 0], 0.6), xi)
+    trajectory = Trajectory(p, xi, [Waypoint(p + [0.05, 0.1, 0.0], turn, 2.0)])
+    rows = slice(0, 6)
+    lipschitz = jacobian_lipschitz(puma, rows)
+    extents = _task_extents(trajectory, "pose")
+    coarse = np.linspace(0, 2, 41)
+    t, q = refine_path(puma, trajectory, rows, coarse,
+                       track_trajectory(puma, q0, trajectory, coarse, rows), lipschitz, extents)
+    assert len(t) > 4 * len(coarse) and np.all(np.diff(t) > 0)
+    desired = trajectory.evaluate(t)
+    position, quaternion = puma.forward_kinematics(q)
+    assert np.allclose(position, desired.p, atol=1e-10)
+    assert np.allclose(quaternion, desired.xi, atol=1e-10)
+    sequential = track_trajectory(puma, q0, trajectory, t, rows)
+    assert np.allclose(q, sequential, atol=1e-8)
+    sigma = singularity_margin(puma.jacobian(q))
+    speed = max(peak for *_, peak in extents)
+    assert np.all(4 * lipschitz * speed * 0.5 * np.diff(t)
+                  <= 0.09 * np.minimum(sigma[:-1], sigma[1:]) ** 2)
 
 
 @pytest.fixture(scope="module")
