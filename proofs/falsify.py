@@ -54,6 +54,10 @@ MAX_CONFIRMATIONS = 40  # candidates re-run at a quarter step, at most
 CONFIRMATION_BATCH = 8  # candidates re-run together, until one is confirmed
 PLACEMENT_TOLERANCE = 1e-9  # task error residual below which a start counts as placed
 PLACEMENT_ROUNDS = 4  # draws per family to reach its count of placed starts
+# A family other than the envelope stops drawing after a round that places fewer than this
+# share of its draws (its shortfall goes to the next family): near 2π, the PUMA's joint
+# limits place 1% of the draws, and each one is a long continuation.
+PLACEMENT_MIN_RATE = 0.05
 RISE_TOLERANCE = 1e-7  # relative rise of V (RK4 round-off is orders of magnitude below)
 LIMIT_TOLERANCE = 1e-9  # rad (m) beyond a joint limit before it counts
 VELOCITY_TOLERANCE = 1e-9  # rad/s (m/s) beyond a joint velocity limit before it counts
@@ -869,6 +873,8 @@ def falsify(
                 kept_q0.append(q0_b[ok])
                 kept_q_dot0.append(q_dot0_b[ok])
             need -= ok.size
+            if family != "envelope" and ok.size < PLACEMENT_MIN_RATE * len(residual):
+                break
         if counts[family]:
             shortfall = max(need, 0)
             if family == "near_2pi" and need == counts[family] and hysteresis is not None:

@@ -258,3 +258,28 @@ def test_a_horizon_off_the_step_grid_is_rounded_up(puma):
     assert result.runs == 20 and result.step_s == 0.01
     assert result.horizon_s == pytest.approx(5.52)
     assert result.check().status is Status.PASS
+
+
+def test_a_family_the_limits_block_stops_drawing_and_hands_its_runs_on(puma, monkeypatch):
+    """Near 2π the PUMA's joint limits place about 1% of the draws: that family stops after
+    one draw and its runs go to the certified set, so every requested run is still made."""
+    import qverify.proofs.falsify as module
+
+    config, certificate, gains = puma
+    drawn: dict[str, list[tuple[int, int]]] = {}
+    place = module._place
+
+    def counted(setup, starts, compiled):
+        q0, q_dot0, residual = place(setup, starts, compiled)
+        placed = int(np.sum(residual < module.PLACEMENT_TOLERANCE))
+        drawn.setdefault(starts.family[0], []).append((len(residual), placed))
+        return q0, q_dot0, residual
+
+    monkeypatch.setattr(module, "_place", counted)
+    result = _falsify(config, certificate, gains, runs=200)
+    rounds = drawn["near_2pi"]
+    assert len(rounds) == 1 and rounds[0][0] == 40, rounds  # 20% of 200, drawn once
+    assert rounds[0][1] < module.PLACEMENT_MIN_RATE * rounds[0][0]
+    assert result.runs == 200
+    assert result.placed["certified_set"] == 60 + 40 - rounds[0][1]
+    assert result.unplaced == sum(n - k for f in drawn.values() for n, k in f)
