@@ -411,13 +411,22 @@ class _TaskSpaceController:
         self._desired_port = self.DeclareVectorInputPort("desired_state", DESIRED_SIZE)
         size = self._buffer_size
         # h: a numeric parameter for the continuous lift (the continuous controller is
-        # stateless); a discrete state for the hybrid lift, and [h, torque, errors] sampled.
+        # stateless); a discrete state [h] for the hybrid lift. Sampled, two discrete groups,
+        # the held torque and the held errors (h last, as on the errors port), each output
+        # by Drake itself (DeclareStateOutputPort: no Python call when a port is read).
         self._lift_in_state = lift == "hybrid" or control_period is not None
+        self._h_offset = 0  # index of h in the discrete group self._state_index
         if self._lift_in_state:
-            initial = [float(initial_lift_sign)]
-            if control_period is not None:
-                initial += [0.0] * size
-            self._state_index = self.DeclareDiscreteState(_vector(T, initial))
+            if control_period is None:
+                self._state_index = self.DeclareDiscreteState(
+                    _vector(T, [float(initial_lift_sign)])
+                )
+            else:
+                self._torque_index = self.DeclareDiscreteState(n)
+                errors = np.zeros(self.error_size)
+                errors[-1] = initial_lift_sign
+                self._state_index = self.DeclareDiscreteState(errors)
+                self._h_offset = self.error_size - 1
             lift_ticket = self.all_state_ticket()
         else:
             self._state_index = None
@@ -459,29 +468,17 @@ class _TaskSpaceController:
             elif check_start:
                 self.DeclareInitializationPublishEvent(self._CheckStart)
         else:
-            self._sample = np.zeros(1 + size)  # scratch: [h, torque, errors]
-            self.DeclarePeriodicDiscreteUpdateEvent(control_period, 0.0, self._UpdateSampled)
+            self._sample = np.zeros(size)  # scratch: [torque, errors] (h last)
+            self.DeclarePeriodicDiscreteUpdateEvent(
+                control_period, 0.0, self._make_sampled_update()
+            )
             # The first held torque is computed when the simulator initializes (with the
             # current h: the hybrid jump is decided by the periodic sample at t = 0).
             self.DeclareInitializationDiscreteUpdateEvent(self._InitializeSampled)
             if lift == "continuous" and check_start:
                 self.DeclareInitializationPublishEvent(self._CheckStart)
-            self.DeclareVectorOutputPort(
-                "generalized_force",
-                BasicVector(n),
-                lambda context, output: output.SetFromVector(
-                    context.get_discrete_state(self._state_index).value()[1 : 1 + n]
-                ),
-                {self.discrete_state_ticket(self._state_index)},
-            )
-            self.DeclareVectorOutputPort(
-                "errors",
-                BasicVector(self.error_size),
-                lambda context, output: output.SetFromVector(
-                    context.get_discrete_state(self._state_index).value()[1 + n :]
-                ),
-                {self.discrete_state_ticket(self._state_index)},
-            )
+            self.DeclareStateOutputPort("generalized_force", self._torque_index)
+            self.DeclareStateOutputPort("errors", self._state_index)
 
     def _copy_from(self, other, converter) -> None:
         """Scalar conversion (``_construct_copy`` of the templates)."""
@@ -520,7 +517,7 @@ class _TaskSpaceController:
 
     def _lift_sign(self, context):
         if self._lift_in_state:
-            return context.get_discrete_state(self._state_index).GetAtIndex(0)
+            return context.get_discrete_state(self._state_index).GetAtIndex(self._h_offset)
         return context.get_numeric_parameter(self._parameter_index).GetAtIndex(0)
 
     def _generic(self, context) -> np.ndarray:
@@ -624,24 +621,40 @@ class _TaskSpaceController:
         )
 
     def _InitializeSampled(self, context, discrete_state) -> None:  # noqa: N802
-        lift_sign = context.get_discrete_state(self._state_index).GetAtIndex(0)
-        sample = self._sample
-        self._evaluate(context, lift_sign, sample[1:])
-        sample[0] = lift_sign
-        discrete_state.get_mutable_vector(self._state_index).SetFromVector(sample)
+        lift_sign = context.get_discrete_state(self._state_index).GetAtIndex(self._h_offset)
+        self._hold(context, lift_sign, discrete_state)
 
-    def _UpdateSampled(self, context, discrete_state) -> None:  # noqa: N802
-        lift_sign = context.get_discrete_state(self._state_index).GetAtIndex(0)
+    def _make_sampled_update(self):
+        """The periodic update's callback: ``h`` read from the held errors, one evaluation
+        into the preallocated scratch, two writes (torque, errors) into the discrete state.
+        The per-sample hot path: a closure over prebound callables and views."""
         sample = self._sample
-        self._evaluate(context, lift_sign, sample[1:])
-        if self.lift == "hybrid":
-            # Decide the jump on this sample's eta~; recompute only if h actually flips.
-            new_sign = hybrid_lift_update(lift_sign, sample[1 + self._eta_index], self.hysteresis)
-            if new_sign != lift_sign:
-                lift_sign = new_sign
-                self._evaluate(context, lift_sign, sample[1:])
-        sample[0] = lift_sign
-        discrete_state.get_mutable_vector(self._state_index).SetFromVector(sample)
+        n = self.dof
+        torque, errors = sample[:n], sample[n:]  # views of the scratch
+        torque_index, errors_index, h_offset = self._torque_index, self._state_index, self._h_offset
+        evaluate = self._evaluate
+        hybrid, eta_index, hysteresis = self.lift == "hybrid", self._eta_index, self.hysteresis
+
+        def update(context, discrete_state) -> None:
+            lift_sign = context.get_discrete_state(errors_index).GetAtIndex(h_offset)
+            evaluate(context, lift_sign, sample)
+            if hybrid:
+                # Decide the jump on this sample's eta~; recompute only if h actually flips.
+                new_sign = hybrid_lift_update(lift_sign, sample[eta_index], hysteresis)
+                if new_sign != lift_sign:
+                    evaluate(context, new_sign, sample)
+            discrete_state.set_value(torque_index, torque)
+            discrete_state.set_value(errors_index, errors)
+
+        return update
+
+    def _hold(self, context, lift_sign: float, discrete_state) -> None:
+        """Evaluate the law with ``h = lift_sign`` and hold ``[torque]``, ``[errors, h]``."""
+        sample = self._sample
+        self._evaluate(context, lift_sign, sample)  # out = [torque, errors, h]
+        n = self.dof
+        discrete_state.set_value(self._torque_index, sample[:n])
+        discrete_state.set_value(self._state_index, sample[n:])
 
     def set_initial_state(self, context, lift_sign: float) -> None:
         """Set ``h`` (a parameter of the continuous-lift controller, a state otherwise) and,
@@ -654,14 +667,10 @@ class _TaskSpaceController:
         if not self._lift_in_state:
             context.get_mutable_numeric_parameter(self._parameter_index).SetAtIndex(0, lift_sign)
             return
-        state = context.get_mutable_discrete_state(self._state_index)
-        state.SetAtIndex(0, lift_sign)
         if self.control_period is None:
+            context.get_mutable_discrete_state(self._state_index).SetAtIndex(0, lift_sign)
             return
-        sample = np.empty(1 + self._buffer_size)
-        sample[0] = lift_sign
-        self._evaluate(context, lift_sign, sample[1:])
-        state.SetFromVector(sample)
+        self._hold(context, lift_sign, context.get_mutable_discrete_state())
 
     # -- port accessors (Drake names)
     def get_input_port_estimated_state(self):

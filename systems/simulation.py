@@ -311,25 +311,92 @@ def simulate(
     if not duration > 0:
         raise SimulationError(f"duration: expected a positive number of seconds, found {duration}")
     loop, simulator = prepare_simulation(spec, q0, q_dot0)
-    plant = loop.plant_arm.plant
-    started = time.perf_counter()
-    termination: list[str] = []
-    n = spec.chain.dof
+    guard = _Guard(loop, spec.chain.dof, max_joint_speed, max_wall_time_s)
+    if spec.control_rate_hz is None:
+        _advance_monitored(simulator, guard, duration)
+    else:
+        _advance_in_chunks(simulator, guard, duration, 1.0 / spec.control_rate_hz)
+    wall = time.perf_counter() - guard.started
+    result = _collect(spec, loop, simulator, wall, guard.stop_index)
+    result.terminated_early = guard.termination
+    return result
+
+
+# A run whose state leaves these bounds is stopped (the guard of simulate()). Checked after
+# every integrator step: by a monitor (continuous controller), or on the logged states after
+# each chunk of whole control periods (sampled controller), which stops at the same sample.
+_CHUNK_S = 0.02  # simulated time between the sampled run's checks (rounded to whole periods)
+
+
+class _Guard:
+    """The stop rules of :func:`simulate`: a non-finite state, a joint speed above
+    ``max_joint_speed`` (a run blowing up) and a wall time above ``max_wall_time_s``."""
+
+    def __init__(self, loop: ClosedLoop, n: int, max_joint_speed: float, max_wall_time_s: float):
+        self.loop = loop
+        self.n = n
+        self.max_joint_speed = max_joint_speed
+        self.max_wall_time_s = max_wall_time_s
+        self.started = time.perf_counter()
+        self.termination: str | None = None
+        self.stop_index: int | None = None  # the logged sample the run stops at, if any
+
+    def state_reason(self, x: np.ndarray) -> str | None:
+        """Why the state ``x = [q; q_dot]`` stops the run (``None``: it does not)."""
+        if not np.all(np.isfinite(x)):
+            return "the state became non-finite"
+        if np.max(np.abs(x[self.n :])) > self.max_joint_speed:
+            return f"a joint speed exceeded {self.max_joint_speed:g} rad/s (diverging)"
+        return None
+
+    def wall_reason(self) -> str | None:
+        if time.perf_counter() - self.started > self.max_wall_time_s:
+            return f"the run exceeded its wall-time budget of {self.max_wall_time_s:g} s"
+        return None
+
+    def stop(self, reason: str, t: float) -> None:
+        if self.termination is None:
+            self.termination = f"{reason} at t = {t:.4g} s"
+
+    def first_logged_violation(self, simulator) -> tuple[int, str] | None:
+        """The first logged state that stops the run, as ``(index, reason)``: the sample a
+        monitor called after every step would have stopped at (the loggers publish every
+        step, before the monitor)."""
+        x = self.loop.loggers["state"].FindLog(simulator.get_context()).data()
+        n, limit = self.n, self.max_joint_speed
+        finite = np.isfinite(x).all(axis=0)
+        with np.errstate(invalid="ignore"):
+            fast = np.abs(x[n:]).max(axis=0, initial=0.0) > limit
+        bad = np.flatnonzero(~finite | fast)
+        if bad.size == 0:
+            return None
+        index = int(bad[0])
+        return index, self.state_reason(x[:, index])
+
+
+def _advance_monitored(simulator, guard: _Guard, duration: float) -> None:
+    """Continuous controller: a monitor after every integrator step (its steps are chosen
+    by error control, so the run is not split). The check is cheap in the common case and
+    exact (:meth:`_Guard.state_reason`) whenever the cheap one has a doubt."""
+    plant = guard.loop.plant_arm.plant
+    plant_context = plant.GetMyContextFromRoot(simulator.get_context())
+    state_of = plant.GetPositionsAndVelocities
+    n, limit = guard.n, guard.max_joint_speed
+    budget_end = guard.started + guard.max_wall_time_s
+    succeeded = EventStatus.Succeeded()
+    clock = time.perf_counter
 
     def monitor(root_context):
-        # Stop a run that is blowing up (or too slow) instead of grinding through it.
-        x = plant.GetPositionsAndVelocities(plant.GetMyContextFromRoot(root_context))
-        reason = None
-        if not np.all(np.isfinite(x)):
-            reason = "the state became non-finite"
-        elif np.max(np.abs(x[n:])) > max_joint_speed:
-            reason = f"a joint speed exceeded {max_joint_speed:g} rad/s (diverging)"
-        elif time.perf_counter() - started > max_wall_time_s:
-            reason = f"the run exceeded its wall-time budget of {max_wall_time_s:g} s"
+        x = state_of(plant_context)
+        # |q_dot| <= limit is False for NaN; x @ x is finite iff x is (or it overflows,
+        # then the exact check decides).
+        if np.abs(x[n:]).max() <= limit and np.isfinite(x @ x) and clock() <= budget_end:
+            return succeeded
+        reason = guard.state_reason(x) or guard.wall_reason()
         if reason is None:
-            return EventStatus.Succeeded()
-        termination.append(f"{reason} at t = {root_context.get_time():.4g} s")
-        return EventStatus.ReachedTermination(loop.diagram, reason)
+            return succeeded
+        guard.stop(reason, root_context.get_time())
+        return EventStatus.ReachedTermination(guard.loop.diagram, reason)
 
     simulator.set_monitor(monitor)
     try:
@@ -337,37 +404,96 @@ def simulate(
         simulator.AdvanceTo(duration)
     except SingularJacobianError as exc:
         # The controller refuses to command NaN torques at a singular J: the run stops there.
-        termination.append(f"{exc} (at t = {simulator.get_context().get_time():.4g} s)")
-    wall = time.perf_counter() - started
-    result = _collect(spec, loop, simulator, wall)
-    result.terminated_early = termination[0] if termination else None
-    return result
+        _stop_singular(guard, exc, simulator)
 
 
-def _collect(spec: ClosedLoopSpec, loop: ClosedLoop, simulator: Simulator, wall: float):
+def _stop_singular(guard: _Guard, exc: SingularJacobianError, simulator) -> None:
+    if guard.termination is None:
+        guard.termination = f"{exc} (at t = {simulator.get_context().get_time():.4g} s)"
+
+
+def _advance_in_chunks(simulator, guard: _Guard, duration: float, period: float) -> None:
+    """Sampled controller: advance in chunks of whole control periods (each chunk ends on a
+    sample time, where an integrator step ends anyway, so the steps are those of one
+    ``AdvanceTo(duration)``), checking the state and the wall time between chunks, and judge
+    every logged step afterwards: the run stops at the first logged sample a monitor after
+    every step would have stopped at (its logs are cut there), with that monitor's reason.
+    Whatever happened after that sample in the same chunk (an exception included) is what
+    the monitor would have prevented, and is dropped."""
+    plant = guard.loop.plant_arm.plant
+    context = simulator.get_context()
+    plant_context = plant.GetMyContextFromRoot(context)
+    chunk = max(1, round(_CHUNK_S / period))
+    error: Exception | None = None
+    try:
+        simulator.Initialize()
+        k = chunk
+        while True:
+            # k * period is the time Drake computes for sample k: the chunk ends on it.
+            boundary = min(k * period, duration)
+            simulator.AdvanceTo(boundary)
+            if boundary >= duration:
+                break
+            if guard.state_reason(plant.GetPositionsAndVelocities(plant_context)):
+                break  # the log scan below names the first sample
+            reason = guard.wall_reason()
+            if reason is not None:
+                guard.stop(reason, context.get_time())
+                break
+            k += chunk
+    except Exception as exc:  # judged after the log scan: the monitor may have stopped first
+        error = exc
+    violation = guard.first_logged_violation(simulator)
+    if violation is not None:
+        index, reason = violation
+        guard.stop_index = index
+        t = guard.loop.loggers["state"].FindLog(context).sample_times()[index]
+        guard.termination = None  # the state's stop came first (a wall stop is later)
+        guard.stop(reason, t)
+        return
+    if isinstance(error, SingularJacobianError):
+        _stop_singular(guard, error, simulator)
+    elif error is not None:
+        raise error
+
+
+def _collect(
+    spec: ClosedLoopSpec,
+    loop: ClosedLoop,
+    simulator: Simulator,
+    wall: float,
+    stop_index: int | None = None,
+):
+    """The logs as a :class:`SimulationResult`; with ``stop_index``, up to and including
+    that logged sample (where the run was stopped)."""
     context = simulator.get_context()
     state_log = loop.loggers["state"].FindLog(context)
     errors_log = loop.loggers["errors"].FindLog(context)
     torque_log = loop.loggers["torque"].FindLog(context)
     n = spec.chain.dof
-    t = state_log.sample_times()
-    x = state_log.data().T
-    e = errors_log.data().T
+    end = None if stop_index is None else stop_index + 1
+    t = state_log.sample_times()[:end]
+    x = state_log.data().T[:end]
+    e = errors_log.data().T[:end]
     q = x[:, :n]
     jacobian = spec.chain.jacobian(q)[:, task_rows(spec.task), :]
+    if stop_index is not None:
+        steps = stop_index  # one logged sample per step, after the one at t = 0
+    elif hasattr(simulator, "get_num_steps_taken"):
+        steps = simulator.get_num_steps_taken()
+    else:
+        steps = len(t)
     common = dict(
         t=t,
         q=q,
         q_dot=x[:, n:],
-        torque=torque_log.data().T,
+        torque=torque_log.data().T[:end],
         sigma_min=singularity_margin(jacobian),
         effort_limits=spec.chain.effort_limits,
         joint_lower=spec.chain.lower_limits,
         joint_upper=spec.chain.upper_limits,
         wall_time_s=wall,
-        steps=simulator.get_num_steps_taken()
-        if hasattr(simulator, "get_num_steps_taken")
-        else len(t),
+        steps=steps,
     )
     if spec.controller == "rmrc":
         return SimulationResult(
