@@ -51,7 +51,8 @@ conversion raises ``ModelError`` saying so.
 
 State: the continuous controller with the continuous lift is **stateless**; its ``h`` is a
 numeric parameter (``set_initial_state`` sets it). The hybrid lift has the discrete state
-``[h]``; a sampled controller ``[h, torque, errors]``.
+``[h]``; a sampled controller the held ``[torque, errors]`` (``h`` last), which it also
+outputs, computed by Drake, on the ``held_sample`` port.
 
 Singular ``J``: a non-finite commanded acceleration (the task solve met a zero pivot) raises
 :class:`SingularJacobianError` naming ``q`` and ``sigma_min`` of the task rows, instead of
@@ -411,9 +412,9 @@ class _TaskSpaceController:
         self._desired_port = self.DeclareVectorInputPort("desired_state", DESIRED_SIZE)
         size = self._buffer_size
         # h: a numeric parameter for the continuous lift (the continuous controller is
-        # stateless); a discrete state [h] for the hybrid lift. Sampled, two discrete groups,
-        # the held torque and the held errors (h last, as on the errors port), each output
-        # by Drake itself (DeclareStateOutputPort: no Python call when a port is read).
+        # stateless); a discrete state [h] for the hybrid lift. Sampled: one discrete group,
+        # the held sample [torque, errors] (h last, as on the errors port), also output as
+        # it is by Drake itself (the held_sample port: no Python call when it is read).
         self._lift_in_state = lift == "hybrid" or control_period is not None
         self._h_offset = 0  # index of h in the discrete group self._state_index
         if self._lift_in_state:
@@ -422,11 +423,10 @@ class _TaskSpaceController:
                     _vector(T, [float(initial_lift_sign)])
                 )
             else:
-                self._torque_index = self.DeclareDiscreteState(n)
-                errors = np.zeros(self.error_size)
-                errors[-1] = initial_lift_sign
-                self._state_index = self.DeclareDiscreteState(errors)
-                self._h_offset = self.error_size - 1
+                held = np.zeros(size)
+                held[-1] = initial_lift_sign
+                self._state_index = self.DeclareDiscreteState(held)
+                self._h_offset = size - 1
             lift_ticket = self.all_state_ticket()
         else:
             self._state_index = None
@@ -477,8 +477,24 @@ class _TaskSpaceController:
             self.DeclareInitializationDiscreteUpdateEvent(self._InitializeSampled)
             if lift == "continuous" and check_start:
                 self.DeclareInitializationPublishEvent(self._CheckStart)
-            self.DeclareStateOutputPort("generalized_force", self._torque_index)
-            self.DeclareStateOutputPort("errors", self._state_index)
+            ticket = {self.discrete_state_ticket(self._state_index)}
+            self.DeclareVectorOutputPort(
+                "generalized_force",
+                BasicVector(n),
+                lambda context, output: output.SetFromVector(
+                    context.get_discrete_state(self._state_index).value()[:n]
+                ),
+                ticket,
+            )
+            self.DeclareVectorOutputPort(
+                "errors",
+                BasicVector(self.error_size),
+                lambda context, output: output.SetFromVector(
+                    context.get_discrete_state(self._state_index).value()[n:]
+                ),
+                ticket,
+            )
+            self.DeclareStateOutputPort("held_sample", self._state_index)
 
     def _copy_from(self, other, converter) -> None:
         """Scalar conversion (``_construct_copy`` of the templates)."""
@@ -620,41 +636,35 @@ class _TaskSpaceController:
             0, hybrid_lift_update(lift_sign, eta_err, self.hysteresis)
         )
 
-    def _InitializeSampled(self, context, discrete_state) -> None:  # noqa: N802
-        lift_sign = context.get_discrete_state(self._state_index).GetAtIndex(self._h_offset)
-        self._hold(context, lift_sign, discrete_state)
-
     def _make_sampled_update(self):
-        """The periodic update's callback: ``h`` read from the held errors, one evaluation
-        into the preallocated scratch, two writes (torque, errors) into the discrete state.
-        The per-sample hot path: a closure over prebound callables and views."""
+        """The periodic update's callback: ``h`` read from the held sample, one evaluation
+        into the preallocated scratch, one write into the discrete state. The per-sample
+        hot path: a closure over prebound callables."""
         sample = self._sample
-        n = self.dof
-        torque, errors = sample[:n], sample[n:]  # views of the scratch
-        torque_index, errors_index, h_offset = self._torque_index, self._state_index, self._h_offset
+        index, h_offset = self._state_index, self._h_offset
         evaluate = self._evaluate
         hybrid, eta_index, hysteresis = self.lift == "hybrid", self._eta_index, self.hysteresis
 
         def update(context, discrete_state) -> None:
-            lift_sign = context.get_discrete_state(errors_index).GetAtIndex(h_offset)
-            evaluate(context, lift_sign, sample)
+            lift_sign = context.get_discrete_state(index).GetAtIndex(h_offset)
+            evaluate(context, lift_sign, sample)  # sample = [torque, errors, h]
             if hybrid:
                 # Decide the jump on this sample's eta~; recompute only if h actually flips.
                 new_sign = hybrid_lift_update(lift_sign, sample[eta_index], hysteresis)
                 if new_sign != lift_sign:
                     evaluate(context, new_sign, sample)
-            discrete_state.set_value(torque_index, torque)
-            discrete_state.set_value(errors_index, errors)
+            discrete_state.set_value(index, sample)
 
         return update
 
+    def _InitializeSampled(self, context, discrete_state) -> None:  # noqa: N802
+        lift_sign = context.get_discrete_state(self._state_index).GetAtIndex(self._h_offset)
+        self._hold(context, lift_sign, discrete_state)
+
     def _hold(self, context, lift_sign: float, discrete_state) -> None:
-        """Evaluate the law with ``h = lift_sign`` and hold ``[torque]``, ``[errors, h]``."""
-        sample = self._sample
-        self._evaluate(context, lift_sign, sample)  # out = [torque, errors, h]
-        n = self.dof
-        discrete_state.set_value(self._torque_index, sample[:n])
-        discrete_state.set_value(self._state_index, sample[n:])
+        """Evaluate the law with ``h = lift_sign`` and hold ``[torque, errors, h]``."""
+        self._evaluate(context, lift_sign, self._sample)
+        discrete_state.set_value(self._state_index, self._sample)
 
     def set_initial_state(self, context, lift_sign: float) -> None:
         """Set ``h`` (a parameter of the continuous-lift controller, a state otherwise) and,
@@ -694,6 +704,18 @@ class _TaskSpaceController:
     def get_output_port_errors(self):
         """The task errors (see the controller's docstring), ``h`` last."""
         return self.GetOutputPort("errors")
+
+    def get_output_port_held_sample(self):
+        """A sampled controller's held ``[torque, errors]`` (``h`` last), output by Drake
+        from the discrete state (no Python call per read): split it with a
+        ``Demultiplexer([n, error_size])`` in C++, as :func:`qverify.systems.simulation.
+        build_closed_loop` does. A continuous controller has no such port."""
+        if self.control_period is None:
+            raise ModelError(
+                f"{self.law_name}: held_sample: a continuous controller (control_period=None) "
+                "holds no sample; use get_output_port_control() and get_output_port_errors()"
+            )
+        return self.GetOutputPort("held_sample")
 
     # -- older accessor names (deprecated)
     def _deprecated(self, old: str, new: str):

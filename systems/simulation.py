@@ -14,7 +14,12 @@ from dataclasses import dataclass, field
 import numpy as np
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, EventStatus
-from pydrake.systems.primitives import DiscreteTimeDelay, LogVectorOutput, Saturation
+from pydrake.systems.primitives import (
+    Demultiplexer,
+    DiscreteTimeDelay,
+    LogVectorOutput,
+    Saturation,
+)
 from qverify.systems.controllers import RacController, RmrcController, SingularJacobianError
 from qverify.systems.plant import ArmPlant, add_arm_to_plant
 from qverify.systems.trajectory_source import DesiredTrajectorySource
@@ -191,7 +196,14 @@ def build_closed_loop(spec: ClosedLoopSpec) -> ClosedLoop:
     builder.Connect(
         source.GetOutputPort("desired_state"), controller.get_input_port_desired_state()
     )
-    torque = controller.get_output_port_control()
+    commanded = controller.get_output_port_control()
+    errors = controller.get_output_port_errors()
+    if controller.control_period is not None:
+        # The held sample split in C++: the plant and the loggers read it with no Python call.
+        split = builder.AddSystem(Demultiplexer([spec.chain.dof, controller.error_size]))
+        builder.Connect(controller.get_output_port_held_sample(), split.get_input_port())
+        commanded, errors = split.get_output_port(0), split.get_output_port(1)
+    torque = commanded
     if delay:
         line = builder.AddSystem(DiscreteTimeDelay(period, delay, spec.chain.dof))
         builder.Connect(torque, line.get_input_port())
@@ -206,8 +218,9 @@ def build_closed_loop(spec: ClosedLoopSpec) -> ClosedLoop:
         builder.Connect(torque, plant.get_actuation_input_port())
     loggers = {
         "state": LogVectorOutput(plant.get_state_output_port(), builder),
-        "errors": LogVectorOutput(controller.get_output_port_errors(), builder),
-        "torque": LogVectorOutput(controller.get_output_port_control(), builder),
+        "errors": LogVectorOutput(errors, builder),
+        # The commanded torque (before the delay line and the saturation).
+        "torque": LogVectorOutput(commanded, builder),
     }
     return ClosedLoop(builder.Build(), plant_arm, controller, source, loggers)
 

@@ -23,6 +23,7 @@ from qverify.systems.simulation import (
 )
 
 from qverify.arms import load_arm
+from qverify.errors import ModelError
 from qverify.gains import RmrcGains
 from qverify.quaternion import quaternion_from_axis_angle, quaternion_product
 from qverify.trajectory import Trajectory, Waypoint
@@ -185,3 +186,25 @@ def test_the_sampled_controller_ports_hold_the_last_sample(puma):
         torque = computed_torque(*drake_dynamics(arm, context), law.acceleration)
         assert np.allclose(run.torque[k], torque, rtol=1e-9, atol=1e-9)
     assert np.all(run.lift_sign == 1.0)
+
+
+def test_the_sampled_controller_python_ports_equal_its_held_sample(puma):
+    """Users' ports (generalized_force, errors) and the C++ held_sample port that simulate()
+    splits are the same held state; a continuous controller refuses held_sample."""
+    spec = _spec(puma, control_rate_hz=1000.0, lift="hybrid")
+    loop, simulator = prepare_simulation(spec, *initial_state_from_error(spec, ERROR))
+    simulator.Initialize()
+    simulator.AdvanceTo(0.0305)
+    controller = loop.controller
+    context = controller.GetMyContextFromRoot(simulator.get_context())
+    held = controller.get_output_port_held_sample().Eval(context)
+    n = puma.dof
+    assert held.shape == (n + controller.error_size,)
+    assert np.array_equal(controller.get_output_port_control().Eval(context), held[:n])
+    assert np.array_equal(controller.get_output_port_errors().Eval(context), held[n:])
+    log = loop.loggers["errors"].FindLog(simulator.get_context())
+    assert np.array_equal(log.data()[:, -1], held[n:])  # what the loggers read
+    continuous = _spec(puma)
+    other, _ = prepare_simulation(continuous, *initial_state_from_error(continuous, ERROR))
+    with pytest.raises(ModelError, match="holds no sample"):
+        other.controller.get_output_port_held_sample()
