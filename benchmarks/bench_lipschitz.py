@@ -1,6 +1,8 @@
-"""The proved Lipschitz constant of J per bundled arm and task: the lever bound (old), the
-vertex bound of ``proofs/lipschitz.py`` (new; ``full_rank.jacobian_lipschitz`` is the smaller
-of the two), the sampled supremum of ``sup_{|v|=1} ||dJ(q)[v]||_2`` over the whole circle (a
+"""The proved Lipschitz constant of J per bundled arm and task: the lever bound, the vertex
+bound of ``proofs/lipschitz.py`` with the unfolding norms only (previous round, ``min`` with
+the lever bound) and with the sphere covers (new), each timed uncached;
+``full_rank.jacobian_lipschitz`` (the smaller of lever and new), the sampled supremum of
+``sup_{|v|=1} ||dJ(q)[v]||_2`` over the whole circle (a
 lower estimate of the best possible L), new / sampled, and the seconds of the first (uncached)
 vertex bound.
 
@@ -25,23 +27,31 @@ def main() -> None:
     parser.add_argument("--samples", type=int, default=2000)
     args = parser.parse_args()
     vertex_lipschitz_bound(load_arm("spherical_wrist"))  # imports and LAPACK warm-up
-    print("| arm | rows | old | new | sampled | new / sampled | old / sampled | seconds |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("| arm | rows | lever | vertex, unfoldings (previous) | s | vertex + sphere cover (new) "
+          "| s | proved (min) | sampled | previous / sampled | new / sampled |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for name in BUNDLED_ARMS:
         chain = load_arm(name)
         for task in ("pose", "position", "orientation"):
             rows = task_rows(task)
             clear_lipschitz_cache()
             started = time.perf_counter()
-            vertex_lipschitz_bound(chain, rows)
+            previous = min(vertex_lipschitz_bound(chain, rows, sphere_cover=False),
+                           lever_lipschitz(chain, rows))
+            spent_previous = time.perf_counter() - started
+            started = time.perf_counter()
+            vertex = vertex_lipschitz_bound(chain, rows)
             spent = time.perf_counter() - started
-            old, new = lever_lipschitz(chain, rows), jacobian_lipschitz(chain, rows)
+            lever, proved = lever_lipschitz(chain, rows), jacobian_lipschitz(chain, rows)
             sampled = _sampled_derivative_norm(chain, rows, args.samples)
-            assert sampled <= new, (name, task, sampled, new)
-            ratio = f"{new / sampled:.3f}" if sampled > 0 else "—"
-            old_ratio = f"{old / sampled:.3f}" if sampled > 0 else "—"
-            print(f"| {name} | {task} | {old:.3f} | {new:.3f} | {sampled:.3f} | {ratio} "
-                  f"| {old_ratio} | {spent:.2f} |")
+            assert sampled <= proved <= previous, (name, task, sampled, proved, previous)
+
+            def ratio(value: float, sampled: float = sampled) -> str:
+                return f"{value / sampled:.3f}" if sampled > 0 else "—"
+
+            print(f"| {name} | {task} | {lever:.3f} | {previous:.3f} | {spent_previous:.2f} "
+                  f"| {vertex:.3f} | {spent:.2f} | {proved:.3f} | {sampled:.3f} "
+                  f"| {ratio(previous)} | {ratio(proved)} |")
 
 
 if __name__ == "__main__":

@@ -31,7 +31,22 @@ Derivation in ``docs/decay_and_settle_time.md`` (section 5, item 1); in brief:
 4. **Vertex value.** At each tuple, ``||T|| <= min`` of the spectral norms of its three
    unfoldings (rows × (j, k), k × (r, j), j × (r, k)): each relaxes two of the rank-one
    factors ``y ⊗ x ⊗ v`` to an arbitrary unit matrix. Each is ``sqrt(λ_max)`` of a Gram
-   matrix (at most 7×7 here) from LAPACK's ``eigvalsh``.
+   matrix (at most 7×7 here) from LAPACK's ``eigvalsh``. The unfoldings are 1.1–1.3 times
+   ``||T||``; where that matters (the tuples whose unfolding bound exceeds the largest
+   tighter bound found so far, taken in decreasing order) a **sphere cover** replaces them:
+   ``||T|| = sup_{|y|=1} f(y)`` with ``f(y) = ||Σ_r y_r T[r]||_2`` convex, even and
+   positively homogeneous. The unit sphere of three rows lies in the union of the cones over
+   the faces of a geodesic polyhedron (an icosahedron subdivided ``l`` times, antipodal
+   vertices exact negatives); the part of the sphere in the cone over a face lies in
+   ``conv{0, a/h, b/h, c/h}`` (``a, b, c`` its vertices, ``h`` the least distance of a face
+   plane from the origin), so ``sup f <= max_vertex f / h`` (``1/h`` = 1.070, 1.018, 1.0045
+   for ``l`` = 1, 2, 3; each level is tried only where the previous one exceeds the best so
+   far). For the six pose rows ``y = (cos θ u, sin θ w)`` with ``u, w`` unit, and
+   ``||cos θ P(u) + sin θ O(w)||_2 <= g(u, w) = ||[P(u); O(w)]||_2`` (also ``||[P(u), O(w)]||``:
+   each is a valid bound, the smaller is kept); ``g`` is convex in ``u`` and in ``w``
+   separately, ``g(0, w) <= g(u, w)``, and ``g(su, sw) = s g(u, w)``, so the same cover of
+   each factor gives ``sup <= max_{vertex pairs} g / h``. A cheap filter comes first:
+   ``||T|| <= sqrt(||T_p||² + ||T_o||²)`` with the three-row covers.
 5. **Round-off.** ``eigvalsh`` is backward stable (the computed eigenvalues are those of
    ``G + E`` with ``||E||_2`` a modest multiple of ``u ||G||_2``, ``u`` the unit round-off;
    Weyl's theorem moves ``λ_max`` by at most ``||E||_2``); a relative margin of ``1e-9 tr G``
@@ -67,13 +82,19 @@ __all__ = ["MAX_TUPLES", "derivative_tensor_multiaffine", "vertex_lipschitz_boun
 
 #: Vertex tuples evaluated at most per arm and rows (about 40 µs each).
 MAX_TUPLES = 6000
+#: Tuples given the finest pose cover at most (about 2 ms each); a fixed count.
+MAX_TIGHTENED = 64
 #: Smallest and largest polygon size per revolute variable.
 _MIN_SIDES, _MAX_SIDES = 4, 64
 _UNIT_ROUNDOFF = float(np.finfo(float).eps) / 2.0
 _RELATIVE_MARGIN = 1e-9
 _ABSOLUTE_MARGIN = 1e-10
 _CHUNK = 2048
-_METHOD_VERSION = "polygon-vertex-unfolding-1"
+_METHOD_VERSION = "polygon-vertex-unfolding-sphere-2"
+#: Subdivision levels of the geodesic sphere cover, tried in turn (module docstring, item 4).
+_SPHERE_LEVELS = (1, 2)
+_POSE_LEVELS = (1,)
+_LAZY_CHUNK = 128
 _cache: dict[tuple[str, int, int], float] = {}
 _lock = threading.Lock()
 
@@ -223,6 +244,150 @@ def _unfolding_bound_squared(tensor: Array) -> Array:
     return best
 
 
+def _icosphere(level: int) -> tuple[Array, NDArray[np.intp]]:
+    """Vertices (unit up to round-off) and faces of the icosahedron subdivided ``level`` times."""
+    t = (1.0 + math.sqrt(5.0)) / 2.0
+    points = [(-1, t, 0), (1, t, 0), (-1, -t, 0), (1, -t, 0), (0, -1, t), (0, 1, t),
+              (0, -1, -t), (0, 1, -t), (t, 0, -1), (t, 0, 1), (-t, 0, -1), (-t, 0, 1)]
+    faces = [(0, 11, 5), (0, 5, 1), (0, 1, 7), (0, 7, 10), (0, 10, 11), (1, 5, 9), (5, 11, 4),
+             (11, 10, 2), (10, 7, 6), (7, 1, 8), (3, 9, 4), (3, 4, 2), (3, 2, 6), (3, 6, 8),
+             (3, 8, 9), (4, 9, 5), (2, 4, 11), (6, 2, 10), (8, 6, 7), (9, 8, 1)]
+    vertices = [np.array(p, dtype=float) / np.linalg.norm(p) for p in points]
+    for _ in range(level):
+        middle: dict[tuple[int, int], int] = {}
+        finer = []
+        for a, b, c in faces:
+            index = []
+            for i, j in ((a, b), (b, c), (c, a)):
+                key = (min(i, j), max(i, j))
+                if key not in middle:
+                    point = vertices[i] + vertices[j]
+                    vertices.append(point / np.linalg.norm(point))
+                    middle[key] = len(vertices) - 1
+                index.append(middle[key])
+            ab, bc, ca = index
+            finer += [(a, ab, ca), (b, bc, ab), (c, ca, bc), (ab, bc, ca)]
+        faces = finer
+    return np.array(vertices), np.array(faces, dtype=np.intp)
+
+
+_covers: dict[int, tuple[Array, float]] = {}
+
+
+def sphere_cover(level: int) -> tuple[Array, float]:
+    """``(U, h)``: one vertex of each antipodal pair of the geodesic polyhedron of ``level``
+    (the other is exactly ``-u``) and a lower bound on the distance of every face plane from
+    the origin (module docstring, item 4): for ``f`` convex, even and positively homogeneous
+    on R³, ``sup_{|y|=1} f(y) <= max_u f(u) / h``."""
+    with _lock:
+        if level in _covers:
+            return _covers[level]
+    vertices, faces = _icosphere(level)
+    keep: list[int] = []
+    partner = np.full(len(vertices), -1)
+    for i in range(len(vertices)):
+        if partner[i] >= 0:
+            continue
+        j = int(np.argmin(np.linalg.norm(vertices + vertices[i], axis=1)))
+        if j == i or partner[j] >= 0 or np.linalg.norm(vertices[j] + vertices[i]) > 1e-9:
+            raise AssertionError("geodesic polyhedron is not centrally symmetric")
+        vertices[j] = -vertices[i]  # exact negation: f(-u) = f(u) in floating point too
+        partner[i], partner[j] = j, i
+        keep.append(i)
+    a, b, c = (vertices[faces[:, m]] for m in range(3))
+    normal = np.cross(b - a, c - a)
+    distance = np.einsum("fi,fi->f", normal, a) / np.linalg.norm(normal, axis=1)
+    if np.any(distance <= 0.5):
+        raise AssertionError("geodesic polyhedron faces must face away from the origin")
+    # Round-off of the plane distance: a few units in 1; 1e-12 covers it.
+    cover = (vertices[keep], float(np.min(distance)) * (1.0 - 1e-12))
+    with _lock:
+        _covers[level] = cover
+    return cover
+
+
+def _spectral_squared(matrices: Array) -> Array:
+    """Upper bound on ``||M||_2²`` per matrix over the last two axes (item 5 margins)."""
+    gram = np.einsum("...kj,...ki->...ji", matrices, matrices)
+    trace = np.einsum("...kj,...kj->...", matrices, matrices)
+    top = np.linalg.eigvalsh(gram)[..., -1]
+    return np.maximum(top, 0.0) + _RELATIVE_MARGIN * trace
+
+
+def _cover_bound_rows3(tensor: Array, level: int) -> Array:
+    """Per tuple, an upper bound on ``||T||`` for three rows, (B, n, 3, n), from the sphere
+    cover of ``level`` (module docstring, item 4)."""
+    directions, distance = sphere_cover(level)
+    matrices = np.einsum("ur,bkrj->bukj", directions, tensor)
+    largest = np.max(_spectral_squared(matrices), axis=1)
+    return np.sqrt(largest) * (1.0 + _RELATIVE_MARGIN) / distance
+
+
+def _cover_bound_pose(tensor: Array, level: int) -> Array:
+    """Per tuple, an upper bound on ``||T||`` for the six pose rows, (B, n, 6, n):
+    ``max g(u, w) / h`` over vertex pairs, ``g`` the smaller of the stacked norms (item 4)."""
+    directions, distance = sphere_cover(level)
+    p = np.einsum("ur,bkrj->bukj", directions, tensor[:, :, :3])
+    o = np.einsum("ur,bkrj->bukj", directions, tensor[:, :, 3:])
+    result = np.empty(tensor.shape[0])
+    for b in range(tensor.shape[0]):
+        best = np.inf
+        for first, second in ((p[b], o[b]), (p[b].transpose(0, 2, 1), o[b].transpose(0, 2, 1))):
+            u_count, rows, cols = first.shape
+            stacked = np.empty((u_count, u_count, 2 * rows, cols))
+            stacked[:, :, :rows] = first[:, None]
+            stacked[:, :, rows:] = second[None, :]
+            best = min(best, float(np.max(_spectral_squared(stacked))))
+        result[b] = best
+    return np.sqrt(result) * (1.0 + _RELATIVE_MARGIN) / distance
+
+
+def _pose_filter(tensor: Array) -> Array:
+    """``||T|| <= sqrt(||T_p||² + ||T_o||²)``, each from its three-row cover (item 4)."""
+    parts = []
+    for block in (tensor[:, :, :3], tensor[:, :, 3:]):
+        parts.append(np.minimum(np.sqrt(_unfolding_bound_squared(block)),
+                                _cover_bound_rows3(block, _SPHERE_LEVELS[-1])))
+    return np.sqrt(parts[0] ** 2 + parts[1] ** 2) * (1.0 + _RELATIVE_MARGIN)
+
+
+def _tight_bounds(tensor: Array, rows: slice, unfolding: Array) -> float:
+    """``max_b`` of an upper bound on ``||T_b||`` over the tuples (module docstring, item 4).
+
+    Every tuple starts at its unfolding bound; the tuples above every tuple already at the
+    finest stage are tightened one stage at a time (the largest first, :data:`_LAZY_CHUNK`
+    at a time) until none is, or a tuple's turn comes after :data:`MAX_TIGHTENED` tightenings
+    of the last pose stage. Each stage gives a valid bound, so the maximum is one whenever
+    it stops."""
+    pose = rows.stop - rows.start == 6
+    if pose:
+        stages = [_pose_filter] + [
+            (lambda t, level=level: _cover_bound_pose(t, level)) for level in _POSE_LEVELS]
+    else:
+        stages = [(lambda t, level=level: _cover_bound_rows3(t, level))
+                  for level in _SPHERE_LEVELS]
+    bound = unfolding.copy()
+    stage = np.zeros(bound.size, dtype=np.intp)
+    final = len(stages)
+    spent = 0
+    while True:
+        finished = bound[stage == final]
+        floor = float(np.max(finished)) if finished.size else 0.0
+        candidates = np.flatnonzero((bound > floor) & (stage < final))
+        if candidates.size == 0:
+            break
+        chunk = candidates[np.argsort(-bound[candidates], kind="stable")[:_LAZY_CHUNK]]
+        for level in np.unique(stage[chunk]):
+            selected = chunk[stage[chunk] == level]
+            if level == final - 1 and pose:
+                if spent >= MAX_TIGHTENED:
+                    return float(np.max(bound))
+                selected = selected[: MAX_TIGHTENED - spent]
+                spent += selected.size
+            bound[selected] = np.minimum(bound[selected], stages[level](tensor[selected]))
+            stage[selected] += 1
+    return float(np.max(bound))
+
 def _arm_scale(chain: SerialChain) -> float:
     scale = sum(float(np.linalg.norm(j.origin_position)) for j in chain.joints)
     scale += float(np.linalg.norm(chain.tool_position))
@@ -232,16 +397,19 @@ def _arm_scale(chain: SerialChain) -> float:
     return scale
 
 
-def vertex_lipschitz_bound(chain: SerialChain, rows: slice = slice(0, 6)) -> float:
+def vertex_lipschitz_bound(chain: SerialChain, rows: slice = slice(0, 6), *,
+                           sphere_cover: bool = True) -> float:
     """Proved ``L >= sup ||dJ_r(q)[v]||_2`` over ``|v| = 1`` and the region of the module
     docstring (every revolute angle, prismatic joints within limits), hence
     ``||J_r(q) - J_r(q')||_2 <= L |q - q'|_2``. ``inf`` when a prismatic joint the bound depends
-    on has an infinite limit. Cached in-process by geometry, limits and rows."""
+    on has an infinite limit. Cached in-process by geometry, limits and rows.
+    ``sphere_cover=False`` keeps the unfolding bounds (the previous method, for comparison)."""
     from qverify.proofs.jacobian_bounds import chain_geometry_key
 
     if rows.start not in (0, 3) or rows.stop not in (3, 6) or rows.start >= rows.stop:
         raise ModelError(f"rows: expected slice(0, 6), (0, 3) or (3, 6), found {rows}")
-    key = (_METHOD_VERSION + chain_geometry_key(chain), rows.start, rows.stop)
+    key = (_METHOD_VERSION + str(sphere_cover) + chain_geometry_key(chain), rows.start,
+           rows.stop)
     with _lock:
         if key in _cache:
             return _cache[key]
@@ -266,7 +434,7 @@ def vertex_lipschitz_bound(chain: SerialChain, rows: slice = slice(0, 6)) -> flo
             options.append(np.array([joint.lower, joint.upper], dtype=float))
     tuples = list(itertools.product(*[range(s) for s in sides]))
     index = np.array(tuples, dtype=np.intp).reshape(len(tuples), len(variables))
-    largest = 0.0
+    tensors, unfolding = [], []
     for start in range(0, index.shape[0], _CHUNK):
         chunk = index[start : start + _CHUNK]
         batch = chunk.shape[0]
@@ -279,7 +447,13 @@ def vertex_lipschitz_bound(chain: SerialChain, rows: slice = slice(0, 6)) -> flo
         for column, i in enumerate(variables):
             values[i] = options[column][chunk[:, column]]
         tensor = derivative_tensor_multiaffine(chain, values)[:, :, rows, :]
-        largest = max(largest, float(np.max(_unfolding_bound_squared(tensor))))
+        tensors.append(tensor)
+        unfolding.append(np.sqrt(_unfolding_bound_squared(tensor)) * (1.0 + _RELATIVE_MARGIN))
+    unfolded = np.concatenate(unfolding)
+    if sphere_cover:
+        largest = _tight_bounds(np.concatenate(tensors), rows, unfolded) ** 2
+    else:
+        largest = float(np.max(unfolded)) ** 2
     margin = _ABSOLUTE_MARGIN * n * radius**n * (_arm_scale(chain) + 1.0)
     bound = math.sqrt(largest) * (1.0 + _RELATIVE_MARGIN) + margin
     bound = float(np.nextafter(bound, np.inf))

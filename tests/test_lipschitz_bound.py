@@ -163,3 +163,19 @@ def test_a_missing_term_is_caught(monkeypatch):
     q = _circle(chain, rng, 1500)
     sampled = float(np.max(_operator_norms(_derivative_tensor(chain, q, slice(0, 3)), 20)))
     assert sampled > wrong
+
+
+@pytest.mark.parametrize("level", [1, 2])
+def test_sphere_cover_bounds_the_injective_norm_of_random_tensors(level):
+    """The cover bounds of item 4 are >= the power-iteration norm (a lower estimate) and >=
+    ``||M(y)||_2`` at random unit directions, for three rows and for the pose rows."""
+    rng = np.random.default_rng(15 + level)
+    tensor = rng.normal(size=(6, 6, 6, 6))  # (B, n, rows, n)
+    pose = lipschitz._cover_bound_pose(tensor, level)
+    rows3 = lipschitz._cover_bound_rows3(tensor[:, :, 3:], level)
+    for bound, part in ((pose, tensor), (rows3, tensor[:, :, 3:])):
+        assert np.all(_operator_norms(part, 80) <= bound)
+        y = rng.normal(size=(4000, part.shape[2]))
+        y /= np.linalg.norm(y, axis=1, keepdims=True)
+        sampled = np.linalg.norm(np.einsum("ur,bkrj->bukj", y, part), 2, axis=(2, 3)).max(1)
+        assert np.all(sampled <= bound)
