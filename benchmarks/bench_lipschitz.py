@@ -1,7 +1,8 @@
 """The proved Lipschitz constant of J per bundled arm and task: the lever bound, the vertex
 bound of ``proofs/lipschitz.py`` with the unfolding norms only (previous round, ``min`` with
-the lever bound) and with the sphere covers (new), each timed uncached;
-``full_rank.jacobian_lipschitz`` (the smaller of lever and new), the sampled supremum of
+the lever bound; what the gate uses, ``full_rank.jacobian_lipschitz``) and with the sphere
+covers (new, off in the gate: ``sphere_cover=True``), each timed uncached; the best proved of
+them, the sampled supremum of
 ``sup_{|v|=1} ||dJ(q)[v]||_2`` over the whole circle (a
 lower estimate of the best possible L), new / sampled, and the seconds of the first (uncached)
 vertex bound.
@@ -40,10 +41,11 @@ def main() -> None:
                            lever_lipschitz(chain, rows))
             spent_previous = time.perf_counter() - started
             started = time.perf_counter()
-            vertex = vertex_lipschitz_bound(chain, rows)
+            vertex = vertex_lipschitz_bound(chain, rows, sphere_cover=True)
             spent = time.perf_counter() - started
             lever, proved = lever_lipschitz(chain, rows), jacobian_lipschitz(chain, rows)
             sampled = _sampled_derivative_norm(chain, rows, args.samples)
+            proved = min(proved, vertex)
             assert sampled <= proved <= previous, (name, task, sampled, proved, previous)
 
             def ratio(value: float, sampled: float = sampled) -> str:

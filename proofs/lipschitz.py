@@ -398,12 +398,13 @@ def _arm_scale(chain: SerialChain) -> float:
 
 
 def vertex_lipschitz_bound(chain: SerialChain, rows: slice = slice(0, 6), *,
-                           sphere_cover: bool = True) -> float:
+                           sphere_cover: bool = False) -> float:
     """Proved ``L >= sup ||dJ_r(q)[v]||_2`` over ``|v| = 1`` and the region of the module
     docstring (every revolute angle, prismatic joints within limits), hence
     ``||J_r(q) - J_r(q')||_2 <= L |q - q'|_2``. ``inf`` when a prismatic joint the bound depends
     on has an infinite limit. Cached in-process by geometry, limits and rows.
-    ``sphere_cover=False`` keeps the unfolding bounds (the previous method, for comparison)."""
+    ``sphere_cover=True`` adds the sphere cover of item 4 (2-10% tighter, ~1 s more per arm
+    and rows unloaded: off in the gate, which runs this in every check)."""
     from qverify.proofs.jacobian_bounds import chain_geometry_key
 
     if rows.start not in (0, 3) or rows.stop not in (3, 6) or rows.start >= rows.stop:

@@ -104,6 +104,11 @@ def test_lipschitz_bound_dominates_the_derivative_operator_norm(name, task):
     assert sampled <= bound
     # Not vacuous: the bound is 1.1-2.0x the sampled supremum (docs).
     assert sampled >= bound / 2.1
+    if task == "pose" and not name.endswith("_urdf"):
+        # The sphere-cover variant (off in the gate: it costs ~1 s per arm for 2-4%) is a
+        # bound too, and no looser.
+        cover = lipschitz.vertex_lipschitz_bound(chain, rows, sphere_cover=True)
+        assert sampled <= cover <= lipschitz.vertex_lipschitz_bound(chain, rows) * (1 + 1e-12)
 
 
 def _circle_values(chain, q):
