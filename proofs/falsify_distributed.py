@@ -1,0 +1,313 @@
+"""Full-arm falsification spread over a Dask cluster in chunks.
+
+The requested runs are split into chunks of at most ``chunk_runs`` (and at least one per
+worker while each keeps :data:`MIN_CHUNK_RUNS`). Chunk ``i`` is one call of
+:func:`qverify.proofs.falsify.falsify` with its own seed, the ``i``-th child of
+``numpy.random.SeedSequence(seed)`` (``spawn``), so the chunks draw independent starts and a
+run is reproducible from the user's seed and the chunk count; a single chunk keeps the
+user's seed, so it is exactly the one call. Each chunk runs single-threaded on its worker
+(numba's thread count set to 1 for the task): a worker is a core, and two workers on two
+cores do not oversubscribe them.
+
+The chunk results are merged into one :class:`~qverify.proofs.falsify.FalsificationResult`
+as one call reports its runs: counts summed (runs, placed per family, unplaced, judged, not
+judged per reason, unconfirmed and untested candidates, unwound), the counterexamples
+concatenated with their run index offset by the runs of the chunks before (so ``index``
+points into the merged ``samples``), the per-kind worst limits the worst over the chunks by
+the score the single call ranks them by (ties: the earlier run), naming the merged run, the
+maxima of the monitored figures, and the wall time of the whole spread (so ``runs_per_s`` is
+the throughput the user saw). The compute budget (``step_budget``) is applied once to the
+total before the split, with the note the single call would write.
+
+A chunk confirms its own candidates: each tries up to ``MAX_CONFIRMATIONS`` and stops at its
+first confirmed counterexample, so a failing loop may report one counterexample per chunk.
+Sampled evidence, never a proof.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import contextvars
+import math
+import time
+from collections.abc import Iterator, Sequence
+from typing import Any
+
+import numpy as np
+from qverify.proofs.falsify import (
+    DEFAULT_RUNS,
+    LIMIT_KINDS,
+    STEP_BUDGET,
+    FalsificationResult,
+    choose_step,
+)
+from qverify.proofs.falsify import falsify as falsify_here
+
+from qverify.errors import QverifyError
+
+__all__ = [
+    "DEFAULT_CHUNK_RUNS",
+    "MIN_CHUNK_RUNS",
+    "DistributedFalsificationError",
+    "chunk_plan",
+    "falsify",
+    "falsify_distributed",
+    "merge_results",
+    "on_cluster",
+    "one_numba_thread",
+]
+
+DEFAULT_CHUNK_RUNS = 1000
+"""Runs per chunk: about 5 s of one core for the PUMA (≈ 200 runs/s single-threaded), long
+against Dask's per-task cost (milliseconds) and short enough to balance 2 workers."""
+MIN_CHUNK_RUNS = 100
+"""A chunk is not split below this to give every worker one."""
+
+
+class DistributedFalsificationError(QverifyError, RuntimeError):
+    """The chunks could not be run on the cluster (a lost worker, a task that raised)."""
+
+
+# ---------------------------------------------------------------------- the split
+def chunk_plan(
+    runs: int, seed: int = 0, *, chunk_runs: int = DEFAULT_CHUNK_RUNS, workers: int = 1
+) -> list[tuple[int, int]]:
+    """``(runs, seed)`` of each chunk: ``runs`` split as evenly as possible into
+    ``max(ceil(runs / chunk_runs), min(workers, runs // MIN_CHUNK_RUNS))`` chunks (at least
+    one), seeded by the children of ``SeedSequence(seed)``; one chunk keeps ``seed``."""
+    for name, value, low in (("runs", runs, 1), ("chunk_runs", chunk_runs, 1),
+                             ("workers", workers, 1)):  # fmt: skip
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
+            raise ValueError(f"{name}: expected a whole number >= {low}, found {value!r}")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed: expected a whole number >= 0, found {seed!r}")
+    count = max(math.ceil(runs / chunk_runs), min(workers, runs // MIN_CHUNK_RUNS), 1)
+    sizes = [runs // count + (1 if i < runs % count else 0) for i in range(count)]
+    if count == 1:
+        return [(runs, int(seed))]
+    children = np.random.SeedSequence(int(seed)).spawn(count)
+    seeds = [int(child.generate_state(1, dtype=np.uint64)[0]) for child in children]
+    return list(zip(sizes, seeds, strict=True))
+
+
+def _budgeted_runs(gains, trajectory, horizon_s: float, runs: int, step_budget: float):
+    """The runs the budget affords in total and the note a single call writes when it cuts
+    them (the rule of :func:`qverify.proofs.falsify.falsify`, applied once before the split)."""
+    step = choose_step(gains, trajectory, horizon_s)
+    horizon = math.ceil(horizon_s / step - 1e-9) * step
+    affordable = int(min(step_budget, 1e15) // max(1.0, horizon / step))
+    if affordable >= runs:
+        return runs, None
+    note = (
+        f"{runs} runs requested; {affordable} fit the compute budget at a {step:g} s step "
+        "(a long horizon, or stiff gains that need a fine step)"
+    )
+    return max(affordable, 10), note
+
+
+# ---------------------------------------------------------------------- the merge
+def _entry_score(kind: str, entry: dict) -> float:
+    """The score :func:`qverify.proofs.falsify._limit_score` ranks a run by, from its entry."""
+    if kind == "position":
+        return -float(entry["margin"])
+    if kind == "singularity":
+        return -float(entry["sigma_min"])
+    return float(entry["ratio"])
+
+
+def _offset_entry(entry: dict, offset: int) -> dict:
+    moved = dict(entry)
+    moved["run"] = {**entry["run"], "index": int(entry["run"]["index"]) + offset}
+    return moved
+
+
+def _merge_worst(groups: Sequence[tuple[dict[str, dict], int]]) -> dict[str, dict]:
+    """Per kind, the worst entry over ``(worst_limits, offset)`` pairs in run order."""
+    best: dict[str, tuple[float, dict]] = {}
+    for limits, offset in groups:
+        for kind in LIMIT_KINDS:
+            entry = limits.get(kind)
+            if entry is None:
+                continue
+            score = _entry_score(kind, entry)
+            if kind not in best or score > best[kind][0]:  # strictly: the earlier run on a tie
+                best[kind] = (score, _offset_entry(entry, offset))
+    return {kind: best[kind][1] for kind in LIMIT_KINDS if kind in best}
+
+
+def _add_counts(parts: Sequence[dict[str, int]]) -> dict[str, int]:
+    total: dict[str, int] = {}
+    for part in parts:
+        for key, count in part.items():
+            total[key] = total.get(key, 0) + int(count)
+    return total
+
+
+def _nanmax(values: Sequence[float]) -> float:
+    finite = [float(v) for v in values if math.isfinite(v)]
+    return max(finite) if finite else math.nan
+
+
+def merge_results(
+    parts: Sequence[FalsificationResult],
+    *,
+    requested: int,
+    wall_s: float,
+    notes: Sequence[str] = (),
+) -> FalsificationResult:
+    """One :class:`FalsificationResult` from the chunk results ``parts`` (in chunk order), as
+    one call of ``requested`` runs taking ``wall_s`` seconds reports them (see the module
+    docstring). ``notes`` come first; the chunks' notes follow, each text once."""
+    if not parts:
+        raise ValueError("parts: expected at least one chunk result, found none")
+    steps = {(p.step_s, p.horizon_s) for p in parts}
+    if len(steps) != 1:
+        raise AssertionError(f"chunks ran on different grids (step, horizon): {sorted(steps)}")
+    offsets = np.cumsum([0] + [p.runs for p in parts[:-1]]).tolist()
+    counterexamples = [
+        {**example, "index": int(example["index"]) + offset}
+        for part, offset in zip(parts, offsets, strict=True)
+        for example in part.counterexamples
+    ]
+    samples: dict[str, list] = {}
+    for part in parts:
+        for key, values in part.samples.items():
+            samples.setdefault(key, []).extend(values)
+    families = list(dict.fromkeys(f for p in parts for f in p.worst_limits_by_family))
+    merged_notes = list(dict.fromkeys([*notes, *(n for p in parts for n in p.notes)]))
+    return FalsificationResult(
+        runs=sum(p.runs for p in parts),
+        requested=requested,
+        placed=_add_counts([p.placed for p in parts]),
+        unplaced=sum(p.unplaced for p in parts),
+        judged=sum(p.judged for p in parts),
+        unjudged=_add_counts([p.unjudged for p in parts]),
+        counterexamples=counterexamples,
+        unconfirmed=sum(p.unconfirmed for p in parts),
+        untested=sum(p.untested for p in parts),
+        step_s=parts[0].step_s,
+        horizon_s=parts[0].horizon_s,
+        wall_s=wall_s,
+        max_relative_rise=max(p.max_relative_rise for p in parts),
+        max_decay_excess=_nanmax([p.max_decay_excess for p in parts]),
+        unwound=sum(p.unwound for p in parts),
+        notes=merged_notes,
+        samples=samples,
+        peak_torque_ratio=_nanmax([p.peak_torque_ratio for p in parts]),
+        worst_limits=_merge_worst(
+            [(p.worst_limits, o) for p, o in zip(parts, offsets, strict=True)]
+        ),
+        worst_limits_by_family={
+            family: _merge_worst([
+                (p.worst_limits_by_family.get(family, {}), o)
+                for p, o in zip(parts, offsets, strict=True)
+            ])
+            for family in families
+        },  # fmt: skip
+    )
+
+
+# ---------------------------------------------------------------------- the runs
+@contextlib.contextmanager
+def one_numba_thread() -> Iterator[None]:
+    """numba's parallel kernels use one thread in the block (the calling thread's setting,
+    as a Dask task sets it), and the previous count after it."""
+    import numba
+
+    from qverify.kernels import launch_worker_threads
+
+    previous = launch_worker_threads()
+    numba.set_num_threads(1)
+    try:
+        yield
+    finally:
+        numba.set_num_threads(previous)
+
+
+def _run_chunk(arguments: tuple, options: dict, runs: int, seed: int) -> FalsificationResult:
+    """One chunk (a Dask task): :func:`~qverify.proofs.falsify.falsify` single-threaded."""
+    with one_numba_thread():
+        return falsify_here(*arguments, **options, runs=runs, seed=seed, step_budget=math.inf)
+
+
+def falsify_distributed(
+    chain,
+    controller: str,
+    gains,
+    task: str,
+    trajectory,
+    start_q,
+    certificate: dict,
+    envelope,
+    *,
+    runs: int = DEFAULT_RUNS,
+    horizon_s: float,
+    seed: int = 0,
+    step_budget: float = STEP_BUDGET,
+    client=None,
+    chunk_runs: int = DEFAULT_CHUNK_RUNS,
+    **options: Any,
+) -> FalsificationResult:
+    """:func:`qverify.proofs.falsify.falsify` in chunks (:func:`chunk_plan`), on the Dask
+    ``client``'s workers, or one after another in this process when ``client`` is None, and
+    merged (:func:`merge_results`). ``options``: the other keywords of ``falsify``.
+    A chunk that cannot be run raises :class:`DistributedFalsificationError`."""
+    started = time.perf_counter()
+    total, note = _budgeted_runs(gains, trajectory, horizon_s, runs, step_budget)
+    workers = 1 if client is None else max(1, len(client.scheduler_info()["workers"]))
+    plan = chunk_plan(total, seed, chunk_runs=chunk_runs, workers=workers)
+    arguments = (chain, controller, gains, task, trajectory, start_q, certificate, envelope)
+    chunk_options = {**options, "horizon_s": horizon_s}
+    if client is None:
+        parts = [_run_chunk(arguments, chunk_options, n, s) for n, s in plan]
+    else:
+        parts = _gather(client, arguments, chunk_options, plan)
+    return merge_results(
+        parts, requested=runs, wall_s=time.perf_counter() - started,
+        notes=[note] if note else [],
+    )  # fmt: skip
+
+
+def _gather(client, arguments, options, plan) -> list[FalsificationResult]:
+    """The chunk results in plan order; the inputs are sent to the cluster once."""
+    shared = client.scatter([arguments, options], broadcast=False, hash=False)
+    futures = [
+        client.submit(_run_chunk, shared[0], shared[1], n, s, pure=False) for n, s in plan
+    ]
+    try:
+        return client.gather(futures)
+    except Exception as exc:  # noqa: BLE001 — a lost worker or a task that raised
+        for future in futures:
+            with contextlib.suppress(Exception):
+                future.cancel()
+        raise DistributedFalsificationError(
+            f"a falsification chunk could not be run on the Dask cluster: "
+            f"{type(exc).__name__}: {exc}"
+        ) from exc
+
+
+# -------------------------------------------------------------- the gate's entry
+_ACTIVE: contextvars.ContextVar[tuple[Any, int] | None] = contextvars.ContextVar(
+    "qverify_falsify_cluster", default=None
+)
+
+
+@contextlib.contextmanager
+def on_cluster(client, chunk_runs: int = DEFAULT_CHUNK_RUNS) -> Iterator[None]:
+    """In the block, :func:`falsify` (the gate's) spreads its runs over ``client``'s
+    workers in chunks of at most ``chunk_runs``."""
+    token = _ACTIVE.set((client, chunk_runs))
+    try:
+        yield
+    finally:
+        _ACTIVE.reset(token)
+
+
+def falsify(*arguments, **options) -> FalsificationResult:
+    """:func:`qverify.proofs.falsify.falsify`, with the same arguments; inside
+    :func:`on_cluster`, :func:`falsify_distributed` on that cluster."""
+    active = _ACTIVE.get()
+    if active is None:
+        return falsify_here(*arguments, **options)
+    client, chunk_runs = active
+    return falsify_distributed(*arguments, client=client, chunk_runs=chunk_runs, **options)

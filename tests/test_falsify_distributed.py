@@ -1,0 +1,190 @@
+"""Falsification in chunks (qverify.proofs.falsify_distributed): one chunk is the single call,
+K chunks merge as the chunks' own results add up (counted by hand here), a counterexample
+planted in one chunk keeps its run through the merge, the compute budget is cut as one call
+cuts it, and a LocalCluster of 2 workers returns what the same chunks return in-process."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from qverify.proofs.falsify import choose_step, falsify
+from qverify.proofs.falsify_distributed import (
+    chunk_plan,
+    falsify_distributed,
+    merge_results,
+    on_cluster,
+    one_numba_thread,
+)
+from qverify.proofs.falsify_distributed import falsify as gate_falsify
+from qverify.proofs.status import Status
+
+from qverify.gate import envelope_of
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from test_falsify import _proved  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def puma():
+    config, certificate, gains = _proved("puma560_rmrc.yaml")
+    req = config.requirements
+    settle = req.settle_time_s or config.trajectory.end_time
+    arguments = (config.chain, config.controller, gains, config.task, config.trajectory,
+                 config.start_q, certificate, envelope_of(config))  # fmt: skip
+    options = dict(
+        horizon_s=max(settle, config.trajectory.end_time) + 1.0,
+        tolerance_position_m=req.tolerance_position_m,
+        tolerance_orientation_deg=req.tolerance_orientation_deg,
+        min_singularity_margin=req.min_singularity_margin,
+    )
+    return arguments, options
+
+
+def _fields(result) -> dict:
+    fields = dataclasses.asdict(result)
+    fields.pop("wall_s")
+    return fields
+
+
+def _assert_same(a, b) -> None:
+    """Every field but the wall time equal (NaN equal to NaN, nested dicts and lists)."""
+    np.testing.assert_equal(_fields(a), _fields(b))
+
+
+def _chunks_in_process(puma, runs: int, seed: int, chunk_runs: int):
+    arguments, options = puma
+    plan = chunk_plan(runs, seed, chunk_runs=chunk_runs)
+    return plan, [
+        falsify(*arguments, **options, runs=n, seed=s, step_budget=math.inf) for n, s in plan
+    ]
+
+
+def test_the_plan_splits_evenly_with_independent_reproducible_seeds():
+    plan = chunk_plan(1050, 7, chunk_runs=500)
+    assert [n for n, _ in plan] == [350, 350, 350]
+    assert plan == chunk_plan(1050, 7, chunk_runs=500)  # deterministic from the seed
+    assert len({s for _, s in plan}) == 3 and 7 not in {s for _, s in plan}
+    assert plan != chunk_plan(1050, 8, chunk_runs=500)
+    # One chunk per worker while each keeps MIN_CHUNK_RUNS (100), else fewer.
+    assert [n for n, _ in chunk_plan(1000, 0, workers=4)] == [250] * 4
+    assert [n for n, _ in chunk_plan(150, 0, workers=4)] == [150]
+    assert chunk_plan(150, 3) == [(150, 3)]  # one chunk keeps the user's seed
+    for bad, field in ((dict(runs=0), "runs"), (dict(runs=10, chunk_runs=0), "chunk_runs"),
+                       (dict(runs=10, workers=1.5), "workers"), (dict(runs=10, seed=-1), "seed")):
+        with pytest.raises(ValueError, match=field):
+            chunk_plan(**{"seed": 0, **bad})
+
+
+def test_one_chunk_is_the_single_call(puma):
+    arguments, options = puma
+    single = falsify(*arguments, **options, runs=80, seed=5)
+    spread = falsify_distributed(*arguments, **options, runs=80, seed=5, chunk_runs=1000)
+    _assert_same(spread, single)
+    assert spread.check().reason.split("runs/s")[1] == single.check().reason.split("runs/s")[1]
+
+
+def test_chunks_merge_into_their_sums_with_offset_runs(puma):
+    arguments, options = puma
+    plan, parts = _chunks_in_process(puma, 300, 11, 100)
+    assert len(parts) == 3
+    merged = falsify_distributed(*arguments, **options, runs=300, seed=11, chunk_runs=100)
+    _assert_same(merged, merge_results(parts, requested=300, wall_s=1.0))
+    # The merge, counted by hand from the chunks.
+    assert merged.runs == sum(p.runs for p in parts) == len(merged.samples["family"])
+    assert merged.requested == 300
+    for family in ("envelope", "certified_set", "near_2pi"):
+        assert merged.placed[family] == sum(p.placed[family] for p in parts)
+    assert merged.judged == sum(p.judged for p in parts)
+    assert merged.unplaced == sum(p.unplaced for p in parts)
+    assert sum(merged.unjudged.values()) == sum(sum(p.unjudged.values()) for p in parts)
+    assert merged.max_relative_rise == max(p.max_relative_rise for p in parts)
+    assert merged.peak_torque_ratio == max(p.peak_torque_ratio for p in parts)
+    assert merged.samples["theta_rad"] == sum((p.samples["theta_rad"] for p in parts), [])
+    # Independent seeds: the chunks draw different starts.
+    assert parts[0].samples["theta_rad"][40:60] != parts[1].samples["theta_rad"][40:60]
+    # The worst velocity over all runs, and the merged run index naming the chunk's run.
+    starts = np.cumsum([0] + [p.runs for p in parts])
+    ratios = [p.worst_limits["velocity"]["ratio"] for p in parts]
+    worst = merged.worst_limits["velocity"]
+    chunk = int(np.argmax(ratios))
+    assert worst["ratio"] == max(ratios)
+    own = parts[chunk].worst_limits["velocity"]["run"]
+    assert worst["run"]["index"] == own["index"] + starts[chunk]
+    assert worst["run"]["q0"] == own["q0"]
+    envelope = [p.worst_limits_by_family["envelope"]["effort"]["ratio"] for p in parts]
+    assert merged.worst_limits_by_family["envelope"]["effort"]["ratio"] == max(envelope)
+    assert merged.check().status is Status.PASS
+    assert f"{merged.runs} full-arm runs" in merged.check().reason
+
+
+def test_a_counterexample_planted_in_one_chunk_survives_the_merge(puma):
+    """The middle chunk runs against a certificate claiming 3x the certified decay rate:
+    the merge fails, with that chunk's counterexamples at its offset in the merged runs."""
+    arguments, options = puma
+    certificate = arguments[6]
+    bogus = dict(certificate, certified_decay_rate=3.0 * certificate["certified_decay_rate"])
+    planted = arguments[:6] + (bogus,) + arguments[7:]
+    parts = [
+        falsify(*arguments, **options, runs=60, seed=1),
+        falsify(*planted, **options, runs=60, seed=2),
+        falsify(*arguments, **options, runs=60, seed=3),
+    ]
+    assert not parts[0].counterexamples and not parts[2].counterexamples
+    assert parts[1].counterexamples
+    merged = merge_results(parts, requested=180, wall_s=2.0)
+    check = merged.check()
+    assert check.status is Status.FAIL
+    assert "certified V(0) e^(-γt)" in check.reason
+    assert len(merged.counterexamples) == len(parts[1].counterexamples)
+    for example, own in zip(merged.counterexamples, parts[1].counterexamples, strict=True):
+        index = example["index"]
+        assert index == own["index"] + parts[0].runs
+        assert example["q0"] == own["q0"]
+        assert merged.samples["outcome"][index] == "counterexample"
+        assert merged.samples["theta_rad"][index] == parts[1].samples["theta_rad"][own["index"]]
+    assert merged.runs_per_s == merged.runs / 2.0
+
+
+def test_the_budget_is_cut_once_as_one_call_cuts_it(puma):
+    arguments, options = puma
+    step = choose_step(arguments[2], arguments[4], options["horizon_s"])
+    budget = 150.5 * math.ceil(options["horizon_s"] / step - 1e-9)  # 150 runs' steps
+    single = falsify(*arguments, **options, runs=300, step_budget=budget)
+    spread = falsify_distributed(*arguments, **options, runs=300, step_budget=budget,
+                                 chunk_runs=100)  # fmt: skip
+    assert single.notes[0].startswith("300 runs requested; 150 fit the compute budget")
+    assert spread.notes[0] == single.notes[0]
+    assert spread.notes.count(single.notes[0]) == 1
+    assert spread.requested == single.requested == 300
+    assert sum(spread.placed.values()) == sum(single.placed.values()) == 150
+
+
+def test_one_numba_thread_in_the_block_and_back_after():
+    import numba
+
+    from qverify.kernels import launch_worker_threads
+
+    before = launch_worker_threads()
+    with one_numba_thread():
+        assert numba.get_num_threads() == 1
+    assert numba.get_num_threads() == before
+
+
+def test_a_local_cluster_of_two_returns_the_in_process_chunks(puma):
+    """300 runs in 3 chunks on 2 single-threaded workers: the gate's entry point, inside
+    on_cluster, returns field by field what the same chunks return run here."""
+    from qverify.sweep import dask_client
+
+    arguments, options = puma
+    _, parts = _chunks_in_process(puma, 300, 4, 100)
+    with dask_client(None, 2, 5.0) as client:
+        assert len(client.scheduler_info()["workers"]) == 2
+        with on_cluster(client, chunk_runs=100):
+            spread = gate_falsify(*arguments, **options, runs=300, seed=4)
+    _assert_same(spread, merge_results(parts, requested=300, wall_s=1.0))
+    assert spread.wall_s > 0 and spread.check().status is Status.PASS
