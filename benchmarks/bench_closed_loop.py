@@ -381,8 +381,9 @@ def part_sampled(args, baseline):
     if baseline is not None:
         rows["gate_simulate_before"] = lambda: simulate_run(baseline, spec, state, duration)
     runs = _interleaved(rows, args.repeat)
+    rate, accuracy = spec.control_rate_hz, spec.accuracy
     print(f"### Sampled as the gate runs it: {args.example}, {spec.controller.upper()} at "
-          f"{spec.control_rate_hz:g} Hz, {duration:g} s, RK3, accuracy {spec.accuracy:g}")  # fmt: skip
+          f"{rate:g} Hz, {duration:g} s, RK3, accuracy {accuracy:g}")  # fmt: skip
     print(f"best CPU time of {args.repeat}; load average at the end: {_load()}\n")
     print("| run | CPU (s) | wall (s) | steps | CPU us per step | CPU ratio to C++ IDC + ZOH |")
     print("|---|---|---|---|---|---|")
