@@ -51,9 +51,8 @@ conversion raises ``ModelError`` saying so.
 
 State: the continuous controller with the continuous lift is **stateless**; its ``h`` is a
 numeric parameter (``set_initial_state`` sets it). The hybrid lift has the discrete state
-``[h]``; a sampled controller the held ``[a, errors, x_k]`` (commanded acceleration, errors
-with ``h`` last, sampled state), which it also outputs, by Drake, on the ``held_sample``
-port; its ``generalized_force`` is the model's RNEA at the held ``(x_k, a)``.
+``[h]``; a sampled controller the held ``[torque, errors]`` (``h`` last), which it also
+outputs, computed by Drake, on the ``held_sample`` port.
 
 Singular ``J``: a non-finite commanded acceleration (the task solve met a zero pivot) raises
 :class:`SingularJacobianError` naming ``q`` and ``sigma_min`` of the task rows, instead of
@@ -414,9 +413,8 @@ class _TaskSpaceController:
         size = self._buffer_size
         # h: a numeric parameter for the continuous lift (the continuous controller is
         # stateless); a discrete state [h] for the hybrid lift. Sampled: one discrete group,
-        # the held sample [a, errors, x_k] (the commanded acceleration, the errors with h
-        # last as on the errors port, the sampled state), also output as it is by Drake
-        # itself (the held_sample port: no Python call when it is read).
+        # the held sample [torque, errors] (h last, as on the errors port), also output as
+        # it is by Drake itself (the held_sample port: no Python call when it is read).
         self._lift_in_state = lift == "hybrid" or control_period is not None
         self._h_offset = 0  # index of h in the discrete group self._state_index
         if self._lift_in_state:
@@ -425,8 +423,8 @@ class _TaskSpaceController:
                     _vector(T, [float(initial_lift_sign)])
                 )
             else:
-                held = np.zeros(size + 2 * n)
-                held[size - 1] = initial_lift_sign
+                held = np.zeros(size)
+                held[-1] = initial_lift_sign
                 self._state_index = self.DeclareDiscreteState(held)
                 self._h_offset = size - 1
             lift_ticket = self.all_state_ticket()
@@ -470,26 +468,29 @@ class _TaskSpaceController:
             elif check_start:
                 self.DeclareInitializationPublishEvent(self._CheckStart)
         else:
-            self._sample = np.zeros(size + 2 * n)  # scratch: [a, errors (h last), x_k]
+            self._sample = np.zeros(size)  # scratch: [torque, errors] (h last)
             self.DeclarePeriodicDiscreteUpdateEvent(
                 control_period, 0.0, self._make_sampled_update()
             )
-            # The first held sample is computed when the simulator initializes (with the
+            # The first held torque is computed when the simulator initializes (with the
             # current h: the hybrid jump is decided by the periodic sample at t = 0).
             self.DeclareInitializationDiscreteUpdateEvent(self._InitializeSampled)
             if lift == "continuous" and check_start:
                 self.DeclareInitializationPublishEvent(self._CheckStart)
             ticket = {self.discrete_state_ticket(self._state_index)}
-            # The held torque: Drake's RNEA of the model at the held (x_k, a), computed once
-            # per sample (the port's cache follows the held state).
             self.DeclareVectorOutputPort(
-                "generalized_force", BasicVector(n), self._CalcHeldTorque, ticket
+                "generalized_force",
+                BasicVector(n),
+                lambda context, output: output.SetFromVector(
+                    context.get_discrete_state(self._state_index).value()[:n]
+                ),
+                ticket,
             )
             self.DeclareVectorOutputPort(
                 "errors",
                 BasicVector(self.error_size),
                 lambda context, output: output.SetFromVector(
-                    context.get_discrete_state(self._state_index).value()[n:size]
+                    context.get_discrete_state(self._state_index).value()[n:]
                 ),
                 ticket,
             )
@@ -636,68 +637,33 @@ class _TaskSpaceController:
         )
 
     def _make_sampled_update(self):
-        """The periodic update's callback: ``h`` read from the held sample, one compiled-law
-        call into the preallocated scratch ``[a, errors, x_k]``, one write into the discrete
-        state. The torque is formed from the held ``(x_k, a)`` by whoever reads it (the
-        ``generalized_force`` port, or Drake's C++ ``InverseDynamics`` in
-        :func:`~qverify.systems.simulation.build_closed_loop`). The per-sample hot path: a
-        closure over prebound callables."""
+        """The periodic update's callback: ``h`` read from the held sample, one evaluation
+        into the preallocated scratch, one write into the discrete state. The per-sample
+        hot path: a closure over prebound callables."""
         sample = self._sample
         index, h_offset = self._state_index, self._h_offset
-        accelerate = self._make_accelerate()
+        evaluate = self._evaluate
         hybrid, eta_index, hysteresis = self.lift == "hybrid", self._eta_index, self.hysteresis
 
         def update(context, discrete_state) -> None:
             lift_sign = context.get_discrete_state(index).GetAtIndex(h_offset)
-            accelerate(context, lift_sign, sample)
+            evaluate(context, lift_sign, sample)  # sample = [torque, errors, h]
             if hybrid:
                 # Decide the jump on this sample's eta~; recompute only if h actually flips.
                 new_sign = hybrid_lift_update(lift_sign, sample[eta_index], hysteresis)
                 if new_sign != lift_sign:
-                    accelerate(context, new_sign, sample)
+                    evaluate(context, new_sign, sample)
             discrete_state.set_value(index, sample)
 
         return update
-
-    def _make_accelerate(self):
-        """``accelerate(context, lift_sign, out)``: ``out = [a, errors, h, x]`` at the
-        context's state ``x``, by one compiled-law call (no inverse dynamics)."""
-        n, size = self.dof, self._buffer_size
-        state_eval, desired_eval = self._state_port.Eval, self._desired_port.Eval
-        setup, chain_data, revolute, gains3, gn, kv = self._pack
-        kernel = controller_output_into
-        last = n - 1
-        chain, rows, law = self.chain, self.rows, self.law_name
-
-        def accelerate(context, lift_sign: float, out: np.ndarray) -> None:
-            state = state_eval(context)
-            kernel(state, desired_eval(context), lift_sign, setup, chain_data, revolute, gains3,
-                   gn, kv, out)  # fmt: skip  (out[:size] = [a, errors, h])
-            probe = out[0] + out[last]  # a zero pivot makes the whole solve non-finite
-            if probe - probe != 0.0:
-                raise _singular_error(chain, rows, state[:n], law)
-            out[size:] = state
-
-        return accelerate
-
-    def _CalcHeldTorque(self, context, output) -> None:  # noqa: N802
-        """``tau = M a + C q_dot + g`` (38) at the held sample: Drake's RNEA of the model."""
-        n, size = self.dof, self._buffer_size
-        held = context.get_discrete_state(self._state_index).value()
-        plant = self.model.plant
-        plant.SetPositionsAndVelocities(self._model_context, held[size:])
-        plant.CalcForceElementsContribution(self._model_context, self._forces)
-        output.SetFromVector(
-            plant.CalcInverseDynamics(self._model_context, held[:n], self._forces)
-        )
 
     def _InitializeSampled(self, context, discrete_state) -> None:  # noqa: N802
         lift_sign = context.get_discrete_state(self._state_index).GetAtIndex(self._h_offset)
         self._hold(context, lift_sign, discrete_state)
 
     def _hold(self, context, lift_sign: float, discrete_state) -> None:
-        """Evaluate the law with ``h = lift_sign`` and hold ``[a, errors, h, x]``."""
-        self._make_accelerate()(context, lift_sign, self._sample)
+        """Evaluate the law with ``h = lift_sign`` and hold ``[torque, errors, h]``."""
+        self._evaluate(context, lift_sign, self._sample)
         discrete_state.set_value(self._state_index, self._sample)
 
     def set_initial_state(self, context, lift_sign: float) -> None:
@@ -740,13 +706,10 @@ class _TaskSpaceController:
         return self.GetOutputPort("errors")
 
     def get_output_port_held_sample(self):
-        """A sampled controller's held ``[a, errors, x_k]``: the commanded acceleration
-        (``n``), the errors (``h`` last) and the sampled state ``[q; q_dot]`` (``2n``), output
-        by Drake from the discrete state (no Python call per read). Split it with a
-        ``Demultiplexer([n, error_size, 2 n])`` and feed ``(x_k, a)`` to Drake's
-        ``InverseDynamics`` of :attr:`model` for the held torque, all in C++, as
-        :func:`qverify.systems.simulation.build_closed_loop` does. A continuous controller
-        has no such port."""
+        """A sampled controller's held ``[torque, errors]`` (``h`` last), output by Drake
+        from the discrete state (no Python call per read): split it with a
+        ``Demultiplexer([n, error_size])`` in C++, as :func:`qverify.systems.simulation.
+        build_closed_loop` does. A continuous controller has no such port."""
         if self.control_period is None:
             raise ModelError(
                 f"{self.law_name}: held_sample: a continuous controller (control_period=None) "

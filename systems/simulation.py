@@ -13,7 +13,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.systems.analysis import Simulator
-from pydrake.systems.controllers import InverseDynamics
 from pydrake.systems.framework import DiagramBuilder, EventStatus
 from pydrake.systems.primitives import (
     Demultiplexer,
@@ -200,17 +199,10 @@ def build_closed_loop(spec: ClosedLoopSpec) -> ClosedLoop:
     commanded = controller.get_output_port_control()
     errors = controller.get_output_port_errors()
     if controller.control_period is not None:
-        # The held sample [a, errors, x_k] split in C++, and the held torque formed from
-        # (x_k, a) by Drake's C++ InverseDynamics of the controller's model (the RNEA the
-        # controller's own generalized_force port calls): no Python call between samples.
-        n = spec.chain.dof
-        split = builder.AddSystem(Demultiplexer([n, controller.error_size, 2 * n]))
+        # The held sample split in C++: the plant and the loggers read it with no Python call.
+        split = builder.AddSystem(Demultiplexer([spec.chain.dof, controller.error_size]))
         builder.Connect(controller.get_output_port_held_sample(), split.get_input_port())
-        dynamics = builder.AddSystem(InverseDynamics(controller.model.plant))
-        builder.Connect(split.get_output_port(2), dynamics.get_input_port_estimated_state())
-        builder.Connect(split.get_output_port(0), dynamics.get_input_port_desired_acceleration())
-        commanded = dynamics.get_output_port_generalized_force()
-        errors = split.get_output_port(1)
+        commanded, errors = split.get_output_port(0), split.get_output_port(1)
     torque = commanded
     if delay:
         line = builder.AddSystem(DiscreteTimeDelay(period, delay, spec.chain.dof))

@@ -190,33 +190,20 @@ def test_the_sampled_controller_ports_hold_the_last_sample(puma):
 
 def test_the_sampled_controller_python_ports_equal_its_held_sample(puma):
     """Users' ports (generalized_force, errors) and the C++ held_sample port that simulate()
-    splits, feeding Drake's InverseDynamics, give the same held torque and errors; the held
-    state is the logged state at the last sample and a is the numpy law's there. A
-    continuous controller refuses held_sample."""
-    from qverify.control_laws import DesiredSample, rmrc_control
-
+    splits are the same held state; a continuous controller refuses held_sample."""
     spec = _spec(puma, control_rate_hz=1000.0, lift="hybrid")
     loop, simulator = prepare_simulation(spec, *initial_state_from_error(spec, ERROR))
     simulator.Initialize()
     simulator.AdvanceTo(0.0305)
     controller = loop.controller
-    root = simulator.get_context()
-    context = controller.GetMyContextFromRoot(root)
+    context = controller.GetMyContextFromRoot(simulator.get_context())
     held = controller.get_output_port_held_sample().Eval(context)
-    n, e = puma.dof, controller.error_size
-    assert held.shape == (n + e + 2 * n,)
-    torque_log = loop.loggers["torque"].FindLog(root).data()[:, -1]  # C++ InverseDynamics
-    assert np.array_equal(controller.get_output_port_control().Eval(context), torque_log)
-    assert np.array_equal(controller.get_output_port_errors().Eval(context), held[n : n + e])
-    assert np.array_equal(loop.loggers["errors"].FindLog(root).data()[:, -1], held[n : n + e])
-    state_log = loop.loggers["state"].FindLog(root)
-    k = int(np.flatnonzero(state_log.sample_times() == 0.030)[0])  # the last sample time
-    x_k = state_log.data()[:, k]
-    assert np.array_equal(held[n + e :], x_k)
-    desired = DesiredSample.from_vector(spec.trajectory.sample(0.030))
-    law = rmrc_control(puma.kinematics_at(x_k[:n], x_k[n:]), x_k[n:], desired, spec.gains,
-                       slice(0, 6), lift_sign=held[n + e - 1])  # fmt: skip
-    assert np.allclose(held[:n], law.acceleration, rtol=1e-9, atol=1e-9)
+    n = puma.dof
+    assert held.shape == (n + controller.error_size,)
+    assert np.array_equal(controller.get_output_port_control().Eval(context), held[:n])
+    assert np.array_equal(controller.get_output_port_errors().Eval(context), held[n:])
+    log = loop.loggers["errors"].FindLog(simulator.get_context())
+    assert np.array_equal(log.data()[:, -1], held[n:])  # what the loggers read
     continuous = _spec(puma)
     other, _ = prepare_simulation(continuous, *initial_state_from_error(continuous, ERROR))
     with pytest.raises(ModelError, match="holds no sample"):
