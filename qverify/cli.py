@@ -412,6 +412,25 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="N",
         help=f"full-arm falsification runs (1 to {MAX_FALSIFY_RUNS}; default: the gate's own)",
     )
+    check.add_argument(
+        "--workers",
+        type=int,
+        metavar="K",
+        help="spread the falsification runs in chunks over a Dask LocalCluster of K worker "
+        "processes, one core each (default: in this process)",
+    )
+    check.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="spread the falsification runs in chunks over the Dask cluster at "
+        "tcp://HOST:PORT",
+    )
+    check.add_argument(
+        "--connect-timeout",
+        type=float,
+        metavar="SECONDS",
+        help="give up on --scheduler after this long, connection and handshake (default 5)",
+    )
 
     report = sub.add_parser(
         "report", help="write a self-contained HTML report for a gains.yaml", parents=[debug]
@@ -897,14 +916,20 @@ def _run_check(
     report_option: str = "--report",
     falsify: bool = True,
     annotations: bool | None = None,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    connect_timeout: float | None = None,
 ) -> int:
     """``qverify check``: ``annotations`` True (``--format github``) appends GitHub Actions
-    annotations to the table; None: when ``GITHUB_ACTIONS=true``."""
+    annotations to the table; None: when ``GITHUB_ACTIONS=true``. ``workers`` (a
+    LocalCluster) or ``scheduler`` (a running cluster): the falsification runs in chunks on
+    Dask (:mod:`qverify.proofs.falsify_distributed`)."""
     from qverify.config import ConfigError
 
     # Validate every file, option and output before running anything (and before the gate's
     # imports, which take seconds).
     _check_samples(samples)
+    cluster = _falsify_cluster_options(falsify, workers, scheduler, connect_timeout)
     try:
         configs = _load_all(files, simulate=not no_sim)
     except ConfigError as exc:
@@ -924,13 +949,15 @@ def _run_check(
         plan.add(_recording_path(path), report_option)
 
     results = []
-    with CheckProgress(
+    with contextlib.ExitStack() as stack, CheckProgress(
         configs,
         simulate=not no_sim,
         enabled=not as_json,
         falsify=falsify,
         falsify_runs=falsify_runs,
     ) as progress:
+        if cluster is not None:
+            stack.enter_context(_falsify_on_dask(*cluster))
         for index, config in enumerate(configs):
             result = run_gate(
                 config,
@@ -972,6 +999,54 @@ def _run_check(
         for path in report_paths:
             _say(f"report written to {path}")
     return exit_code(results)
+
+
+def _falsify_cluster_options(
+    falsify: bool, workers: int | None, scheduler: str | None, connect_timeout: float | None
+) -> tuple[str | None, int, float] | None:
+    """``check --workers K`` / ``--scheduler ADDRESS`` (and ``--connect-timeout``) checked:
+    ``(scheduler, workers, connect_timeout)`` for :func:`qverify.sweep.dask_client`, or None
+    for the falsification in this process."""
+    if workers is None and scheduler is None:
+        if connect_timeout is not None:
+            raise UsageError("--connect-timeout needs --scheduler")
+        return None
+    from qverify.sweep import (
+        DEFAULT_CONNECT_TIMEOUT_S,
+        check_connect_timeout,
+        check_scheduler_address,
+        check_workers,
+    )
+
+    given = "--workers" if workers is not None else "--scheduler"
+    if not falsify:
+        raise UsageError(f"{given} spreads the falsification runs: drop --no-falsify")
+    if workers is not None and scheduler is not None:
+        raise UsageError(
+            "--workers starts a LocalCluster and --scheduler uses a running cluster: give one"
+        )
+    if connect_timeout is not None and scheduler is None:
+        raise UsageError("--connect-timeout needs --scheduler")
+    if workers is not None:
+        check_workers(workers)
+        return None, workers, DEFAULT_CONNECT_TIMEOUT_S
+    timeout = DEFAULT_CONNECT_TIMEOUT_S if connect_timeout is None else connect_timeout
+    return check_scheduler_address(scheduler), 1, check_connect_timeout(timeout)
+
+
+@contextlib.contextmanager
+def _falsify_on_dask(scheduler: str | None, workers: int, connect_timeout: float):
+    """The block's falsification runs spread over a Dask cluster (closed after it)."""
+    from qverify.proofs.falsify_distributed import on_cluster
+    from qverify.sweep import dask_client
+
+    where = f"connecting to the cluster at {scheduler}" if scheduler else \
+        "starting a Dask LocalCluster"
+    _say(f"qverify: {where} for the falsification runs")
+    with dask_client(scheduler, workers, connect_timeout) as client, on_cluster(client):
+        count = len(client.scheduler_info()["workers"])
+        _say(f"qverify: falsification runs in chunks on {count} Dask worker(s)")
+        yield
 
 
 def _recording_path(report: str) -> str:
@@ -1034,6 +1109,9 @@ def _dispatch(args, debug: bool) -> int:
             samples=args.samples,
             falsify_runs=args.falsify,
             falsify=not args.no_falsify,
+            workers=args.workers,
+            scheduler=args.scheduler,
+            connect_timeout=args.connect_timeout,
         )
     if args.command == "schema":
         from qverify.config import schema_path

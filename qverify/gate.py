@@ -539,7 +539,8 @@ def _falsification_check(
     counterexample."""
     from qverify.errors import QverifyError
     from qverify.gains import build_gains
-    from qverify.proofs.falsify import DEFAULT_RUNS, STEP_BUDGET, falsify
+    from qverify.proofs.falsify import DEFAULT_RUNS, STEP_BUDGET
+    from qverify.proofs.falsify_distributed import falsify  # on a Dask cluster under on_cluster
 
     req = config.requirements
     if config.payload_scale != 1.0:

@@ -67,6 +67,7 @@ __all__ = [
     "check_task_timeout",
     "collect_rows",
     "connect",
+    "dask_client",
     "probe_scheduler",
     "COLUMNS",
     "MAX_GRID_POINTS",
@@ -678,34 +679,58 @@ def _evaluate_all(
                 progress(index + 1, len(grid))
         used = 1
     elif executor == "dask":
-        from distributed import Client, LocalCluster
-
-        cluster = None
-        if scheduler is None:
-            cluster = LocalCluster(
-                n_workers=workers,
-                threads_per_worker=1,
-                processes=True,
-                dashboard_address=None,
-                silence_logs=40,
-            )
-            client = Client(cluster)
-        else:
-            client = connect(scheduler, connect_timeout)
-        try:
+        with dask_client(scheduler, workers, connect_timeout) as client:
             used = len(client.scheduler_info()["workers"])
             futures = {
-                client.submit(evaluate_point, *args, point, *gate_options, pure=False): index
+                client.submit(
+                    _evaluate_point_on_worker, *args, point, *gate_options, pure=False
+                ): index
                 for index, point in enumerate(grid)
             }
             collect_rows(futures, grid, rows, progress, task_timeout)
-        finally:
-            interrupted = isinstance(sys.exc_info()[1], KeyboardInterrupt)
-            _close_dask(client, cluster, CLOSE_TIMEOUT_INTERRUPTED_S if interrupted
-                        else CLOSE_TIMEOUT_S)  # fmt: skip
     else:  # checked above
         raise AssertionError(executor)
     return rows, used, time.perf_counter() - started
+
+
+def _evaluate_point_on_worker(*args) -> dict[str, Any]:
+    """:func:`evaluate_point` as a Dask task: numba's parallel kernels on one thread. A
+    worker is a core (``threads_per_worker=1``); with numba's default of one thread per core
+    in every worker, K workers on K cores ran K² threads and 2 workers were no faster than 1
+    (issue 19)."""
+    from qverify.proofs.falsify_distributed import one_numba_thread
+
+    with one_numba_thread():
+        return evaluate_point(*args)
+
+
+@contextlib.contextmanager
+def dask_client(scheduler: str | None, workers: int, connect_timeout: float):
+    """A ``distributed.Client``: to the scheduler at ``scheduler`` (:func:`connect`, within
+    ``connect_timeout`` seconds), or to a new ``LocalCluster`` of ``workers`` processes of
+    one thread each. On exit the client is closed and the cluster this started shut down
+    (:func:`_close_dask`: within :data:`CLOSE_TIMEOUT_S`, or
+    :data:`CLOSE_TIMEOUT_INTERRUPTED_S` after Ctrl-C or SIGTERM)."""
+    from distributed import Client, LocalCluster
+
+    cluster = None
+    if scheduler is None:
+        cluster = LocalCluster(
+            n_workers=check_workers(workers),
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=None,
+            silence_logs=40,
+        )
+        client = Client(cluster)
+    else:
+        client = connect(scheduler, connect_timeout)
+    try:
+        yield client
+    finally:
+        interrupted = isinstance(sys.exc_info()[1], KeyboardInterrupt)
+        _close_dask(client, cluster, CLOSE_TIMEOUT_INTERRUPTED_S if interrupted
+                    else CLOSE_TIMEOUT_S)  # fmt: skip
 
 
 CLOSE_TIMEOUT_S = 30.0
