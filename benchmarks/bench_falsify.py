@@ -120,17 +120,21 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=1000)
     parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--parts", default="abc", help="which tables: a, b and/or c")
     args = parser.parse_args()
     print(
         f"Machine: {platform.machine()}, {os.cpu_count()} cores, numba {numba.__version__} "
         f"({numba.get_num_threads()} threads), load average {os.getloadavg()[0]:.2f}\n"
     )
-    print("(a) falsify()\n")
-    print("\n".join(falsification_table(args.runs)))
-    print("\n(b) the RK4 kernel and its monitors\n")
-    print("\n".join(monitor_table(args.repeat)))
-    print("\n(c) qverify check in fresh processes\n")
-    print("\n".join(cli_table(args.repeat)))
+    if "a" in args.parts:
+        print("(a) falsify()\n")
+        print("\n".join(falsification_table(args.runs)))
+    if "b" in args.parts:
+        print("\n(b) the RK4 kernel and its monitors\n")
+        print("\n".join(monitor_table(args.repeat)))
+    if "c" in args.parts:
+        print("\n(c) qverify check in fresh processes\n")
+        print("\n".join(cli_table(args.repeat)))
 
 
 if __name__ == "__main__":
