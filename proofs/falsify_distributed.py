@@ -270,7 +270,7 @@ def falsify_distributed(
 
 def _gather(client, arguments, options, plan) -> list[FalsificationResult]:
     """The chunk results in plan order; the inputs are sent to the cluster once."""
-    shared = client.scatter([arguments, options], broadcast=False, hash=False)
+    shared = client.scatter([arguments, options], broadcast=True, hash=False)
     futures = [
         client.submit(_run_chunk, shared[0], shared[1], n, s, pure=False) for n, s in plan
     ]

@@ -694,10 +694,12 @@ def _evaluate_all(
 
 
 def _evaluate_point_on_worker(*args) -> dict[str, Any]:
-    """:func:`evaluate_point` as a Dask task: numba's parallel kernels on one thread. A
-    worker is a core (``threads_per_worker=1``); with numba's default of one thread per core
-    in every worker, K workers on K cores ran K² threads and 2 workers were no faster than 1
-    (issue 19)."""
+    """:func:`evaluate_point` as a Dask task: numba's parallel kernels on one thread, so a
+    worker is one core (``threads_per_worker=1``) and K workers use K cores. With numba's
+    default (one thread per core in every worker) a single worker already ran a point's
+    falsification on every core and K workers oversubscribed them: on 2 cores a 3×3 sweep
+    took 14.3 s on 1 worker and 11.0 s on 2 (1.31×; issue 19 saw 1.04×); with one thread per
+    task, 17.6 s and 11.0 s (1.60×; BENCHMARKS.md, issue 19's section)."""
     from qverify.proofs.falsify_distributed import one_numba_thread
 
     with one_numba_thread():
