@@ -424,13 +424,14 @@ def test_sigma_lower_bound_is_below_the_smallest_singular_value(rng):
     from qverify.kernels.integrate import _sigma_lower_bound
 
     gram, lu = np.empty((6, 6)), np.empty((6, 6))
+    order, column = np.empty(6, dtype=np.int64), np.empty(6)
     for n, (r0, r1) in [(6, (0, 6)), (7, (0, 6)), (6, (0, 3)), (3, (3, 6))]:
         for scale in (1.0, 1e-4):
             jac = rng.normal(size=(6, n))
             jac[r0] = jac[r0 + 1] + scale * rng.normal(size=n)  # near-dependent rows
             values = np.linalg.svd(jac[r0:r1], compute_uv=False)
             exact = values[-1]
-            bound = _sigma_lower_bound(jac, r0, r1, gram, lu)
+            bound = _sigma_lower_bound(jac, r0, r1, gram, lu, order, column)
             # Forming G = J J^T costs ~eps ||J||^2 in lambda, so ~eps ||J||^2 / sigma in sigma.
             round_off = 1e-15 * values[0] ** 2 / exact
             assert 0.0 <= bound <= exact * (1 + 1e-12) + round_off

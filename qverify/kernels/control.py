@@ -64,14 +64,11 @@ def task_range(task: str) -> tuple[int, int]:
 
 # ----------------------------------------------------------------------- small linear algebra
 @njit(cache=True, error_model="numpy")
-def _solve(a, m, b, lu, x):
-    """``x[:m] = a[:m, :m]^{-1} b[:m]`` by Gaussian elimination with partial pivoting.
-
-    ``lu`` (at least m × m) is scratch. A zero pivot gives non-finite ``x``, which the
-    integrator's divergence monitor reports.
-    """
+def _factor(a, m, lu, pivots):
+    """LU of ``a[:m, :m]`` with partial pivoting into ``lu``: the multipliers below the
+    diagonal, the row swapped in at step k in ``pivots[k]`` (as a float). A zero pivot makes
+    :func:`_substitute` give non-finite values, which the divergence monitor reports."""
     for i in range(m):
-        x[i] = b[i]
         for j in range(m):
             lu[i, j] = a[i, j]
     for k in range(m):
@@ -81,20 +78,44 @@ def _solve(a, m, b, lu, x):
             if abs(lu[i, k]) > best:
                 best = abs(lu[i, k])
                 pivot = i
+        pivots[k] = pivot
         if pivot != k:
-            for j in range(k, m):
+            for j in range(k, m):  # columns left of k keep their multipliers in place
                 lu[k, j], lu[pivot, j] = lu[pivot, j], lu[k, j]
-            x[k], x[pivot] = x[pivot], x[k]
         for i in range(k + 1, m):
             factor = lu[i, k] / lu[k, k]
+            lu[i, k] = factor
             for j in range(k + 1, m):
                 lu[i, j] -= factor * lu[k, j]
-            x[i] -= factor * x[k]
+
+
+@njit(cache=True, error_model="numpy")
+def _substitute(lu, m, pivots, b, x):
+    """``x[:m] = a^{-1} b[:m]`` from :func:`_factor`'s ``lu`` and ``pivots``: the swaps and
+    eliminations in the order the factorisation made them, so the result is bit for bit
+    that of eliminating ``b`` alongside ``a``."""
+    for i in range(m):
+        x[i] = b[i]
+    for k in range(m):
+        pivot = int(pivots[k])
+        if pivot != k:
+            x[k], x[pivot] = x[pivot], x[k]
+        for i in range(k + 1, m):
+            x[i] -= lu[i, k] * x[k]
     for k in range(m - 1, -1, -1):
         total = x[k]
         for j in range(k + 1, m):
             total -= lu[k, j] * x[j]
         x[k] = total / lu[k, k]
+
+
+@njit(cache=True, error_model="numpy")
+def _solve(a, m, b, lu, x):
+    """``x[:m] = a[:m, :m]^{-1} b[:m]`` by Gaussian elimination with partial pivoting
+    (:func:`_factor` then :func:`_substitute`). ``lu`` (at least m × m) is scratch."""
+    pivots = np.empty(m)
+    _factor(a, m, lu, pivots)
+    _substitute(lu, m, pivots, b, x)
 
 
 @njit(cache=True, error_model="numpy")
@@ -116,18 +137,34 @@ def _task_matrix(jac, r0, m, gram):
 
 
 @njit(cache=True, error_model="numpy")
-def _task_solve(jac, r0, m, gram, rhs, lu, y, out):
-    """``out = J_t^+ rhs`` (n,) for the task rows ``J_t = J[r0:r0+m]``; see :func:`_task_matrix`."""
+def _task_factor(jac, r0, m, gram, lu, pivots):
+    """Form the task matrix (:func:`_task_matrix`) and factor it, for :func:`_task_apply`."""
+    _task_matrix(jac, r0, m, gram)
+    _factor(gram, m, lu, pivots)
+
+
+@njit(cache=True, error_model="numpy")
+def _task_apply(jac, r0, m, lu, pivots, rhs, y, out):
+    """``out = J_t^+ rhs`` (n,) from :func:`_task_factor`'s factors."""
     n = jac.shape[1]
     if m == n:
-        _solve(gram, m, rhs, lu, out)
+        _substitute(lu, m, pivots, rhs, out)
         return
-    _solve(gram, m, rhs, lu, y)
+    _substitute(lu, m, pivots, rhs, y)
     for j in range(n):
         total = 0.0
         for i in range(m):
             total += jac[r0 + i, j] * y[i]
         out[j] = total
+
+
+@njit(cache=True, error_model="numpy")
+def _task_solve(jac, r0, m, gram, rhs, lu, y, out):
+    """``out = J_t^+ rhs`` (n,) for the task rows ``J_t = J[r0:r0+m]`` (``gram`` already holds
+    :func:`_task_matrix`); one factorisation per call."""
+    pivots = np.empty(m)
+    _factor(gram, m, lu, pivots)
+    _task_apply(jac, r0, m, lu, pivots, rhs, y, out)
 
 
 @njit(cache=True, error_model="numpy")
@@ -165,7 +202,7 @@ def _rmrc_into(
     """RMRC acceleration ``a = v_d_dot + Kv v~`` (50), (52)-(54); see :func:`rmrc`.
 
     Writes ``acc`` (n) and ``errors`` (7 + n); ``v_d`` and ``v_d_dot`` are left in
-    ``vecs[4]`` and ``vecs[5]``. ``mats`` (2, 6, 6) and ``vecs`` (>= 8, max(6, n)) are scratch.
+    ``vecs[4]`` and ``vecs[5]``. ``mats`` (2, 6, 6) and ``vecs`` (>= 9, max(6, n)) are scratch.
     """
     n = jac.shape[1]
     m = r1 - r0
@@ -193,10 +230,11 @@ def _rmrc_into(
         # u_dot = [p_d_ddot + Kp (p_d_dot - J_p q_dot); w_d_dot + Ko h eps~'] (54, corrected)
         u_dot[k] = desired[6 + k] + kp[k, 0] * pd0 + kp[k, 1] * pd1 + kp[k, 2] * pd2
         u_dot[3 + k] = desired[16 + k] + ko[k, 0] * ed0 + ko[k, 1] * ed1 + ko[k, 2] * ed2
-    _task_matrix(jac, r0, m, gram)
+    pivots = vecs[8]
+    _task_factor(jac, r0, m, gram, lu, pivots)  # one factorisation for every solve below
     for i in range(m):
         rhs[i] = u[r0 + i]
-    _task_solve(jac, r0, m, gram, rhs, lu, y, v_d)  # v_d = J^+ u (50)
+    _task_apply(jac, r0, m, lu, pivots, rhs, y, v_d)  # v_d = J^+ u (50)
     saved = vecs[7]  # y = (J J^T)^-1 u, kept for the redundant term below
     for i in range(m):
         saved[i] = y[i]
@@ -205,7 +243,7 @@ def _rmrc_into(
         for j in range(n):
             total -= jac_dot[r0 + i, j] * v_d[j]
         rhs[i] = total
-    _task_solve(jac, r0, m, gram, rhs, lu, y, v_d_dot)  # v_d_dot = J^+ (u_dot - J_dot v_d)
+    _task_apply(jac, r0, m, lu, pivots, rhs, y, v_d_dot)  # v_d_dot = J^+ (u_dot - J_dot v_d)
     if m < n:
         # The exact d/dt (J^+ u) of a redundant task adds (I - J^+ J) J_dot^T (J J^T)^-1 u,
         # so that v~' = -Kv v~ holds exactly (see control_laws.rmrc_control).
@@ -220,7 +258,7 @@ def _rmrc_into(
             for j in range(n):
                 total += jac[r0 + i, j] * extra[j]
             rhs[i] = total
-        _task_solve(jac, r0, m, gram, rhs, lu, y, u)  # u no longer needed: J^+ J extra
+        _task_apply(jac, r0, m, lu, pivots, rhs, y, u)  # u no longer needed: J^+ J extra
         for j in range(n):
             v_d_dot[j] += extra[j] - u[j]
     errors[0], errors[1], errors[2] = p_err[0], p_err[1], p_err[2]
@@ -241,7 +279,7 @@ def _rac_into(
 ):  # fmt: skip
     """RAC acceleration (60), corrected, plus the self-motion damping; see :func:`rac`.
 
-    Writes ``acc`` (n) and ``errors`` (13). ``mats`` (2, 6, 6) and ``vecs`` (>= 8,
+    Writes ``acc`` (n) and ``errors`` (13). ``mats`` (2, 6, 6) and ``vecs`` (>= 9,
     max(6, n)) are scratch.
     """
     n = jac.shape[1]
@@ -270,8 +308,9 @@ def _rac_into(
         for j in range(n):
             bias += jac_dot[r0 + i, j] * q_dot[j]
         rhs[i] = task[r0 + i] - bias
-    _task_matrix(jac, r0, m, gram)
-    _task_solve(jac, r0, m, gram, rhs, lu, y, acc)
+    pivots = vecs[8]
+    _task_factor(jac, r0, m, gram, lu, pivots)
+    _task_apply(jac, r0, m, lu, pivots, rhs, y, acc)
     if null_damping and m < n:
         # a -= (I - J^+ J) Kn q_dot
         for i in range(n):
@@ -284,7 +323,7 @@ def _rac_into(
             for j in range(n):
                 total += jac[r0 + i, j] * damping[j]
             rhs[i] = total
-        _task_solve(jac, r0, m, gram, rhs, lu, y, correction)
+        _task_apply(jac, r0, m, lu, pivots, rhs, y, correction)
         for i in range(n):
             acc[i] -= damping[i] - correction[i]
     errors[0], errors[1], errors[2] = pe0, pe1, pe2
@@ -295,7 +334,7 @@ def _rac_into(
 
 @njit(cache=True, error_model="numpy")
 def _scratch(n):
-    return np.empty((2, 6, 6)), np.empty((8, max(6, n)))
+    return np.empty((2, 6, 6)), np.empty((9, max(6, n)))  # vecs[8]: the LU's pivots
 
 
 # -------------------------------------------------------------------- kernels called from Python

@@ -118,17 +118,19 @@ def _gram_into(jac, r0, r1, gram):
 
 
 @njit(cache=True, error_model="numpy")
-def _sigma_lower_bound(jac, r0, r1, gram, lu):
+def _sigma_lower_bound(jac, r0, r1, gram, lu, order, column):
     """``sigma_min(J_t) >= ||G^-1||_F^(-1/2)``, ``G = J_t J_t^T`` (m × m), since the Frobenius
     norm bounds the spectral one, ``||G^-1||_F <= sqrt(m) / lambda_min(G)``: within a factor
     ``m^(1/4)`` of sigma_min, by one LU of G and m solves (no eigenvalue call). Like the
-    exact monitor, it inherits the round-off of forming G (~eps ||J||^2 / sigma in sigma)."""
+    exact monitor, it inherits the round-off of forming G (~eps ||J||^2 / sigma in sigma).
+    ``order`` (int) and ``column`` (at least m) are scratch."""
     m = r1 - r0
     _gram_into(jac, r0, r1, gram)
     for i in range(m):
         for j in range(m):
             lu[i, j] = gram[i, j]
-    order = np.arange(m)
+    for i in range(m):
+        order[i] = i
     for k in range(m):
         pivot = k
         for i in range(k + 1, m):
@@ -144,7 +146,6 @@ def _sigma_lower_bound(jac, r0, r1, gram, lu):
             lu[i, k] /= lu[k, k]
             for j in range(k + 1, m):
                 lu[i, j] -= lu[i, k] * lu[k, j]
-    column = np.empty(m)
     total = 0.0
     for e in range(m):
         for i in range(m):  # forward substitution of the permuted unit vector
@@ -181,6 +182,7 @@ def _run(
     jac = np.empty((6, n))
     jac_dot = np.empty((6, n))
     mats, vecs = _scratch(n)
+    order, column = np.empty(6, dtype=np.int64), np.empty(6)  # the sigma monitor's scratch
     errors = np.empty(7 + n if controller == RMRC else 13)
     x = np.empty(2 * n)
     stage = np.empty(2 * n)
@@ -303,7 +305,7 @@ def _run(
                     if ratio > 1.0 and np.isnan(torque_at):
                         torque_at = k * step
         if monitor_sigma:
-            bound = _sigma_lower_bound(jac, r0, r1, mats[0], mats[1])  # also fills G
+            bound = _sigma_lower_bound(jac, r0, r1, mats[0], mats[1], order, column)  # fills G
             if bound < sigma_exact_below:
                 value = _sigma_min_of_gram(mats[0], r1 - r0)
             else:
