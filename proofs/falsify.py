@@ -144,9 +144,9 @@ class FalsificationResult:
             return CheckResult(
                 "falsification",
                 Status.INCONCLUSIVE,
-                f"{self.untested + self.unconfirmed} candidate counterexamples; the first "
-                f"{MAX_CONFIRMATIONS} were not confirmed at a finer step and {self.untested} "
-                "were not re-run within the budget",
+                f"{self.untested + self.unconfirmed} candidate counterexamples; the "
+                f"{self.unconfirmed} re-run were not confirmed at a finer step and "
+                f"{self.untested} were not re-run within the budget",
                 details,
             )
         if self.runs == 0 and self.unplaced:
