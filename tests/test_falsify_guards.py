@@ -325,3 +325,21 @@ def test_a_start_exactly_at_the_wrist_singularity_is_reported_not_raised(name):
     assert envelope
     assert all("singularity" in c["what"] and c["what"].startswith("starts ") for c in envelope)
     assert all(math.isclose(c["q0"][4], 0.0, abs_tol=1e-12) for c in envelope)
+
+
+def test_the_inconclusive_reason_counts_the_candidates_actually_re_run():
+    """A Dask-merged result may have re-run 40 candidates per chunk: the reason gives the
+    number re-run and the number left, each counted, not the per-call cap."""
+    from qverify.proofs.falsify import MAX_CONFIRMATIONS, FalsificationResult
+
+    merged = FalsificationResult(
+        runs=500, requested=500, placed={"envelope": 500}, unplaced=0, judged=500,
+        unjudged={}, counterexamples=[], unconfirmed=3 * MAX_CONFIRMATIONS, step_s=0.01,
+        horizon_s=5.0, wall_s=1.0, max_relative_rise=0.0, max_decay_excess=0.0, unwound=0,
+        untested=17,
+    )  # fmt: skip
+    check = merged.check()
+    assert check.status is Status.INCONCLUSIVE
+    assert f"{3 * MAX_CONFIRMATIONS + 17} candidate counterexamples" in check.reason
+    assert f"the {3 * MAX_CONFIRMATIONS} re-run were not confirmed" in check.reason
+    assert "17 were not re-run" in check.reason
