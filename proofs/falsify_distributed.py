@@ -29,6 +29,7 @@ from __future__ import annotations
 import contextlib
 import contextvars
 import math
+import os
 import time
 from collections.abc import Iterator, Sequence
 from typing import Any
@@ -54,7 +55,9 @@ __all__ = [
     "falsify_distributed",
     "merge_results",
     "on_cluster",
+    "numba_threads",
     "one_numba_thread",
+    "task_threads",
 ]
 
 DEFAULT_CHUNK_RUNS = 1000
@@ -209,24 +212,44 @@ def merge_results(
 
 # ---------------------------------------------------------------------- the runs
 @contextlib.contextmanager
-def one_numba_thread() -> Iterator[None]:
-    """numba's parallel kernels use one thread in the block (the calling thread's setting,
-    as a Dask task sets it), and the previous count after it."""
+def numba_threads(count: int) -> Iterator[None]:
+    """numba's parallel kernels use ``count`` threads in the block (the calling thread's
+    setting, as a Dask task sets it; at most numba's own count), and the previous count
+    after it."""
     import numba
 
     from qverify.kernels import launch_worker_threads
 
     previous = launch_worker_threads()
-    numba.set_num_threads(1)
+    numba.set_num_threads(max(1, min(int(count), previous)))
     try:
         yield
     finally:
         numba.set_num_threads(previous)
 
 
-def _run_chunk(arguments: tuple, options: dict, runs: int, seed: int) -> FalsificationResult:
-    """One chunk (a Dask task): :func:`~qverify.proofs.falsify.falsify` single-threaded."""
-    with one_numba_thread():
+def one_numba_thread():
+    """:func:`numba_threads` of one."""
+    return numba_threads(1)
+
+
+def task_threads(client) -> int:
+    """numba threads per task on ``client``'s cluster: on a ``LocalCluster`` (one thread per
+    worker process, all on this machine) the cores shared out among its workers, so one
+    worker still uses every core; on another cluster one, as each task is a worker thread."""
+    from distributed import LocalCluster
+
+    if isinstance(getattr(client, "cluster", None), LocalCluster):
+        workers = max(1, len(client.scheduler_info()["workers"]))
+        return max(1, (os.cpu_count() or 1) // workers)
+    return 1
+
+
+def _run_chunk(arguments: tuple, options: dict, runs: int, seed: int,
+               threads: int = 1) -> FalsificationResult:
+    """One chunk (a Dask task): :func:`~qverify.proofs.falsify.falsify` on ``threads``
+    numba threads (:func:`task_threads`)."""
+    with numba_threads(threads):
         return falsify_here(*arguments, **options, runs=runs, seed=seed, step_budget=math.inf)
 
 
@@ -271,8 +294,10 @@ def falsify_distributed(
 def _gather(client, arguments, options, plan) -> list[FalsificationResult]:
     """The chunk results in plan order; the inputs are sent to the cluster once."""
     shared = client.scatter([arguments, options], broadcast=True, hash=False)
+    threads = task_threads(client)
     futures = [
-        client.submit(_run_chunk, shared[0], shared[1], n, s, pure=False) for n, s in plan
+        client.submit(_run_chunk, shared[0], shared[1], n, s, threads, pure=False)
+        for n, s in plan
     ]
     try:
         return client.gather(futures)

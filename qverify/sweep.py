@@ -679,11 +679,14 @@ def _evaluate_all(
                 progress(index + 1, len(grid))
         used = 1
     elif executor == "dask":
+        from qverify.proofs.falsify_distributed import task_threads
+
         with dask_client(scheduler, workers, connect_timeout) as client:
             used = len(client.scheduler_info()["workers"])
+            threads = task_threads(client)
             futures = {
                 client.submit(
-                    _evaluate_point_on_worker, *args, point, *gate_options, pure=False
+                    _evaluate_point_on_worker, threads, *args, point, *gate_options, pure=False
                 ): index
                 for index, point in enumerate(grid)
             }
@@ -693,16 +696,15 @@ def _evaluate_all(
     return rows, used, time.perf_counter() - started
 
 
-def _evaluate_point_on_worker(*args) -> dict[str, Any]:
-    """:func:`evaluate_point` as a Dask task: numba's parallel kernels on one thread, so a
-    worker is one core (``threads_per_worker=1``) and K workers use K cores. With numba's
-    default (one thread per core in every worker) a single worker already ran a point's
-    falsification on every core and K workers oversubscribed them: on 2 cores a 3×3 sweep
-    took 14.3 s on 1 worker and 11.0 s on 2 (1.31×; issue 19 saw 1.04×); with one thread per
-    task, 17.6 s and 11.0 s (1.60×; BENCHMARKS.md, issue 19's section)."""
-    from qverify.proofs.falsify_distributed import one_numba_thread
+def _evaluate_point_on_worker(threads: int, *args) -> dict[str, Any]:
+    """:func:`evaluate_point` as a Dask task, numba's parallel kernels on ``threads`` threads
+    (:func:`qverify.proofs.falsify_distributed.task_threads`: on a LocalCluster the cores
+    shared out among its workers). With numba's default in every worker (one thread per core
+    each) K workers oversubscribed the cores: on 2 cores a 3×3 sweep took 14.3 s on 1 worker
+    and 11.0 s on 2 (issue 19 saw 1.04×); BENCHMARKS.md, issue 19's section."""
+    from qverify.proofs.falsify_distributed import numba_threads
 
-    with one_numba_thread():
+    with numba_threads(threads):
         return evaluate_point(*args)
 
 

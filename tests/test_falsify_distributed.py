@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import sys
 from pathlib import Path
 
@@ -17,8 +18,10 @@ from qverify.proofs.falsify_distributed import (
     chunk_plan,
     falsify_distributed,
     merge_results,
+    numba_threads,
     on_cluster,
     one_numba_thread,
+    task_threads,
 )
 from qverify.proofs.falsify_distributed import falsify as gate_falsify
 from qverify.proofs.status import Status
@@ -175,6 +178,25 @@ def test_one_numba_thread_in_the_block_and_back_after():
     assert numba.get_num_threads() == before
 
 
+def test_threads_per_task_share_a_local_machine_and_are_one_elsewhere():
+    """A client without a LocalCluster of its own (a remote scheduler) runs one numba thread
+    per task; numba_threads never asks for more threads than numba has."""
+    import numba
+
+    from qverify.kernels import launch_worker_threads
+
+    class RemoteClient:
+        cluster = None
+
+    assert task_threads(RemoteClient()) == 1
+    before = launch_worker_threads()
+    with numba_threads(before + 5):
+        assert numba.get_num_threads() == before
+    with numba_threads(0):
+        assert numba.get_num_threads() == 1
+    assert numba.get_num_threads() == before
+
+
 def test_a_local_cluster_of_two_returns_the_in_process_chunks(puma):
     """300 runs in 3 chunks on 2 single-threaded workers: the gate's entry point, inside
     on_cluster, returns field by field what the same chunks return run here."""
@@ -184,6 +206,8 @@ def test_a_local_cluster_of_two_returns_the_in_process_chunks(puma):
     _, parts = _chunks_in_process(puma, 300, 4, 100)
     with dask_client(None, 2, 5.0) as client:
         assert len(client.scheduler_info()["workers"]) == 2
+        # The machine's cores shared out between the two local workers.
+        assert task_threads(client) == max(1, (os.cpu_count() or 1) // 2)
         with on_cluster(client, chunk_runs=100):
             spread = gate_falsify(*arguments, **options, runs=300, seed=4)
     _assert_same(spread, merge_results(parts, requested=300, wall_s=1.0))
