@@ -27,7 +27,7 @@ lint: $(STAMP)
 	$(BIN)/ruff check qverify systems proofs reports tests benchmarks
 
 test: $(STAMP) browser lint
-	$(BIN)/python -m pytest -q -n 2 --dist loadfile
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile --durations=20
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_forward_kinematics.py
