@@ -5,8 +5,10 @@
 
 The PUMA 560 RMRC example (``examples/puma560_rmrc.yaml``, proved once here):
 ``qverify.proofs.falsify_distributed.falsify_distributed`` of ``--runs`` runs in chunks of
-``--chunk-runs`` on a fresh LocalCluster of 1 and then 2 worker processes (one thread each,
-one numba thread per task), alternated ``--repeat`` times. Cluster start-up and the workers'
+``--chunk-runs`` on a fresh LocalCluster of 1 and then 2 worker processes (one thread each;
+each task's numba threads the machine's cores shared out among the workers, as the gate runs
+them, or one with ``--one-thread``, which measures how the chunks themselves scale),
+alternated ``--repeat`` times. Cluster start-up and the workers'
 warm-up (imports and a 20-run chunk that loads the compiled kernels) are reported apart from
 the spread itself. CPU seconds are the workers' own (``time.process_time`` in each worker),
 steadier than wall time on a shared machine. Unless ``--no-in-process``, the same runs as one
@@ -66,7 +68,8 @@ def _workers_cpu(client) -> float:
     return sum(client.run(time.process_time).values())
 
 
-def _spread(workers: int, arguments, options, runs: int, chunk_runs: int) -> dict:
+def _spread(workers: int, arguments, options, runs: int, chunk_runs: int,
+            threads: int | None) -> dict:
     started = time.perf_counter()
     with dask_client(None, workers, 5.0) as client:
         start_s = time.perf_counter() - started
@@ -75,7 +78,8 @@ def _spread(workers: int, arguments, options, runs: int, chunk_runs: int) -> dic
         warm_s = time.perf_counter() - warm
         cpu = _workers_cpu(client)
         result = falsify_distributed(*arguments, **options, runs=runs, client=client,
-                                     chunk_runs=chunk_runs, step_budget=math.inf)  # fmt: skip
+                                     chunk_runs=chunk_runs, step_budget=math.inf,
+                                     threads=threads)  # fmt: skip
         cpu = _workers_cpu(client) - cpu
     return dict(start_s=start_s, warm_s=warm_s, wall_s=result.wall_s, cpu_s=cpu,
                 runs=result.runs, rate=result.runs_per_s,
@@ -88,20 +92,25 @@ def main() -> None:
     parser.add_argument("--chunk-runs", type=int, default=1000)
     parser.add_argument("--repeat", type=int, default=1)
     parser.add_argument("--no-in-process", action="store_true")
+    parser.add_argument("--one-thread", action="store_true",
+                        help="one numba thread per task (the chunks' own scaling)")
     options_ = parser.parse_args()
     arguments, options = _problem()
     falsify(*arguments, **options, runs=20)  # compile or load the kernels here first
     stamps = _kernel_stamps()
     runs = options_.runs
+    threads = "one numba thread per task" if options_.one_thread else (
+        "numba threads per task: the cores shared out among the workers")
     print(f"# Falsification of the PUMA 560 RMRC example, {runs} runs in chunks of "
-          f"{options_.chunk_runs}\n")
+          f"{options_.chunk_runs}; {threads}\n")
     print("| where | workers | cluster start (s) | warm-up (s) | wall (s) | workers' CPU (s) "
           "| runs | runs/s | verdict |")
     print("|---|---|---|---|---|---|---|---|---|")
     best: dict[int, float] = {}
     for _ in range(options_.repeat):
         for workers in (1, 2):
-            row = _spread(workers, arguments, options, runs, options_.chunk_runs)
+            row = _spread(workers, arguments, options, runs, options_.chunk_runs,
+                          1 if options_.one_thread else None)
             best[workers] = min(best.get(workers, math.inf), row["wall_s"])
             print(f"| dask LocalCluster | {workers} | {row['start_s']:.2f} | {row['warm_s']:.2f} "
                   f"| {row['wall_s']:.1f} | {row['cpu_s']:.1f} | {row['runs']} "

@@ -46,7 +46,7 @@ from qverify.proofs.status import CheckResult, Status
 
 from qverify.gains import RacGains
 
-__all__ = ["FalsificationResult", "falsify", "DEFAULT_RUNS", "choose_step"]
+__all__ = ["FalsificationResult", "falsify", "DEFAULT_RUNS", "choose_step", "budgeted_runs"]
 
 DEFAULT_RUNS = 1000
 STEP_BUDGET = 6e5  # runs × RK4 steps of one falsification (1000 runs of 6 s at 10 ms)
@@ -764,6 +764,19 @@ def _confirm(setup, batch, families, starts, result, q0, q_dot0, signs, horizon_
     return confirmed
 
 
+def budgeted_runs(gains, trajectory, horizon_s: float, runs: int, step_budget: float):
+    """``(step, horizon on the step grid, runs, note)``: the runs ``step_budget`` (runs × steps)
+    affords, at least 10, and the note saying so when it cuts the request (None otherwise)."""
+    step = choose_step(gains, trajectory, horizon_s)
+    horizon = math.ceil(horizon_s / step - 1e-9) * step  # on the grid
+    affordable = int(min(step_budget, 1e15) // max(1.0, horizon / step))
+    if affordable >= runs:
+        return step, horizon, runs, None
+    note = (f"{runs} runs requested; {affordable} fit the compute budget at a {step:g} s step "
+            "(a long horizon, or stiff gains that need a fine step)")
+    return step, horizon, max(affordable, 10), note
+
+
 def falsify(
     chain,
     controller: str,
@@ -807,15 +820,9 @@ def falsify(
     notes = []
     if total == 0:
         notes.append("no envelope, no finite certified level and no orientation task")
-    step = choose_step(gains, trajectory, horizon_s)
-    horizon_s = math.ceil(horizon_s / step - 1e-9) * step  # on the grid
-    affordable = int(min(step_budget, 1e15) // max(1.0, horizon_s / step))
-    if affordable < runs:
-        notes.append(
-            f"{runs} runs requested; {affordable} fit the compute budget at a {step:g} s step "
-            "(a long horizon, or stiff gains that need a fine step)"
-        )
-        runs = max(affordable, 10)
+    step, horizon_s, runs, note = budgeted_runs(gains, trajectory, horizon_s, runs, step_budget)
+    if note:
+        notes.append(note)
     counts = {k: int(round(runs * v / total)) if total else 0 for k, v in shares.items()}
     if total and sum(counts.values()) == 0:
         counts[max(shares, key=shares.get)] = 1

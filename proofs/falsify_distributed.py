@@ -5,9 +5,9 @@ worker while each keeps :data:`MIN_CHUNK_RUNS`). Chunk ``i`` is one call of
 :func:`qverify.proofs.falsify.falsify` with its own seed, the ``i``-th child of
 ``numpy.random.SeedSequence(seed)`` (``spawn``), so the chunks draw independent starts and a
 run is reproducible from the user's seed and the chunk count; a single chunk keeps the
-user's seed, so it is exactly the one call. Each chunk runs single-threaded on its worker
-(numba's thread count set to 1 for the task): a worker is a core, and two workers on two
-cores do not oversubscribe them.
+user's seed, so it is exactly the one call. Each chunk runs numba on the cores its worker
+owns (:func:`task_threads`: on a LocalCluster the machine's cores shared out among its
+workers, elsewhere one thread per task), so workers do not oversubscribe the cores.
 
 The chunk results are merged into one :class:`~qverify.proofs.falsify.FalsificationResult`
 as one call reports its runs: counts summed (runs, placed per family, unplaced, judged, not
@@ -40,7 +40,7 @@ from qverify.proofs.falsify import (
     LIMIT_KINDS,
     STEP_BUDGET,
     FalsificationResult,
-    choose_step,
+    budgeted_runs,
 )
 from qverify.proofs.falsify import falsify as falsify_here
 
@@ -56,7 +56,6 @@ __all__ = [
     "merge_results",
     "on_cluster",
     "numba_threads",
-    "one_numba_thread",
     "task_threads",
 ]
 
@@ -91,21 +90,6 @@ def chunk_plan(
     children = np.random.SeedSequence(int(seed)).spawn(count)
     seeds = [int(child.generate_state(1, dtype=np.uint64)[0]) for child in children]
     return list(zip(sizes, seeds, strict=True))
-
-
-def _budgeted_runs(gains, trajectory, horizon_s: float, runs: int, step_budget: float):
-    """The runs the budget affords in total and the note a single call writes when it cuts
-    them (the rule of :func:`qverify.proofs.falsify.falsify`, applied once before the split)."""
-    step = choose_step(gains, trajectory, horizon_s)
-    horizon = math.ceil(horizon_s / step - 1e-9) * step
-    affordable = int(min(step_budget, 1e15) // max(1.0, horizon / step))
-    if affordable >= runs:
-        return runs, None
-    note = (
-        f"{runs} runs requested; {affordable} fit the compute budget at a {step:g} s step "
-        "(a long horizon, or stiff gains that need a fine step)"
-    )
-    return max(affordable, 10), note
 
 
 # ---------------------------------------------------------------------- the merge
@@ -228,11 +212,6 @@ def numba_threads(count: int) -> Iterator[None]:
         numba.set_num_threads(previous)
 
 
-def one_numba_thread():
-    """:func:`numba_threads` of one."""
-    return numba_threads(1)
-
-
 def task_threads(client) -> int:
     """numba threads per task on ``client``'s cluster: on a ``LocalCluster`` (one thread per
     worker process, all on this machine) the cores shared out among its workers, so one
@@ -269,14 +248,16 @@ def falsify_distributed(
     step_budget: float = STEP_BUDGET,
     client=None,
     chunk_runs: int = DEFAULT_CHUNK_RUNS,
+    threads: int | None = None,
     **options: Any,
 ) -> FalsificationResult:
     """:func:`qverify.proofs.falsify.falsify` in chunks (:func:`chunk_plan`), on the Dask
     ``client``'s workers, or one after another in this process when ``client`` is None, and
-    merged (:func:`merge_results`). ``options``: the other keywords of ``falsify``.
+    merged (:func:`merge_results`). ``options``: the other keywords of ``falsify``;
+    ``threads``: numba threads per chunk on the cluster (default :func:`task_threads`).
     A chunk that cannot be run raises :class:`DistributedFalsificationError`."""
     started = time.perf_counter()
-    total, note = _budgeted_runs(gains, trajectory, horizon_s, runs, step_budget)
+    _, _, total, note = budgeted_runs(gains, trajectory, horizon_s, runs, step_budget)
     workers = 1 if client is None else max(1, len(client.scheduler_info()["workers"]))
     plan = chunk_plan(total, seed, chunk_runs=chunk_runs, workers=workers)
     arguments = (chain, controller, gains, task, trajectory, start_q, certificate, envelope)
@@ -284,31 +265,50 @@ def falsify_distributed(
     if client is None:
         parts = [_run_chunk(arguments, chunk_options, n, s) for n, s in plan]
     else:
-        parts = _gather(client, arguments, chunk_options, plan)
+        parts = _gather(client, arguments, chunk_options, plan, threads)
     return merge_results(
         parts, requested=runs, wall_s=time.perf_counter() - started,
         notes=[note] if note else [],
     )  # fmt: skip
 
 
-def _gather(client, arguments, options, plan) -> list[FalsificationResult]:
-    """The chunk results in plan order; the inputs are sent to the cluster once."""
-    shared = client.scatter([arguments, options], broadcast=True, hash=False)
-    threads = task_threads(client)
-    futures = [
-        client.submit(_run_chunk, shared[0], shared[1], n, s, threads, pure=False)
-        for n, s in plan
-    ]
+def _gather(client, arguments, options, plan, threads=None) -> list[FalsificationResult]:
+    """The chunk results in plan order; the inputs are sent to the cluster once. A lost
+    worker or connection is :class:`DistributedFalsificationError` (missing evidence); a
+    chunk that raised re-raises its own exception, as the in-process call would. The
+    futures are awaited a second at a time, so Ctrl-C and SIGTERM are handled at once, and
+    every future is cancelled whatever ends the wait."""
+    from distributed import wait
+    from distributed.scheduler import KilledWorker
+
+    futures = []
     try:
-        return client.gather(futures)
-    except Exception as exc:  # noqa: BLE001 — a lost worker or a task that raised
-        for future in futures:
-            with contextlib.suppress(Exception):
-                future.cancel()
+        shared = client.scatter([arguments, options], broadcast=True, hash=False)
+        threads = task_threads(client) if threads is None else threads
+        futures = [
+            client.submit(_run_chunk, shared[0], shared[1], n, s, threads, pure=False)
+            for n, s in plan
+        ]
+        pending = list(futures)
+        while pending:
+            with contextlib.suppress(TimeoutError):
+                pending = list(wait(pending, timeout=1.0, return_when="FIRST_COMPLETED").not_done)
+        return [future.result() for future in futures]
+    except (KilledWorker, OSError) as exc:  # OSError: CommClosedError and other comm failures
+        _cancel(futures)
         raise DistributedFalsificationError(
             f"a falsification chunk could not be run on the Dask cluster: "
             f"{type(exc).__name__}: {exc}"
         ) from exc
+    except BaseException:
+        _cancel(futures)
+        raise
+
+
+def _cancel(futures) -> None:
+    for future in futures:
+        with contextlib.suppress(Exception):
+            future.cancel()
 
 
 # -------------------------------------------------------------- the gate's entry

@@ -709,6 +709,25 @@ def _evaluate_point_on_worker(threads: int, *args) -> dict[str, Any]:
 
 
 @contextlib.contextmanager
+def _workers_ignore_sigint():
+    """Worker processes started in the block ignore SIGINT (an ignored signal stays ignored
+    in a child): Ctrl-C in a terminal reaches the whole process group, and this command,
+    not each worker, handles it (it closes the cluster and kills what is left), so the
+    workers print no KeyboardInterrupt traceback of their own."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+@contextlib.contextmanager
 def dask_client(scheduler: str | None, workers: int, connect_timeout: float):
     """A ``distributed.Client``: to the scheduler at ``scheduler`` (:func:`connect`, within
     ``connect_timeout`` seconds), or to a new ``LocalCluster`` of ``workers`` processes of
@@ -719,13 +738,14 @@ def dask_client(scheduler: str | None, workers: int, connect_timeout: float):
 
     cluster = None
     if scheduler is None:
-        cluster = LocalCluster(
-            n_workers=check_workers(workers),
-            threads_per_worker=1,
-            processes=True,
-            dashboard_address=None,
-            silence_logs=40,
-        )
+        with _workers_ignore_sigint():
+            cluster = LocalCluster(
+                n_workers=check_workers(workers),
+                threads_per_worker=1,
+                processes=True,
+                dashboard_address=None,
+                silence_logs=40,
+            )
         client = Client(cluster)
     else:
         client = connect(scheduler, connect_timeout)
@@ -756,7 +776,12 @@ def _close_dask(client, cluster, timeout_s: float) -> None:
         return
     with contextlib.suppress(Exception):
         cluster.close(timeout=timeout_s)
-    for child in multiprocessing.active_children():  # the nannies and their workers
+    for child in multiprocessing.active_children():  # the nannies, and their workers
+        with contextlib.suppress(Exception):
+            import psutil  # a dependency of distributed
+
+            for worker in psutil.Process(child.pid).children(recursive=True):
+                worker.kill()
         child.kill()
         child.join(1.0)
 

@@ -20,7 +20,6 @@ from qverify.proofs.falsify_distributed import (
     merge_results,
     numba_threads,
     on_cluster,
-    one_numba_thread,
     task_threads,
 )
 from qverify.proofs.falsify_distributed import falsify as gate_falsify
@@ -173,7 +172,7 @@ def test_one_numba_thread_in_the_block_and_back_after():
     from qverify.kernels import launch_worker_threads
 
     before = launch_worker_threads()
-    with one_numba_thread():
+    with numba_threads(1):
         assert numba.get_num_threads() == 1
     assert numba.get_num_threads() == before
 
@@ -212,3 +211,71 @@ def test_a_local_cluster_of_two_returns_the_in_process_chunks(puma):
             spread = gate_falsify(*arguments, **options, runs=300, seed=4)
     _assert_same(spread, merge_results(parts, requested=300, wall_s=1.0))
     assert spread.wall_s > 0 and spread.check().status is Status.PASS
+
+
+def test_a_chunk_that_raises_re_raises_its_own_error_not_missing_evidence(monkeypatch):
+    """A bug in a chunk is the bug (exit 4 in the CLI, as in-process), not "the cluster could
+    not run it"; every future is cancelled."""
+    import qverify.proofs.falsify_distributed as module
+    from distributed import Client, LocalCluster
+
+    def broken(*_):
+        raise ValueError("planted bug in a chunk")
+
+    monkeypatch.setattr(module, "_run_chunk", broken)
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
+                      dashboard_address=None) as cluster, Client(cluster) as client:
+        with pytest.raises(ValueError, match="planted bug"):
+            module._gather(client, (), {}, [(10, 1), (10, 2)], threads=1)
+
+
+def test_ctrl_c_to_the_process_group_during_a_dask_falsification(tmp_path):
+    """A terminal's Ctrl-C reaches the command and its LocalCluster's workers alike: the
+    command exits 130 with nothing written, the workers print no traceback of their own, and
+    none outlives the command."""
+    import signal
+    import subprocess
+    import time
+
+    def terminal_foreground_job():
+        signal.signal(signal.SIGINT, signal.SIG_DFL)  # xdist workers ignore it
+        os.setpgrp()
+
+    junit = tmp_path / "j.xml"
+    example = Path(__file__).resolve().parent.parent / "examples" / "puma560_rmrc.yaml"
+    process = subprocess.Popen(
+        [sys.executable, "-m", "qverify.cli", "check", str(example), "--no-sim", "--falsify",
+         "8000", "--workers", "2", "--junit", str(junit)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        preexec_fn=terminal_foreground_job,
+    )
+    seen = []
+    for line in process.stderr:
+        seen.append(line)
+        if "falsification:" in line:
+            time.sleep(2.0)  # the chunks are running on the workers
+            os.killpg(process.pid, signal.SIGINT)
+            break
+    _, err = process.communicate(timeout=90)
+    err = "".join(seen) + err
+    assert process.returncode == 130, err
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
+    assert "no output of this run was written" in err
+    assert not junit.exists()
+    import psutil  # a dependency of distributed
+
+    def alive_in_group():  # dead children reparented to init may wait to be reaped
+        return [p for p in psutil.process_iter(["status"]) if _group(p) == process.pid
+                and p.info["status"] != psutil.STATUS_ZOMBIE]
+
+    deadline = time.monotonic() + 2.0
+    while alive_in_group() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert alive_in_group() == [], "a worker process outlived the command"
+
+
+def _group(process) -> int | None:
+    try:
+        return os.getpgid(process.pid)
+    except (ProcessLookupError, PermissionError):
+        return None
