@@ -46,32 +46,26 @@ def newton_batch(chain, q, p_goal, xi_goal, rows, iterations=50, tolerance=1e-13
     damped steps as a lone call would (a converged row stops moving)."""
     q = np.array(q, dtype=float, copy=True)
     residual_norm = np.full(len(q), np.inf)
-    active = np.arange(len(q))
-    damping = None
-    for _ in range(iterations):
-        if active.size == 0:
-            break
+
+    def residuals(active):
         p, xi = chain.forward_kinematics(q[active])
         error_q = _product(xi_goal[active], xi * _CONJ)
-        residual = np.concatenate([p_goal[active] - p, 2.0 * error_q[:, 1:]], axis=1)[:, rows]
-        norms = np.linalg.norm(residual, axis=1)
-        residual_norm[active] = norms
-        moving = norms >= tolerance
+        value = np.concatenate([p_goal[active] - p, 2.0 * error_q[:, 1:]], axis=1)[:, rows]
+        residual_norm[active] = np.linalg.norm(value, axis=1)
+        return value
+
+    active = np.arange(len(q))
+    for _ in range(iterations):
+        residual = residuals(active)
+        moving = residual_norm[active] >= tolerance
         active, residual = active[moving], residual[moving]
         if active.size == 0:
-            break
+            return q, residual_norm
         jac = chain.jacobian(q[active])[:, rows, :]
-        if damping is None:
-            damping = 1e-6 * np.eye(jac.shape[1])
-        gram = jac @ np.swapaxes(jac, 1, 2) + damping
+        gram = jac @ np.swapaxes(jac, 1, 2) + 1e-6 * np.eye(jac.shape[1])
         step = np.linalg.solve(gram, residual[..., None])[..., 0]
         q[active] += np.einsum("bji,bj->bi", jac, step)
-    else:
-        if active.size:
-            p, xi = chain.forward_kinematics(q[active])
-            error_q = _product(xi_goal[active], xi * _CONJ)
-            residual = np.concatenate([p_goal[active] - p, 2.0 * error_q[:, 1:]], axis=1)
-            residual_norm[active] = np.linalg.norm(residual[:, rows], axis=1)
+    residuals(active)  # after the last step
     return q, residual_norm
 
 

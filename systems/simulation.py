@@ -314,7 +314,10 @@ def simulate(
     """Run the closed loop from ``initial_error`` (or an explicit ``(q0, q_dot0)``).
 
     A run whose joint speeds exceed ``max_joint_speed`` (rad/s) or whose wall time exceeds
-    ``max_wall_time_s`` is stopped there; ``SimulationResult.terminated_early`` says why.
+    ``max_wall_time_s`` is stopped there; ``SimulationResult.terminated_early`` says why. A
+    sampled run is judged after chunks of about 20 ms of simulated time (whole control
+    periods): the stop sample, reason and logs are those of a check at every sample, but the
+    wall time is read once per chunk, so one stiff chunk can overrun the budget.
     """
     if initial_state is None:
         q0, q_dot0 = initial_state_from_error(spec, initial_error or InitialError())
