@@ -106,7 +106,7 @@ def main() -> None:
     stamps = _kernel_stamps()
     print(f"| local (this process) | - | 1 | - | {local.wall_s:.2f} | - "
           f"| {points / local.wall_s:.2f} |")
-    best: dict[tuple[bool, int], float] = {}
+    best: dict[tuple, float] = {}
     for _ in range(options.repeat):
         for plain in (False, True):
             for workers in (1, 2):
@@ -114,9 +114,22 @@ def main() -> None:
                 key = (plain, workers)
                 best[key] = min(best.get(key, float("inf")), wall)
                 label = "evaluate_point (numba default threads)" if plain else \
-                    "run_sweep (one numba thread per task)"
+                    "run_sweep on a given scheduler (one numba thread per task)"
                 print(f"| dask LocalCluster | {label} | {workers} | {start_s:.2f} | {wall:.2f} "
                       f"| {cpu:.1f} | {points / wall:.2f} |", flush=True)
+    for _ in range(options.repeat):
+        for workers in (1, 2):  # as `qverify sweep --workers K` runs: its own LocalCluster
+            started = time.perf_counter()
+            table = run_sweep(EXAMPLE, axes, executor="dask", workers=workers, progress=None)
+            wall = time.perf_counter() - started
+            key = ("cli", workers)
+            best[key] = min(best.get(key, float("inf")), wall)
+            print(f"| `sweep --workers {workers}` (its LocalCluster; numba threads = cores / "
+                  f"workers) | run_sweep | {workers} | in the wall | {wall:.2f} | - "
+                  f"| {points / wall:.2f} |", flush=True)
+            assert len(table.rows) == points
+    print(f"\nspeed-up with 2 workers, `sweep --workers K` (best of {options.repeat}, cluster "
+          f"start included): {best[('cli', 1)] / best[('cli', 2)]:.2f}x")
     for plain, label in ((False, "run_sweep"), (True, "plain evaluate_point tasks")):
         print(f"\nspeed-up with 2 workers, {label} (best of {options.repeat}): "
               f"{best[(plain, 1)] / best[(plain, 2)]:.2f}x")
