@@ -31,9 +31,8 @@ sys.path.insert(0, str(ROOT / "tests"))
 
 from qverify.proofs.falsify import falsify  # noqa: E402
 from qverify.proofs.falsify_distributed import falsify_distributed  # noqa: E402
-from test_falsify import _proved  # noqa: E402
+from test_falsify_distributed import puma_problem  # noqa: E402
 
-from qverify.gate import envelope_of  # noqa: E402
 from qverify.sweep import dask_client  # noqa: E402
 
 KERNELS = ROOT / "qverify" / "kernels"
@@ -44,18 +43,7 @@ def _kernel_stamps() -> dict[str, int]:
 
 
 def _problem():
-    config, certificate, gains = _proved("puma560_rmrc.yaml")
-    req = config.requirements
-    settle = req.settle_time_s or config.trajectory.end_time
-    arguments = (config.chain, config.controller, gains, config.task, config.trajectory,
-                 config.start_q, certificate, envelope_of(config))  # fmt: skip
-    options = dict(
-        horizon_s=max(settle, config.trajectory.end_time) + 1.0,
-        tolerance_position_m=req.tolerance_position_m,
-        tolerance_orientation_deg=req.tolerance_orientation_deg,
-        min_singularity_margin=req.min_singularity_margin,
-    )
-    return arguments, options
+    return puma_problem()
 
 
 def _warm_worker(arguments, options) -> None:

@@ -33,6 +33,11 @@ from test_falsify import _proved  # noqa: E402
 
 @pytest.fixture(scope="module")
 def puma():
+    return puma_problem()
+
+
+def puma_problem():
+    """``(arguments, options)`` of ``falsify`` for the PUMA RMRC example (proved here)."""
     config, certificate, gains = _proved("puma560_rmrc.yaml")
     req = config.requirements
     settle = req.settle_time_s or config.trajectory.end_time

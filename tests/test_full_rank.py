@@ -45,14 +45,18 @@ def test_jacobian_lipschitz_bound_holds_at_random_pairs(name, task):
     assert np.max(ratio) >= 0.2 * bound  # not vacuous
 
 
-def test_path_sigma_bound_is_below_a_dense_path(puma):
+def _turning_path(puma):
+    """``(q0, trajectory, rows, lipschitz, extents)``: 10 cm and 0.6 rad from ``qn`` in 2 s."""
     q0 = puma.named_pose("qn")
     p, xi = puma.forward_kinematics(q0)
     turn = quaternion_product(quaternion_from_axis_angle([1, 0, 0], 0.6), xi)
     trajectory = Trajectory(p, xi, [Waypoint(p + [0.05, 0.1, 0.0], turn, 2.0)])
     rows = slice(0, 6)
-    lipschitz = jacobian_lipschitz(puma, rows)
-    extents = _task_extents(trajectory, "pose")
+    return q0, trajectory, rows, jacobian_lipschitz(puma, rows), _task_extents(trajectory, "pose")
+
+
+def test_path_sigma_bound_is_below_a_dense_path(puma):
+    q0, trajectory, rows, lipschitz, extents = _turning_path(puma)
     coarse = np.linspace(0, 2, 801)
     path = track_trajectory(puma, q0, trajectory, coarse, rows)
     bound = path_sigma_lower_bound(coarse, singularity_margin(puma.jacobian(path)), extents,
@@ -88,13 +92,7 @@ def test_batched_newton_matches_one_solve_per_row(name):
 def test_refined_path_solves_the_path_and_meets_its_interval_rule(puma):
     """Every refined sample reaches the desired pose at its time, stays on the continuation
     branch of a sequential solve, and every interval satisfies the refinement's rule."""
-    q0 = puma.named_pose("qn")
-    p, xi = puma.forward_kinematics(q0)
-    turn = quaternion_product(quaternion_from_axis_angle([1, 0, 0], 0.6), xi)
-    trajectory = Trajectory(p, xi, [Waypoint(p + [0.05, 0.1, 0.0], turn, 2.0)])
-    rows = slice(0, 6)
-    lipschitz = jacobian_lipschitz(puma, rows)
-    extents = _task_extents(trajectory, "pose")
+    q0, trajectory, rows, lipschitz, extents = _turning_path(puma)
     coarse = np.linspace(0, 2, 41)
     t, q = refine_path(puma, trajectory, rows, coarse,
                        track_trajectory(puma, q0, trajectory, coarse, rows), lipschitz, extents)
