@@ -284,3 +284,24 @@ def _group(process) -> int | None:
         return os.getpgid(process.pid)
     except (ProcessLookupError, PermissionError):
         return None
+
+
+def test_check_with_workers_spreads_the_falsification_and_reports_every_run(tmp_path):
+    """`qverify check --falsify N --workers 2`: exit 0 on the passing example, the JSON's
+    falsification made the N runs (merged from the chunks) and passes; `--workers` with a
+    scheduler too is exit 2, naming both."""
+    import json
+    import subprocess
+
+    example = Path(__file__).resolve().parent.parent / "examples" / "puma560_rmrc.yaml"
+    command = [sys.executable, "-m", "qverify.cli", "check", str(example), "--no-sim", "--json"]
+    spread = subprocess.run([*command, "--falsify", "1500", "--workers", "2"],
+                            capture_output=True, text=True, timeout=300)
+    assert spread.returncode == 0, spread.stderr
+    check = next(c for c in json.loads(spread.stdout)["checks"] if c["id"] == "falsification")
+    assert check["status"] == "pass" and check["runs"] == check["requested"] == 1500
+    assert "chunks on 2 Dask worker(s)" in spread.stderr
+    both = subprocess.run([*command, "--workers", "2", "--scheduler", "tcp://127.0.0.1:1"],
+                          capture_output=True, text=True, timeout=120)
+    assert both.returncode == 2, both.stderr
+    assert "--workers" in both.stderr and "--scheduler" in both.stderr
