@@ -293,16 +293,26 @@ def _gather(client, arguments, options, plan, threads=None) -> list[Falsificatio
         while pending:
             with contextlib.suppress(TimeoutError):
                 pending = list(wait(pending, timeout=1.0, return_when="FIRST_COMPLETED").not_done)
-        return [future.result() for future in futures]
-    except (KilledWorker, OSError) as exc:  # OSError: CommClosedError and other comm failures
+    except OSError as exc:  # the connection: CommClosedError and other comm failures
         _cancel(futures)
-        raise DistributedFalsificationError(
-            f"a falsification chunk could not be run on the Dask cluster: "
-            f"{type(exc).__name__}: {exc}"
-        ) from exc
+        raise _lost(exc) from exc
     except BaseException:
         _cancel(futures)
         raise
+    for future in futures:  # every one is done: a task's own error is its exception
+        if future.status == "error":
+            error = future.exception()
+            if isinstance(error, KilledWorker):  # the worker died under it
+                raise _lost(error) from error
+            raise error
+    return [future.result() for future in futures]
+
+
+def _lost(error: BaseException) -> DistributedFalsificationError:
+    return DistributedFalsificationError(
+        f"a falsification chunk could not be run on the Dask cluster: "
+        f"{type(error).__name__}: {error}"
+    )
 
 
 def _cancel(futures) -> None:

@@ -224,14 +224,20 @@ def test_a_chunk_that_raises_re_raises_its_own_error_not_missing_evidence(monkey
     import qverify.proofs.falsify_distributed as module
     from distributed import Client, LocalCluster
 
+    planted = {"error": ValueError("planted bug in a chunk")}
+
     def broken(*_):
-        raise ValueError("planted bug in a chunk")
+        raise planted["error"]
 
     monkeypatch.setattr(module, "_run_chunk", broken)
     with LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
                       dashboard_address=None) as cluster, Client(cluster) as client:
         with pytest.raises(ValueError, match="planted bug"):
             module._gather(client, (), {}, [(10, 1), (10, 2)], threads=1)
+        # An OSError of the chunk's own code is its error too, not a lost connection.
+        planted["error"] = FileNotFoundError("planted: a chunk's own file")
+        with pytest.raises(FileNotFoundError, match="planted"):
+            module._gather(client, (), {}, [(10, 3)], threads=1)
 
 
 def test_ctrl_c_to_the_process_group_during_a_dask_falsification(tmp_path):
