@@ -169,17 +169,24 @@ def _counts(simulator):
     )
 
 
+def _plant_and_model(chain):
+    """A builder with the arm's plant in it, and a separate copy of the arm as the
+    controller's model."""
+    builder = DiagramBuilder()
+    plant = builder.AddSystem(MultibodyPlant(0.0))
+    add_arm_to_plant(plant, chain)
+    model = MultibodyPlant(0.0)
+    add_arm_to_plant(model, chain)
+    return builder, plant, model
+
+
 def joint_space_loop(chain, spline, x0, duration, accuracy, python, period=None):
     """Plant + joint-trajectory source + Drake's C++ IDC (or the Python floor). With
     ``period``: behind a ZeroOrderHold, in simulate()'s diagram shape (saturation, loggers
     of the state and the held torque, read out after the run)."""
 
     def run():
-        builder = DiagramBuilder()
-        plant = builder.AddSystem(MultibodyPlant(0.0))
-        add_arm_to_plant(plant, chain)
-        model = MultibodyPlant(0.0)
-        add_arm_to_plant(model, chain)
+        builder, plant, model = _plant_and_model(chain)
         n = chain.dof
         if python:
             controller = builder.AddSystem(PythonInverseDynamics(model))
@@ -223,11 +230,7 @@ def task_space_loop(chain, controller_class, gains, trajectory, x0, duration, ac
     """Plant + trajectory source + a qverify controller built from a MultibodyPlant model."""
 
     def run():
-        builder = DiagramBuilder()
-        plant = builder.AddSystem(MultibodyPlant(0.0))
-        add_arm_to_plant(plant, chain)
-        model = MultibodyPlant(0.0)
-        add_arm_to_plant(model, chain)
+        builder, plant, model = _plant_and_model(chain)
         controller = builder.AddSystem(controller_class(model, gains, chain.tool_name))
         source = builder.AddSystem(DesiredTrajectorySource(trajectory))
         builder.Connect(plant.get_state_output_port(), controller.get_input_port_estimated_state())  # noqa: E501

@@ -174,8 +174,11 @@ def test_a_candidate_the_finer_steps_do_not_reproduce_is_not_counted(puma, monke
     calls = _patched_integrate(monkeypatch, artefact)
     result = _falsify(config, certificate, gains, runs=10)
     check = result.check()
-    # h/4 refuted them all, a batch at a time: no re-run at h/16.
-    assert len(calls) >= 2 and all(c == pytest.approx(calls[0] / 4) for c in calls[1:])
+    # h/4 refuted them all, a batch at a time: one h/4 call per batch, none at h/16.
+    from qverify.proofs.falsify import CONFIRMATION_BATCH
+
+    assert len(calls) == 1 + math.ceil(result.unconfirmed / CONFIRMATION_BATCH)
+    assert all(c == pytest.approx(calls[0] / 4) for c in calls[1:])
     assert result.counterexamples == []
     assert result.unconfirmed == result.placed["envelope"] > 0
     assert check.status is Status.PASS, check.reason
