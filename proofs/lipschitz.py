@@ -28,6 +28,17 @@ Derivation in ``docs/decay_and_settle_time.md`` (section 5, item 1); in brief:
    circle lies in the regular ``N``-gon with vertices at radius ``1 / cos(π/N)`` (enlarged by
    a few units of round-off), so the supremum over the circles is at most the maximum over
    the ``Π N_k`` vertex tuples (a prismatic joint: the two ends of its interval).
+   **Evaluation at the vertices.** An affine ``f`` on R² is fixed by its values at the cube
+   roots of unity ``n_i``: ``f(w) = Σ_i ℓ_i(w) f(n_i)`` with ``ℓ_i(w) = (1 + 2 w·n_i) / 3``
+   (``Σ n_i = 0`` and ``Σ n_i n_iᵀ = (3/2) I``). Applied in each variable, ``T`` at any tuple
+   is ``Σ Π_k ℓ_{i_k}(w_k) T(n_{i_1}, …, n_{i_m})``: ``3^m`` tensors at real configurations,
+   computed once (``m <= 6`` here: at most 729), then one small matrix product per variable
+   for the whole vertex grid. This is an identity of multi-affine functions, not an
+   approximation; ``tests/test_lipschitz_bound.py`` holds it to the direct evaluation.
+   **Polygon sizes.** The gap at joint ``k``'s vertices is about ``(1/cos(π/N_k) - 1)`` of
+   the part of ``T`` that moves with it, so ``N_k`` is taken proportional to the square root
+   of that part's Frobenius norm over the node grid (its ``(c, s)`` coefficients), within
+   :data:`MAX_TUPLES` tuples; any sizes give a valid bound.
 4. **Vertex value.** At each tuple, ``||T|| <= min`` of the spectral norms of its three
    unfoldings (rows × (j, k), k × (r, j), j × (r, k)): each relaxes two of the rank-one
    factors ``y ⊗ x ⊗ v`` to an arbitrary unit matrix. Each is ``sqrt(λ_max)`` of a Gram
@@ -52,13 +63,23 @@ Derivation in ``docs/decay_and_settle_time.md`` (section 5, item 1); in brief:
    Weyl's theorem moves ``λ_max`` by at most ``||E||_2``); a relative margin of ``1e-9 tr G``
    (``tr G = ||T||_F² >= ||G||_2``) covers it and the forming of ``G`` by many orders of
    magnitude. The entries of ``T`` are products of at most ``2n`` factors of norm at most
-   ``ρ = 1/cos(π/N)`` times the arm scale; an absolute margin ``1e-10 n ρ^n (scale + 1)``
-   covers their round-off. The result is rounded up.
+   ``ρ = 1/cos(π/N)`` times the arm scale, each computed to a few ``n u`` of that at the
+   nodes; the interpolation sums them with weights of absolute sum at most
+   ``Λ = Π_k max_vertex Σ_i |ℓ_i|`` (at most ``(1 + 4ρ/3)^m``), adding ``(m + 2) u Λ`` relative.
+   An absolute margin ``1e-10 n Λ ρ^n (scale + 1)`` covers the error of every entry, and of
+   the Frobenius norm of the error over the ``<= 6 n²`` entries (which bounds its effect on
+   ``||T||``), by orders of magnitude. The result is rounded up.
 
 The vertex count is capped by :data:`MAX_TUPLES` (a fixed count, so the number is
-reproducible): ``N`` is the largest that fits, per joint. The bound is proved whatever ``N``;
-a larger ``N`` only makes it tighter (the gap at the polygon's vertices is ``1/cos(π/N) - 1``
-of the part of ``T`` that depends on the joint).
+reproducible). The bound is proved whatever the ``N_k``; larger ones only make it tighter.
+
+**Why not a branch and bound over arcs.** An arc of half-angle ``φ`` lies in the triangle
+``e^{i(θ0 ± φ)}``, ``e^{iθ0}/cos φ``, and a product of arcs could be bounded by its ``3^m``
+triangle-vertex tuples, split where the bound is high. The landscape is too flat for it to
+pay: over uniform random angles, 59% (PUMA pose) and 42% (Panda pose) of the configurations
+have ``||T||`` within 10% of the largest sampled value, so almost every box must be split to
+the same width, and a uniform grid of polygons needs one tuple per cell where boxes need
+``3^m`` (``2^m`` with shared vertices).
 """
 
 from __future__ import annotations
@@ -66,6 +87,7 @@ from __future__ import annotations
 import itertools
 import math
 import threading
+from collections.abc import Callable, Iterator
 
 import numpy as np
 from numpy.typing import NDArray
@@ -80,17 +102,20 @@ Array = NDArray[np.float64]
 __all__ = ["MAX_TUPLES", "derivative_tensor_multiaffine", "vertex_lipschitz_bound",
            "clear_lipschitz_cache"]
 
-#: Vertex tuples evaluated at most per arm and rows (about 40 µs each).
-MAX_TUPLES = 6000
+#: Vertex tuples evaluated at most per arm and rows (about 15 µs each, mostly the
+#: unfoldings' eigenvalues).
+MAX_TUPLES = 40000
 #: Tuples given the finest pose cover at most (about 2 ms each); a fixed count.
 MAX_TIGHTENED = 64
+#: Tuple tightenings of any stage at most (0.1-1 ms each); a fixed count.
+MAX_LAZY = 1024
 #: Smallest and largest polygon size per revolute variable.
 _MIN_SIDES, _MAX_SIDES = 4, 64
 _UNIT_ROUNDOFF = float(np.finfo(float).eps) / 2.0
 _RELATIVE_MARGIN = 1e-9
 _ABSOLUTE_MARGIN = 1e-10
-_CHUNK = 2048
-_METHOD_VERSION = "polygon-vertex-unfolding-sphere-2"
+_CHUNK = 8192
+_METHOD_VERSION = "polygon-lagrange-weighted-3"
 #: Subdivision levels of the geodesic sphere cover, tried in turn (module docstring, item 4).
 _SPHERE_LEVELS = (1, 2)
 _POSE_LEVELS = (1,)
@@ -211,19 +236,41 @@ def _variables(chain: SerialChain, rows: slice) -> list[int]:
     return variables
 
 
-def _sides(chain: SerialChain, variables: list[int]) -> list[int]:
-    """Polygon sizes (revolute) or 2 (prismatic) with a product at most :data:`MAX_TUPLES`."""
+def _sides(chain: SerialChain, variables: list[int], weights: list[float] | None = None,
+           budget: int | None = None) -> list[int]:
+    """Polygon sizes (revolute) or 2 (prismatic) with a product at most ``budget``
+    (:data:`MAX_TUPLES`). Without ``weights`` every revolute variable gets the same size (up to
+    one); with them, joint ``k`` gets about ``sqrt(weights[k])`` times a common factor (the
+    gap at its vertices is about ``weight_k (1/cos(π/N_k) - 1) ≈ weight_k π²/(2 N_k²)``), each
+    at least :data:`_MIN_SIDES`. A deterministic function of its arguments."""
+    budget = MAX_TUPLES if budget is None else budget
     revolute = [i for i in variables if chain.revolute_mask[i]]
     fixed = 2 ** (len(variables) - len(revolute))
     if not revolute:
         return [2] * len(variables)
-    per = _MIN_SIDES
-    while per < _MAX_SIDES and fixed * (per + 1) ** len(revolute) <= MAX_TUPLES:
-        per += 1
-    sides = {i: per for i in revolute}
-    for i in revolute:  # spend what is left one joint at a time
-        if per < _MAX_SIDES and fixed * math.prod(sides.values()) // per * (per + 1) <= MAX_TUPLES:
-            sides[i] = per + 1
+    if weights is None:
+        relative = {i: 1.0 for i in revolute}
+    else:
+        given = dict(zip(variables, weights, strict=True))
+        top = max(given[i] for i in revolute)
+        relative = {i: math.sqrt(max(given[i], 1e-6 * top) / top) if top > 0 else 1.0
+                    for i in revolute}
+
+    def sizes(scale: float) -> dict[int, int]:
+        return {i: min(_MAX_SIDES, max(_MIN_SIDES, int(scale * relative[i]))) for i in revolute}
+
+    low, high = 0.0, float(_MAX_SIDES) / min(relative.values()) + 1.0
+    for _ in range(60):  # the largest common factor whose sizes fit the budget
+        middle = (low + high) / 2.0
+        if fixed * math.prod(sizes(middle).values()) <= budget:
+            low = middle
+        else:
+            high = middle
+    sides = sizes(low)
+    for i in sorted(revolute, key=lambda i: -relative[i]):  # spend what is left, one at a time
+        if sides[i] < _MAX_SIDES and fixed * math.prod(sides.values()) // sides[i] * (
+                sides[i] + 1) <= budget:
+            sides[i] += 1
     return [sides.get(i, 2) for i in variables]
 
 
@@ -351,14 +398,16 @@ def _pose_filter(tensor: Array) -> Array:
     return np.sqrt(parts[0] ** 2 + parts[1] ** 2) * (1.0 + _RELATIVE_MARGIN)
 
 
-def _tight_bounds(tensor: Array, rows: slice, unfolding: Array) -> float:
-    """``max_b`` of an upper bound on ``||T_b||`` over the tuples (module docstring, item 4).
+def _tight_bounds(fetch: Callable[[NDArray[np.intp]], Array], rows: slice,
+                  unfolding: Array) -> float:
+    """``max_b`` of an upper bound on ``||T_b||`` over the tuples (module docstring, item 4);
+    ``fetch(indices)`` returns the tensors of those tuples.
 
     Every tuple starts at its unfolding bound; the tuples above every tuple already at the
     finest stage are tightened one stage at a time (the largest first, :data:`_LAZY_CHUNK`
     at a time) until none is, or a tuple's turn comes after :data:`MAX_TIGHTENED` tightenings
-    of the last pose stage. Each stage gives a valid bound, so the maximum is one whenever
-    it stops."""
+    of the last pose stage or :data:`MAX_LAZY` of any stage. Each stage gives a valid bound,
+    so the maximum is one whenever it stops."""
     pose = rows.stop - rows.start == 6
     if pose:
         stages = [_pose_filter] + [
@@ -369,7 +418,7 @@ def _tight_bounds(tensor: Array, rows: slice, unfolding: Array) -> float:
     bound = unfolding.copy()
     stage = np.zeros(bound.size, dtype=np.intp)
     final = len(stages)
-    spent = 0
+    spent = total = 0
     while True:
         finished = bound[stage == final]
         floor = float(np.max(finished)) if finished.size else 0.0
@@ -377,6 +426,9 @@ def _tight_bounds(tensor: Array, rows: slice, unfolding: Array) -> float:
         if candidates.size == 0:
             break
         chunk = candidates[np.argsort(-bound[candidates], kind="stable")[:_LAZY_CHUNK]]
+        if total >= MAX_LAZY:
+            return float(np.max(bound))
+        total += chunk.size
         for level in np.unique(stage[chunk]):
             selected = chunk[stage[chunk] == level]
             if level == final - 1 and pose:
@@ -384,9 +436,10 @@ def _tight_bounds(tensor: Array, rows: slice, unfolding: Array) -> float:
                     return float(np.max(bound))
                 selected = selected[: MAX_TIGHTENED - spent]
                 spent += selected.size
-            bound[selected] = np.minimum(bound[selected], stages[level](tensor[selected]))
+            bound[selected] = np.minimum(bound[selected], stages[level](fetch(selected)))
             stage[selected] += 1
     return float(np.max(bound))
+
 
 def _arm_scale(chain: SerialChain) -> float:
     scale = sum(float(np.linalg.norm(j.origin_position)) for j in chain.joints)
@@ -397,14 +450,96 @@ def _arm_scale(chain: SerialChain) -> float:
     return scale
 
 
+#: Interpolation nodes of a revolute variable: the cube roots of unity (module docstring, item 3).
+_NODES = np.stack([np.cos(2.0 * np.pi * np.arange(3) / 3.0),
+                   np.sin(2.0 * np.pi * np.arange(3) / 3.0)], axis=1)
+
+
+def lagrange_weights(points: Array) -> Array:
+    """(P, 3): ``ℓ_i(w) = (1 + 2 w·n_i) / 3`` at each point ``w`` of ``points`` (P, 2), the
+    weights with ``f(w) = Σ_i ℓ_i(w) f(n_i)`` for every affine ``f`` on R², ``n_i`` the cube
+    roots of unity (module docstring, item 3)."""
+    return (1.0 + 2.0 * np.asarray(points, dtype=float) @ _NODES.T) / 3.0
+
+
+def _node_grid(chain: SerialChain, rows: slice, variables: list[int]) -> Array:
+    """``T`` at every tuple of nodes, shape ``(*p, n, r, n)`` with ``p_k`` = 3 (revolute: the
+    cube roots of unity, real configurations) or 2 (prismatic: the two limits); the joints
+    outside ``variables`` at angle or offset 0."""
+    n = chain.dof
+    choices = [_NODES if chain.revolute_mask[i] else
+               np.array([chain.joints[i].lower, chain.joints[i].upper], dtype=float)
+               for i in variables]
+    counts = [len(c) for c in choices]
+    tuples = list(itertools.product(*[range(c) for c in counts]))
+    index = np.array(tuples, dtype=np.intp).reshape(len(tuples), len(variables))
+    batch = index.shape[0]
+    values: list[Array] = [np.tile([1.0, 0.0], (batch, 1)) if chain.revolute_mask[i]
+                           else np.zeros(batch) for i in range(n)]
+    for column, i in enumerate(variables):
+        values[i] = choices[column][index[:, column]]
+    tensor = derivative_tensor_multiaffine(chain, values)[:, :, rows, :]
+    return tensor.reshape(*counts, *tensor.shape[1:])
+
+
+def _amplitudes(grid: Array) -> list[float]:
+    """Per variable, the Frobenius norm of the part of ``T`` that moves with it (its ``(c, s)``
+    coefficients over the node grid; 1 for a prismatic variable): the polygon sizes' weights."""
+    result = []
+    for k in range(grid.ndim - 3):
+        moved = np.moveaxis(grid, k, 0)
+        if moved.shape[0] == 3:
+            part = np.tensordot(2.0 / 3.0 * _NODES.T, moved, axes=(1, 0))
+            result.append(float(np.linalg.norm(part)))
+        else:
+            result.append(1.0)
+    return result
+
+
+def _tuple_tensors(grid: Array, weights: list[Array], flat: NDArray[np.intp]) -> Array:
+    """``T`` at the vertex tuples of flat (C-order) indices ``flat``: ``Σ Π_k W_k[i_k, ·] G``."""
+    counts = [w.shape[0] for w in weights]
+    digits = np.unravel_index(flat, counts)
+    combined = np.ones((flat.size, 1))
+    for w, d in zip(weights, digits, strict=True):
+        combined = (combined[:, :, None] * w[d][:, None, :]).reshape(flat.size, -1)
+    nodes = grid.reshape(combined.shape[1], -1)
+    return (combined @ nodes).reshape(flat.size, *grid.shape[-3:])
+
+
+def _grid_chunks(grid: Array, weights: list[Array]) -> Iterator[Array]:
+    """``T`` at every vertex tuple (C order of the index grid), a chunk at a time: the last
+    variables' weights are applied to the node grid once, the first ones per chunk (one matrix
+    product each)."""
+    m = len(weights)
+    counts = [w.shape[0] for w in weights]
+    head = m
+    while head > 0 and math.prod(counts[head - 1:]) <= _CHUNK:
+        head -= 1
+    tail = grid
+    for k in range(m - 1, head - 1, -1):
+        tail = np.moveaxis(np.tensordot(weights[k], tail, axes=(1, k)), 0, k)
+    tail_count = math.prod(counts[head:])
+    nodes = tail.reshape(math.prod(grid.shape[:head]), -1)
+    per = max(1, _CHUNK // tail_count)
+    head_tuples = math.prod(counts[:head])
+    for start in range(0, head_tuples, per):
+        flat = np.arange(start, min(start + per, head_tuples))
+        digits = np.unravel_index(flat, counts[:head]) if head else ()
+        combined = np.ones((flat.size, 1))
+        for w, d in zip(weights[:head], digits, strict=True):
+            combined = (combined[:, :, None] * w[d][:, None, :]).reshape(flat.size, -1)
+        yield (combined @ nodes).reshape(flat.size * tail_count, *grid.shape[-3:])
+
+
 def vertex_lipschitz_bound(chain: SerialChain, rows: slice = slice(0, 6), *,
                            sphere_cover: bool = False) -> float:
     """Proved ``L >= sup ||dJ_r(q)[v]||_2`` over ``|v| = 1`` and the region of the module
     docstring (every revolute angle, prismatic joints within limits), hence
     ``||J_r(q) - J_r(q')||_2 <= L |q - q'|_2``. ``inf`` when a prismatic joint the bound depends
     on has an infinite limit. Cached in-process by geometry, limits and rows.
-    ``sphere_cover=True`` adds the sphere cover of item 4 (2-10% tighter, ~1 s more per arm
-    and rows unloaded: off in the gate, which runs this in every check)."""
+    ``sphere_cover=True`` adds the sphere cover of item 4 (a few percent tighter, about a
+    second more per arm and rows: off in the gate, which runs this in every check)."""
     from qverify.proofs.jacobian_bounds import chain_geometry_key
 
     if rows.start not in (0, 3) or rows.stop not in (3, 6) or rows.start >= rows.stop:
@@ -420,42 +555,30 @@ def vertex_lipschitz_bound(chain: SerialChain, rows: slice = slice(0, 6), *,
         finite = np.isfinite(joint.lower) and np.isfinite(joint.upper)
         if joint.kind == "prismatic" and not finite:
             return math.inf
-    sides = _sides(chain, variables)
     n = chain.dof
-    options: list[Array] = []
-    radius = 1.0
+    grid = _node_grid(chain, rows, variables)
+    sides = _sides(chain, variables, _amplitudes(grid))
+    weights: list[Array] = []
+    radius, lebesgue = 1.0, 1.0
     for i, count in zip(variables, sides, strict=True):
-        joint = chain.joints[i]
-        if joint.kind == "revolute":
+        if chain.revolute_mask[i]:
             apex = (1.0 + 8.0 * _UNIT_ROUNDOFF) / math.cos(math.pi / count)
             angles = 2.0 * np.pi * np.arange(count) / count
-            options.append(np.stack([np.cos(angles), np.sin(angles)], axis=1) * apex)
+            weight = lagrange_weights(np.stack([np.cos(angles), np.sin(angles)], axis=1) * apex)
             radius = max(radius, apex)
+            lebesgue *= float(np.max(np.sum(np.abs(weight), axis=1)))
         else:
-            options.append(np.array([joint.lower, joint.upper], dtype=float))
-    tuples = list(itertools.product(*[range(s) for s in sides]))
-    index = np.array(tuples, dtype=np.intp).reshape(len(tuples), len(variables))
-    tensors, unfolding = [], []
-    for start in range(0, index.shape[0], _CHUNK):
-        chunk = index[start : start + _CHUNK]
-        batch = chunk.shape[0]
-        values: list[Array] = []
-        for i in range(n):
-            if chain.revolute_mask[i]:
-                values.append(np.tile([1.0, 0.0], (batch, 1)))
-            else:
-                values.append(np.zeros(batch))
-        for column, i in enumerate(variables):
-            values[i] = options[column][chunk[:, column]]
-        tensor = derivative_tensor_multiaffine(chain, values)[:, :, rows, :]
-        tensors.append(tensor)
-        unfolding.append(np.sqrt(_unfolding_bound_squared(tensor)) * (1.0 + _RELATIVE_MARGIN))
-    unfolded = np.concatenate(unfolding)
+            weight = np.eye(2)
+        weights.append(weight)
+    unfolded = np.concatenate([
+        np.sqrt(_unfolding_bound_squared(tensor)) * (1.0 + _RELATIVE_MARGIN)
+        for tensor in _grid_chunks(grid, weights)])
     if sphere_cover:
-        largest = _tight_bounds(np.concatenate(tensors), rows, unfolded) ** 2
+        largest = _tight_bounds(lambda flat: _tuple_tensors(grid, weights, flat), rows,
+                                unfolded) ** 2
     else:
         largest = float(np.max(unfolded)) ** 2
-    margin = _ABSOLUTE_MARGIN * n * radius**n * (_arm_scale(chain) + 1.0)
+    margin = _ABSOLUTE_MARGIN * n * lebesgue * radius**n * (_arm_scale(chain) + 1.0)
     bound = math.sqrt(largest) * (1.0 + _RELATIVE_MARGIN) + margin
     bound = float(np.nextafter(bound, np.inf))
     with _lock:

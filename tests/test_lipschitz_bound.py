@@ -8,7 +8,10 @@ and far), and the operator norm ``sup_{|v|=1} ||dJ(q)[v]||_2`` of the derivative
 closed-form ``J_dot`` (held to central finite differences of ``J``) maximised over ``v`` by
 a higher-order power iteration. The multi-affine tensor of ``proofs/lipschitz.py`` is held to
 the kinematics module's ``J_dot`` on the circles and to exact affinity in each ``(cos, sin)``
-pair off them (what the vertex argument needs), and a planted missing term is caught.
+pair off them (what the vertex argument needs), its evaluation on the vertex grid (Lagrange
+weights at the cube roots of unity) to the direct evaluation at the same vertices, the
+polygon to containing the circle (with a planted polygon that does not), and a planted
+missing term is caught.
 """
 
 from __future__ import annotations
@@ -102,8 +105,9 @@ def test_lipschitz_bound_dominates_the_derivative_operator_norm(name, task):
         q[top[better]], norms[top[better]] = trial[better], trial_norms[better]
     sampled = float(np.max(norms))
     assert sampled <= bound
-    # Not vacuous: the bound is 1.1-2.0x the sampled supremum (docs).
-    assert sampled >= bound / 2.1
+    # Tight: within 1.3x of the sampled supremum on the PUMA, UR5e and the wrist; the Panda's
+    # five variables leave it at 1.34-1.51x (BENCHMARKS.md, "Lipschitz constant of J").
+    assert bound <= (1.55 if name.startswith("panda") else 1.3) * sampled
     if task == "pose" and not name.endswith("_urdf"):
         # The sphere-cover variant (off in the gate: it costs ~1 s per arm for 2-4%) is a
         # bound too, and no looser.
@@ -184,3 +188,81 @@ def test_sphere_cover_bounds_the_injective_norm_of_random_tensors(level):
         y /= np.linalg.norm(y, axis=1, keepdims=True)
         sampled = np.linalg.norm(np.einsum("ur,bkrj->bukj", y, part), 2, axis=(2, 3)).max(1)
         assert np.all(sampled <= bound)
+
+
+@pytest.mark.parametrize("name", ["puma560", "ur5e", "panda", "spherical_wrist"])
+@pytest.mark.parametrize("task", TASKS)
+def test_vertex_grid_interpolation_equals_the_direct_multiaffine_tensor(name, task):
+    """The grid values (node tensors at the cube roots of unity, combined with Lagrange
+    weights) equal ``derivative_tensor_multiaffine`` evaluated directly at the same vertices,
+    off the circles, both through the chunked grid and through single tuples."""
+    chain = load_arm(name)
+    rows = task_rows(task)
+    variables = lipschitz._variables(chain, rows)
+    if not variables:
+        pytest.skip("no variable joint")
+    grid = lipschitz._node_grid(chain, rows, variables)
+    rng = np.random.default_rng(21)
+    sides = [int(s) for s in rng.integers(3, 7, len(variables))]
+    points, weights = [], []
+    for count in sides:
+        angles = 2 * np.pi * np.arange(count) / count + rng.uniform(0, 1)
+        vertices = np.stack([np.cos(angles), np.sin(angles)], 1) * rng.uniform(1.0, 1.5)
+        points.append(vertices)
+        weights.append(lipschitz.lagrange_weights(vertices))
+    every = np.concatenate(list(lipschitz._grid_chunks(grid, weights)))
+    assert every.shape[0] == np.prod(sides)
+    flat = rng.integers(0, every.shape[0], 40)
+    digits = np.unravel_index(flat, sides)
+    values = [np.tile([1.0, 0.0], (flat.size, 1)) for _ in range(chain.dof)]
+    for column, i in enumerate(variables):
+        values[i] = points[column][digits[column]]
+    direct = lipschitz.derivative_tensor_multiaffine(chain, values)[:, :, rows, :]
+    scale = np.max(np.abs(direct))
+    np.testing.assert_allclose(every[flat], direct, atol=1e-12 * scale)
+    np.testing.assert_allclose(lipschitz._tuple_tensors(grid, weights, flat), direct,
+                               atol=1e-12 * scale)
+
+
+def test_lagrange_weights_reproduce_affine_functions():
+    rng = np.random.default_rng(22)
+    points = rng.normal(size=(200, 2)) * 2
+    weights = lipschitz.lagrange_weights(points)
+    angles = 2 * np.pi * np.arange(3) / 3
+    nodes = np.stack([np.cos(angles), np.sin(angles)], 1)
+    for _ in range(5):
+        offset, slope = rng.normal(), rng.normal(size=2)
+        np.testing.assert_allclose(weights @ (offset + nodes @ slope), offset + points @ slope,
+                                   atol=1e-12)
+
+
+@pytest.mark.parametrize("count", [4, 5, 9, 16])
+def test_polygon_contains_the_circle_and_a_planted_inscribed_one_does_not(count):
+    """Every point of the unit circle is a convex combination of the polygon's vertices at
+    radius ``1/cos(π/N)`` (inside the triangle of the origin and the two nearest vertices,
+    the origin being their centroid); with the vertices on the circle the points between
+    them are not."""
+    theta = np.linspace(0, 2 * np.pi, 4001)
+    circle = np.stack([np.cos(theta), np.sin(theta)], 1)
+    for radius, contains in ((1 / np.cos(np.pi / count), True), (1.0, False)):
+        angles = 2 * np.pi * np.arange(count + 1) / count
+        vertices = np.stack([np.cos(angles), np.sin(angles)], 1) * radius
+        sector = np.minimum((theta // (2 * np.pi / count)).astype(int), count - 1)
+        corner = np.stack([vertices[sector], vertices[sector + 1]], 2)  # (P, 2, 2)
+        weights = np.linalg.solve(corner, circle[:, :, None])[:, :, 0]  # a P_i + b P_{i+1}
+        inside = np.all(weights >= -1e-12, axis=1) & (weights.sum(axis=1) <= 1 + 1e-12)
+        assert np.all(inside) if contains else not np.all(inside)
+
+
+def test_polygon_sizes_fit_the_budget_and_follow_the_weights():
+    chain = load_arm("panda")
+    variables = lipschitz._variables(chain, slice(0, 6))
+    assert lipschitz._sides(chain, variables, budget=500) == [4] * 5  # the floor, 4^5 > 500
+    for budget in (2000, 6000, lipschitz.MAX_TUPLES):
+        uniform = lipschitz._sides(chain, variables, budget=budget)
+        weighted = lipschitz._sides(chain, variables, [16.0, 9.0, 4.0, 1.0, 1.0], budget)
+        for sides in (uniform, weighted):
+            assert np.prod(sides) <= budget and min(sides) >= 4
+            assert np.prod(sides) * (1 + 1 / max(sides)) > budget * 0.5  # the budget is used
+        assert max(uniform) - min(uniform) <= 1
+        assert weighted == sorted(weighted, reverse=True) and weighted[0] > weighted[-1]
