@@ -38,13 +38,26 @@ Derivation in ``docs/decay_and_settle_time.md`` (section 5, item 1); in brief:
    **Polygon sizes.** The gap at joint ``k``'s vertices is about ``(1/cos(π/N_k) - 1)`` of
    the part of ``T`` that moves with it, so ``N_k`` is taken proportional to the square root
    of that part's Frobenius norm over the node grid (its ``(c, s)`` coefficients), within
-   :data:`MAX_TUPLES` tuples; any sizes give a valid bound.
+   :data:`MAX_TUPLES` tuples (:data:`MAX_TUPLES_THREE_ROWS` for three rows); any sizes give
+   a valid bound.
 4. **Vertex value.** At each tuple, ``||T|| <= min`` of the spectral norms of its three
    unfoldings (rows × (j, k), k × (r, j), j × (r, k)): each relaxes two of the rank-one
    factors ``y ⊗ x ⊗ v`` to an arbitrary unit matrix. Each is ``sqrt(λ_max)`` of a Gram
    matrix (at most 7×7 here) from LAPACK's ``eigvalsh``. The unfoldings are 1.1–1.3 times
-   ``||T||``; where that matters (the tuples whose unfolding bound exceeds the largest
-   tighter bound found so far, taken in decreasing order) a **sphere cover** replaces them:
+   ``||T||``; where that matters a **quartic bound** is taken too and the smaller kept. With
+   ``M(y) = Σ_r y_r T[r]`` (``T[r]`` the ``k × j`` slice of row ``r``) and ``|y| = 1``,
+   ``||M(y)||_2⁴ = λ_max(M(y)ᵀ M(y))² <= ||M(y)ᵀ M(y)||_F² = ||Σ_{r,s} y_r y_s H_rs||_F²``
+   with ``H_rs = T[r]ᵀ T[s]``; in the orthonormal basis ``e_rr``, ``(e_rs + e_sr)/√2`` of the
+   symmetric matrices ``y yᵀ`` has unit coordinates ``(y_r², √2 y_r y_s)``, so the last is
+   ``zᵀ Q z <= λ_max(Q)`` with ``Q`` the Gram matrix of ``H_rr`` and ``(H_rs + H_sr)/√2``
+   (6×6 for three rows, 21×21 for six), and ``||T|| <= λ_max(Q)^{1/4}`` (1.05–1.15 times
+   ``||T||`` at the largest sampled configurations, against 1.1–1.25 for the unfoldings).
+   ``λ_max(Q) <= ||S⁴||_F^{1/4} = (Σ λ_i⁸)^{1/8}`` (``S`` the symmetric part of the computed
+   ``Q``) replaces the eigensolver there. It is taken for every tuple whose unfolding bound
+   exceeds the largest bound so far (grid order, the floor seeded by :data:`_SEED_COUNT`
+   evenly spaced tuples), so the maximum is that of the smaller of the two over every tuple.
+   With ``sphere_cover=True`` (opt-in), the tuples whose bound still exceeds the largest
+   tighter bound found so far, taken in decreasing order, get a **sphere cover** too:
    ``||T|| = sup_{|y|=1} f(y)`` with ``f(y) = ||Σ_r y_r T[r]||_2`` convex, even and
    positively homogeneous. The unit sphere of three rows lies in the union of the cones over
    the faces of a geodesic polyhedron (an icosahedron subdivided ``l`` times, antipodal
@@ -68,10 +81,13 @@ Derivation in ``docs/decay_and_settle_time.md`` (section 5, item 1); in brief:
    ``Λ = Π_k max_vertex Σ_i |ℓ_i|`` (at most ``(1 + 4ρ/3)^m``), adding ``(m + 2) u Λ`` relative.
    An absolute margin ``1e-10 n Λ ρ^n (scale + 1)`` covers the error of every entry, and of
    the Frobenius norm of the error over the ``<= 6 n²`` entries (which bounds its effect on
-   ``||T||``), by orders of magnitude. The result is rounded up.
+   ``||T||``), by orders of magnitude. The quartic bound takes the same relative margin on
+   ``λ_max(Q)`` (``tr Q >= ||Q||_2``; forming ``Q`` and ``S⁴`` adds a few hundred ``u``
+   relative), then ``1e-9`` on its fourth root. The result is rounded up.
 
-The vertex count is capped by :data:`MAX_TUPLES` (a fixed count, so the number is
-reproducible). The bound is proved whatever the ``N_k``; larger ones only make it tighter.
+The vertex count is capped by :data:`MAX_TUPLES` (fixed counts, so the number is
+reproducible; so is :data:`MAX_QUARTIC`, past which tuples keep their unfolding bound). The
+bound is proved whatever the ``N_k``; larger ones only make it tighter.
 
 **Why not a branch and bound over arcs.** An arc of half-angle ``φ`` lies in the triangle
 ``e^{i(θ0 ± φ)}``, ``e^{iθ0}/cos φ``, and a product of arcs could be bounded by its ``3^m``
@@ -99,16 +115,21 @@ from qverify.quaternion import skew as skew_matrix
 
 Array = NDArray[np.float64]
 
-__all__ = ["MAX_TUPLES", "derivative_tensor_multiaffine", "vertex_lipschitz_bound",
+__all__ = ["MAX_TUPLES", "MAX_TUPLES_THREE_ROWS", "quartic_bound", "lagrange_weights",
+           "derivative_tensor_multiaffine", "vertex_lipschitz_bound",
            "clear_lipschitz_cache"]
 
-#: Vertex tuples evaluated at most per arm and rows (about 15 µs each, mostly the
-#: unfoldings' eigenvalues).
-MAX_TUPLES = 40000
+#: Vertex tuples evaluated at most per arm, for the pose rows (about 20 µs each, mostly the
+#: unfoldings' eigenvalues, plus the quartic bound for about a third of them).
+MAX_TUPLES = 48000
+#: The same for three rows (position or orientation: about half the cost per tuple).
+MAX_TUPLES_THREE_ROWS = 100000
 #: Tuples given the finest pose cover at most (about 2 ms each); a fixed count.
 MAX_TIGHTENED = 64
-#: Tuple tightenings of any stage at most (0.1-1 ms each); a fixed count.
+#: Tuples given the pose filter or a three-row cover at most (0.1-1 ms each); a fixed count.
 MAX_LAZY = 1024
+#: Tuples given the quartic bound at most (10-60 µs each); a fixed count.
+MAX_QUARTIC = 60000
 #: Smallest and largest polygon size per revolute variable.
 _MIN_SIDES, _MAX_SIDES = 4, 64
 _UNIT_ROUNDOFF = float(np.finfo(float).eps) / 2.0
@@ -120,6 +141,8 @@ _METHOD_VERSION = "polygon-lagrange-weighted-3"
 _SPHERE_LEVELS = (1, 2)
 _POSE_LEVELS = (1,)
 _LAZY_CHUNK = 128
+#: Tuples whose quartic bound seeds the floor of :func:`_streamed_bounds`.
+_SEED_COUNT = 256
 _cache: dict[tuple[str, int, int], float] = {}
 _lock = threading.Lock()
 
@@ -285,10 +308,20 @@ def _unfolding_bound_squared(tensor: Array) -> Array:
         tensor.reshape(batch, n, rows * n),
         tensor.transpose(0, 3, 1, 2).reshape(batch, n, n * rows),
     ):
-        gram = matrix @ matrix.transpose(0, 2, 1)
-        top = np.linalg.eigvalsh(gram)[:, -1]
-        best = np.minimum(best, np.maximum(top, 0.0) + _RELATIVE_MARGIN * trace)
+        top = np.maximum(np.linalg.eigvalsh(matrix @ matrix.transpose(0, 2, 1))[:, -1], 0.0)
+        best = np.minimum(best, top + _RELATIVE_MARGIN * trace)
     return best
+
+
+def _top_eigenvalue_bound(gram: Array) -> Array:
+    """``λ_max <= (Σ λ_i⁸)^{1/8} = ||S⁴||_F^{1/4}`` of the symmetric part ``S`` of each
+    (positive semidefinite up to round-off) matrix: three matrix products instead of an
+    eigensolver, at most ``rank^{1/8}`` above ``λ_max`` and about ``1 + (λ_2/λ_1)⁸/8`` in
+    practice (module docstring, item 5)."""
+    symmetric = (gram + gram.transpose(0, 2, 1)) / 2.0
+    square = symmetric @ symmetric
+    fourth = square @ square
+    return np.sqrt(np.sqrt(np.sqrt(np.einsum("bij,bij->b", fourth, fourth))))
 
 
 def _icosphere(level: int) -> tuple[Array, NDArray[np.intp]]:
@@ -398,27 +431,85 @@ def _pose_filter(tensor: Array) -> Array:
     return np.sqrt(parts[0] ** 2 + parts[1] ** 2) * (1.0 + _RELATIVE_MARGIN)
 
 
-def _tight_bounds(fetch: Callable[[NDArray[np.intp]], Array], rows: slice,
-                  unfolding: Array) -> float:
-    """``max_b`` of an upper bound on ``||T_b||`` over the tuples (module docstring, item 4);
-    ``fetch(indices)`` returns the tensors of those tuples.
+_symmetrizers: dict[int, Array] = {}
 
-    Every tuple starts at its unfolding bound; the tuples above every tuple already at the
-    finest stage are tightened one stage at a time (the largest first, :data:`_LAZY_CHUNK`
-    at a time) until none is, or a tuple's turn comes after :data:`MAX_TIGHTENED` tightenings
-    of the last pose stage or :data:`MAX_LAZY` of any stage. Each stage gives a valid bound,
-    so the maximum is one whenever it stops."""
+
+def _symmetrizer(rows: int) -> Array:
+    """(r(r+1)/2, r²): rows ``e_rr`` and ``(e_rs + e_sr)/√2`` (r < s), an orthonormal basis of
+    the symmetric ``r × r`` matrices, flattened."""
+    if rows not in _symmetrizers:
+        basis = []
+        for r, s in zip(*np.triu_indices(rows), strict=True):
+            row = np.zeros((rows, rows))
+            row[r, s] += 1.0 if r == s else 1.0 / math.sqrt(2.0)
+            row[s, r] += 0.0 if r == s else 1.0 / math.sqrt(2.0)
+            basis.append(row.ravel())
+        _symmetrizers[rows] = np.array(basis)
+    return _symmetrizers[rows]
+
+
+def quartic_bound(tensor: Array) -> Array:
+    """Per tuple, an upper bound on ``||T||`` for ``tensor`` (B, n, r, n) from the rows'
+    quartic form (module docstring, item 4): ``(||Q⁴||_F^{1/4} + 1e-9 tr Q)^{1/4}``."""
+    batch, n, rows, _ = tensor.shape
+    columns = tensor.reshape(batch, n, rows * n)  # k × (r, j)
+    products = columns.transpose(0, 2, 1) @ columns  # [(r, j), (s, l)] = (T_rᵀ T_s)[j, l]
+    blocks = products.reshape(batch, rows, n, rows, n).transpose(0, 1, 3, 2, 4)
+    vectors = _symmetrizer(rows) @ blocks.reshape(batch, rows * rows, n * n)
+    trace = np.einsum("bij,bij->b", vectors, vectors)
+    top = _top_eigenvalue_bound(vectors @ vectors.transpose(0, 2, 1))
+    return (top + _RELATIVE_MARGIN * trace) ** 0.25 * (1.0 + _RELATIVE_MARGIN)
+
+
+def _streamed_bounds(grid: Array, weights: list[Array],
+                     fetch: Callable[[NDArray[np.intp]], Array]) -> Array:
+    """Per vertex tuple, an upper bound on ``||T||`` (module docstring, item 4): the unfolding
+    bound, and the smaller of it and the quartic bound for every tuple whose unfolding bound
+    exceeds the largest bound so far (seeded by the quartic bound of
+    :data:`_SEED_COUNT` evenly spaced tuples), while :data:`MAX_QUARTIC` lasts. The maximum over the
+    tuples is that of the smaller bounds whichever tuples get the quartic one."""
+    total = math.prod(w.shape[0] for w in weights)
+    seed = np.arange(0, total, max(1, total // _SEED_COUNT))
+    seeded = fetch(seed)
+    floor = float(np.max(np.minimum(
+        np.sqrt(_unfolding_bound_squared(seeded)) * (1.0 + _RELATIVE_MARGIN),
+        quartic_bound(seeded))))
+    spent = seed.size
+    bounds = []
+    for tensor in _grid_chunks(grid, weights):
+        bound = np.sqrt(_unfolding_bound_squared(tensor)) * (1.0 + _RELATIVE_MARGIN)
+        above = np.flatnonzero(bound > floor)[: max(0, MAX_QUARTIC - spent)]
+        spent += above.size
+        if above.size:
+            bound[above] = np.minimum(bound[above], quartic_bound(tensor[above]))
+        floor = max(floor, float(np.max(bound)))
+        bounds.append(bound)
+    return np.concatenate(bounds)
+
+
+def _tight_bounds(fetch: Callable[[NDArray[np.intp]], Array], rows: slice,
+                  start: Array) -> float:
+    """``max_b`` of an upper bound on ``||T_b||`` over the tuples with the sphere covers of
+    item 4; ``fetch(indices)`` returns the tensors of those tuples.
+
+    Every tuple starts at its bound ``start``; the tuples above every tuple already at the
+    last stage are tightened one stage at a time, the largest first, :data:`_LAZY_CHUNK` at a
+    time, until none is or a stage has spent its fixed count (:data:`MAX_LAZY` for the pose
+    filter and three-row covers, :data:`MAX_TIGHTENED` for the pose cover). Each stage gives a
+    valid bound and a tuple keeps the smallest, so the maximum is one whenever it stops."""
     pose = rows.stop - rows.start == 6
+    stages: list[tuple[Callable[[Array], Array], int]]
     if pose:
-        stages = [_pose_filter] + [
-            (lambda t, level=level: _cover_bound_pose(t, level)) for level in _POSE_LEVELS]
+        stages = [(_pose_filter, MAX_LAZY)] + [
+            ((lambda t, level=level: _cover_bound_pose(t, level)), MAX_TIGHTENED)
+            for level in _POSE_LEVELS]
     else:
-        stages = [(lambda t, level=level: _cover_bound_rows3(t, level))
+        stages = [((lambda t, level=level: _cover_bound_rows3(t, level)), MAX_LAZY)
                   for level in _SPHERE_LEVELS]
-    bound = unfolding.copy()
+    bound = start.copy()
     stage = np.zeros(bound.size, dtype=np.intp)
     final = len(stages)
-    spent = total = 0
+    spent = [0] * final
     while True:
         finished = bound[stage == final]
         floor = float(np.max(finished)) if finished.size else 0.0
@@ -426,17 +517,14 @@ def _tight_bounds(fetch: Callable[[NDArray[np.intp]], Array], rows: slice,
         if candidates.size == 0:
             break
         chunk = candidates[np.argsort(-bound[candidates], kind="stable")[:_LAZY_CHUNK]]
-        if total >= MAX_LAZY:
-            return float(np.max(bound))
-        total += chunk.size
         for level in np.unique(stage[chunk]):
             selected = chunk[stage[chunk] == level]
-            if level == final - 1 and pose:
-                if spent >= MAX_TIGHTENED:
-                    return float(np.max(bound))
-                selected = selected[: MAX_TIGHTENED - spent]
-                spent += selected.size
-            bound[selected] = np.minimum(bound[selected], stages[level](fetch(selected)))
+            function, cap = stages[level]
+            if spent[level] >= cap:
+                return float(np.max(bound))
+            selected = selected[: cap - spent[level]]
+            spent[level] += selected.size
+            bound[selected] = np.minimum(bound[selected], function(fetch(selected)))
             stage[selected] += 1
     return float(np.max(bound))
 
@@ -499,7 +587,7 @@ def _amplitudes(grid: Array) -> list[float]:
 def _tuple_tensors(grid: Array, weights: list[Array], flat: NDArray[np.intp]) -> Array:
     """``T`` at the vertex tuples of flat (C-order) indices ``flat``: ``Σ Π_k W_k[i_k, ·] G``."""
     counts = [w.shape[0] for w in weights]
-    digits = np.unravel_index(flat, counts)
+    digits = np.unravel_index(flat, counts) if counts else ()
     combined = np.ones((flat.size, 1))
     for w, d in zip(weights, digits, strict=True):
         combined = (combined[:, :, None] * w[d][:, None, :]).reshape(flat.size, -1)
@@ -557,7 +645,8 @@ def vertex_lipschitz_bound(chain: SerialChain, rows: slice = slice(0, 6), *,
             return math.inf
     n = chain.dof
     grid = _node_grid(chain, rows, variables)
-    sides = _sides(chain, variables, _amplitudes(grid))
+    budget = MAX_TUPLES if rows.stop - rows.start == 6 else MAX_TUPLES_THREE_ROWS
+    sides = _sides(chain, variables, _amplitudes(grid), budget)
     weights: list[Array] = []
     radius, lebesgue = 1.0, 1.0
     for i, count in zip(variables, sides, strict=True):
@@ -570,14 +659,14 @@ def vertex_lipschitz_bound(chain: SerialChain, rows: slice = slice(0, 6), *,
         else:
             weight = np.eye(2)
         weights.append(weight)
-    unfolded = np.concatenate([
-        np.sqrt(_unfolding_bound_squared(tensor)) * (1.0 + _RELATIVE_MARGIN)
-        for tensor in _grid_chunks(grid, weights)])
+    def fetch(flat: NDArray[np.intp]) -> Array:
+        return _tuple_tensors(grid, weights, flat)
+
+    bounds = _streamed_bounds(grid, weights, fetch)
     if sphere_cover:
-        largest = _tight_bounds(lambda flat: _tuple_tensors(grid, weights, flat), rows,
-                                unfolded) ** 2
+        largest = _tight_bounds(fetch, rows, bounds) ** 2
     else:
-        largest = float(np.max(unfolded)) ** 2
+        largest = float(np.max(bounds)) ** 2
     margin = _ABSOLUTE_MARGIN * n * lebesgue * radius**n * (_arm_scale(chain) + 1.0)
     bound = math.sqrt(largest) * (1.0 + _RELATIVE_MARGIN) + margin
     bound = float(np.nextafter(bound, np.inf))

@@ -105,9 +105,8 @@ def test_lipschitz_bound_dominates_the_derivative_operator_norm(name, task):
         q[top[better]], norms[top[better]] = trial[better], trial_norms[better]
     sampled = float(np.max(norms))
     assert sampled <= bound
-    # Tight: within 1.3x of the sampled supremum on the PUMA, UR5e and the wrist; the Panda's
-    # five variables leave it at 1.34-1.51x (BENCHMARKS.md, "Lipschitz constant of J").
-    assert bound <= (1.55 if name.startswith("panda") else 1.3) * sampled
+    # Tight: within 1.3x of the sampled supremum on every bundled arm and rows.
+    assert bound <= 1.3 * sampled
     if task == "pose" and not name.endswith("_urdf"):
         # The sphere-cover variant (off in the gate: it costs ~1 s per arm for 2-4%) is a
         # bound too, and no looser.
@@ -266,3 +265,28 @@ def test_polygon_sizes_fit_the_budget_and_follow_the_weights():
             assert np.prod(sides) * (1 + 1 / max(sides)) > budget * 0.5  # the budget is used
         assert max(uniform) - min(uniform) <= 1
         assert weighted == sorted(weighted, reverse=True) and weighted[0] > weighted[-1]
+
+
+def test_quartic_bound_bounds_the_injective_norm_of_random_tensors():
+    """The quartic bound of item 4 is >= the power-iteration norm (a lower estimate) and
+    >= ``||M(y)||_2`` at random unit row directions, for three and six rows; its eigenvalue
+    bound ``||S^4||_F^(1/4)`` is >= LAPACK's largest eigenvalue."""
+    rng = np.random.default_rng(23)
+    for rows in (3, 6):
+        tensor = rng.normal(size=(40, 7, rows, 7)) * rng.uniform(0.1, 3.0, (40, 1, 1, 1))
+        k, r, j = (rng.normal(size=(8, size)) for size in (7, rows, 7))
+        tensor[:8] = np.einsum("bk,br,bj->bkrj", k, r, j) + 1e-3 * tensor[:8]
+        # nearly rank one: ||T|| is |k||r||j| and the bound is near it
+        bound = lipschitz.quartic_bound(tensor)
+        norms = _operator_norms(tensor, 80)
+        assert np.all(norms <= bound)
+        assert np.all(bound[:8] <= 1.05 * norms[:8])
+        y = rng.normal(size=(3000, rows))
+        y /= np.linalg.norm(y, axis=1, keepdims=True)
+        sampled = np.linalg.norm(np.einsum("ur,bkrj->bukj", y, tensor), 2, axis=(2, 3)).max(1)
+        assert np.all(sampled <= bound)
+    matrices = rng.normal(size=(200, 21, 21))
+    gram = matrices @ matrices.transpose(0, 2, 1)
+    top = np.linalg.eigvalsh(gram)[:, -1]
+    bound = lipschitz._top_eigenvalue_bound(gram)
+    assert np.all(top <= bound) and np.all(bound <= 21 ** 0.125 * top * (1 + 1e-12))
