@@ -25,8 +25,9 @@ Each run integrates the closed loop of the *actual arm* (``q`` evolves; the pose
   unstable, not a claim), so they are evidence only and never fail the check.
 
 A violation is a *candidate* until re-integrations at a quarter and at a sixteenth of the step
-both reproduce it; only a confirmed counterexample fails the check, and it is reported with its
-initial state and, for a limit, the joint, the value, the limit and the time. Per limit kind
+both reproduce it (an envelope run whose violations are all early is re-run first only up to
+just past them, :func:`_confirm`); only a confirmed counterexample fails the check, and it is
+reported with its initial state and, for a limit, the joint, the value, the limit and the time. Per limit kind
 (joint position, joint velocity, effort, ``sigma_min``) the result also keeps the run that came
 closest over every run made (``worst_limits``, and per family), so the gate can report the
 worst of the Drake and the compiled runs. A start at a singularity is reported, never raised.
@@ -493,18 +494,19 @@ def _velocity_text(setup: _Setup, result, b: int, q_dot0: np.ndarray) -> tuple[s
     return f"{peak} (first beyond a velocity limit at t = {first:.3g} s)", detail
 
 
-def _verdicts(setup: _Setup, families: list[str], result, q_dot0=None):
+def _verdicts(setup: _Setup, families: list[str], result, q_dot0=None, judge_end=True):
     """Per run: ``(what, judged, detail)`` — ``what`` the first violated claim (None if
-    none), ``detail`` the limit it breaks (joint, value, limit, time) where it is one."""
+    none), ``detail`` the limit it breaks (joint, value, limit, time) where it is one.
+    ``judge_end=False`` leaves out the tolerance at the end (a re-run cut short)."""
     count = len(families)
     q_dot0 = np.full((count, setup.chain.dof), np.nan) if q_dot0 is None else q_dot0
     limit_at = result.joint_limit_at
     left_box = result.joint_limit_violation > LIMIT_TOLERANCE
     rise = result.v_rise / np.maximum(np.abs(result.v0), 1e-300)
     settled = np.ones(count, dtype=bool)
-    if setup.task != "orientation":
+    if judge_end and setup.task != "orientation":
         settled &= result.p_err <= setup.tolerance_position_m
-    if setup.task != "position":
+    if judge_end and setup.task != "position":
         settled &= _final_angle(result) <= setup.tolerance_orientation_rad
     hybrid = setup.hysteresis is not None
     sigma = result.sigma_min
@@ -698,13 +700,30 @@ def _limit_entry(setup: _Setup, kind: str, res, row: int) -> dict[str, Any]:
     }  # fmt: skip
 
 
+#: Per limit kind, the field of a run's monitors that holds the time of its closest approach.
+_PEAK_TIME = {"position": "margin_at", "velocity": "speed_at", "effort": "torque_peak_at",
+              "singularity": "sigma_min_at"}
+
+
+def _figures_run(kind, b, result, finest_run):
+    """``(result, row)`` whose figures stand for run ``b`` and limit ``kind``: its finest
+    re-run, unless that re-run was cut short before the coarse run's closest approach."""
+    res, row, until = finest_run.get(b, (result, b, math.inf))
+    if res is not result and math.isfinite(until):
+        peak = float(getattr(result, _PEAK_TIME[kind])[b])
+        if not peak <= until:
+            return result, b
+    return res, row
+
+
 def _worst_limits(setup: _Setup, families, result, finest_run, q0, q_dot0, step):
     """Per limit kind, the run that comes closest to (or goes farthest beyond) it: over every
-    run (``"all"``) and per family. A candidate's figures are those of its finest re-run."""
+    run (``"all"``) and per family. A candidate's figures are those of its finest re-run
+    (:func:`_figures_run`)."""
     best: dict[str, dict[str, tuple[float, int]]] = {}
     for b, family in enumerate(families):
-        res, row = finest_run.get(b, (result, b))
         for kind in LIMIT_KINDS:
+            res, row = _figures_run(kind, b, result, finest_run)
             score = _limit_score(kind, res, row)
             if not math.isfinite(score):
                 continue
@@ -716,7 +735,7 @@ def _worst_limits(setup: _Setup, families, result, finest_run, q0, q_dot0, step)
     for group, kinds in best.items():
         out[group] = {}
         for kind, (_, b) in kinds.items():
-            res, row = finest_run.get(b, (result, b))
+            res, row = _figures_run(kind, b, result, finest_run)
             entry = _limit_entry(setup, kind, res, row)
             entry["run"] = {
                 "family": families[b], "index": int(b), "q0": q0[b].tolist(),
@@ -728,25 +747,89 @@ def _worst_limits(setup: _Setup, families, result, finest_run, q0, q_dot0, step)
     return out
 
 
+def _violation_window(setup: _Setup, family: str, result, b: int, horizon_s: float,
+                      step: float) -> float | None:
+    """How much of envelope run ``b`` its re-runs need: the coarse run's violations other
+    than the tolerance at the end have all begun and peaked by then (plus a pad of
+    ``max(8 steps, 2% of the horizon)``, on the step grid). None when the re-runs need the
+    whole horizon: another family (its rules look at the whole run), a violation only at the
+    end, or a window of most of the horizon."""
+    if family != "envelope":
+        return None
+    times = []
+    if result.diverged[b]:
+        times.append(result.diverged_at[b])
+    if result.sigma_min[b] < setup.min_singularity_margin:
+        times.append(result.sigma_min_at[b])
+    if result.joint_limit_violation[b] > LIMIT_TOLERANCE:
+        times += [result.joint_limit_at[b], result.margin_at[b]]
+    if np.isfinite(result.speed_exceeded_at[b]):
+        times += [result.speed_exceeded_at[b], result.speed_at[b]]
+    if result.torque_ratio[b] > 1.0 + EFFORT_TOLERANCE:
+        times += [result.torque_exceeded_at[b], result.torque_peak_at[b]]
+    rise = result.v_rise[b] / max(abs(result.v0[b]), 1e-300)
+    if np.isfinite(rise) and rise > RISE_TOLERANCE:
+        times += [result.v_first_rise_at[b], result.v_rise_at[b]]
+    if np.isfinite(result.decay_excess[b]) and result.decay_excess[b] > RISE_TOLERANCE:
+        times.append(result.decay_excess_at[b])
+    times = [float(t) for t in times if np.isfinite(t)]
+    if not times:
+        return None
+    pad = max(8.0 * step, 0.02 * horizon_s)
+    until = math.ceil((max(times) + pad) / step - 1e-9) * step
+    return until if until <= 0.75 * horizon_s else None
+
+
 def _confirm(setup, batch, families, starts, result, q0, q_dot0, signs, horizon_s, step,
              finest_run) -> list[dict]:
     """The counterexamples among the candidate runs ``batch``: two finer steps (h/4, then h/16
     for what h/4 keeps) must both reproduce a violation before it counts, since a fast
-    transient a step cannot resolve fools one. Records each re-run in ``finest_run``."""
-    fine = _integrate(setup, q0[batch], q_dot0[batch], horizon_s, step / 4, signs[batch])
-    fine_verdicts = _verdicts(setup, [families[b] for b in batch], fine, q_dot0[batch])
-    finest_run.update({b: (fine, row) for row, b in enumerate(batch)})
-    kept = [b for b, (what, _, _) in zip(batch, fine_verdicts, strict=True) if what]
-    if kept:
-        finer = _integrate(setup, q0[kept], q_dot0[kept], horizon_s, step / 16, signs[kept])
-        finest = dict(zip(kept, _verdicts(setup, [families[b] for b in kept], finer,
-                                          q_dot0[kept]), strict=True))
-        finest_run.update({b: (finer, row) for row, b in enumerate(kept)})
-        fine_verdicts = [finest.get(b, (None, True, None)) for b in batch]
+    transient a step cannot resolve fools one. Records each re-run in ``finest_run`` as
+    ``(result, row, until)``.
+
+    An envelope run whose violations all happen early (:func:`_violation_window`) is re-run
+    first up to then, since the motion before a time does not depend on the horizon: a
+    violation both finer steps show by then is a counterexample, whatever the rest of the run
+    does. What the short re-runs do not reproduce is re-run over the whole horizon, as every
+    other candidate is, so the cut changes the cost and never the verdict's count."""
+    reproduced: dict[int, tuple[str, Any]] = {}
+    windows = {b: _violation_window(setup, families[b], result, b, horizon_s, step)
+               for b in batch}
+    short = [b for b in batch if windows[b] is not None]
+    if short:
+        until = max(windows[b] for b in short)
+        kept = short
+        for divisor in (4, 16):
+            rerun = _integrate(setup, q0[kept], q_dot0[kept], until, step / divisor, signs[kept])
+            verdicts = _verdicts(setup, [families[b] for b in kept], rerun, q_dot0[kept],
+                                 judge_end=False)
+            finest_run.update({b: (rerun, row, until) for row, b in enumerate(kept)})
+            hits = [(b, what, detail)
+                    for b, (what, _, detail) in zip(kept, verdicts, strict=True) if what]
+            kept = [b for b, _, _ in hits]
+            if not kept:
+                break
+        reproduced = {b: (what, detail) for b, what, detail in hits}
+    whole = [b for b in batch if b not in reproduced]
+    if whole:
+        fine = _integrate(setup, q0[whole], q_dot0[whole], horizon_s, step / 4, signs[whole])
+        fine_verdicts = _verdicts(setup, [families[b] for b in whole], fine, q_dot0[whole])
+        finest_run.update({b: (fine, row, math.inf) for row, b in enumerate(whole)})
+        kept = [b for b, (what, _, _) in zip(whole, fine_verdicts, strict=True) if what]
+        if kept:
+            finer = _integrate(setup, q0[kept], q_dot0[kept], horizon_s, step / 16, signs[kept])
+            finest = dict(zip(kept, _verdicts(setup, [families[b] for b in kept], finer,
+                                              q_dot0[kept]), strict=True))
+            finest_run.update({b: (finer, row, math.inf) for row, b in enumerate(kept)})
+            fine_verdicts = [finest.get(b, (None, True, None)) for b in whole]
+        for b, (what, _, detail) in zip(whole, fine_verdicts, strict=True):
+            if what is not None:
+                reproduced[b] = (what, detail)
     confirmed = []
-    for b, (what, _, detail) in zip(batch, fine_verdicts, strict=True):
-        if what is None:
+    for b in batch:
+        if b not in reproduced:
             continue
+        what, detail = reproduced[b]
         confirmed.append({
             "family": families[b],
             "index": int(b),
@@ -901,7 +984,7 @@ def falsify(
     confirmed: list[dict] = []
     # The limit figures of a candidate come from its finest re-run (the coarse step's are
     # what the finer steps overrule): (result, row) per run index.
-    finest_run: dict[int, tuple[Any, int]] = {}
+    finest_run: dict[int, tuple[Any, int, float]] = {}
     tried: list[int] = []
     # Candidates are re-run a batch at a time until one is confirmed: one counterexample
     # decides the fail, and the rest count as untested (a diverging loop makes every run a

@@ -142,15 +142,18 @@ def test_sigma_min_at_six_tenths_of_the_margin_is_a_counterexample(puma):
 
 
 # ------------------------------------------------------------------------------ confirmation
-def _patched_integrate(monkeypatch, edit):
+def _patched_integrate(monkeypatch, edit, horizons=None):
     """Wrap the falsification's integrator: ``edit(result, call)`` may change what a run of
-    call ``call`` (0: the coarse step, 1: h/4, 2: h/16) reports."""
+    call ``call`` (0: the coarse step, then the re-runs) reports. Returns the steps of the
+    calls; ``horizons`` (a list) receives their horizons."""
     real = falsify_module._integrate
     calls = []
 
     def wrapper(setup, q0, q_dot0, horizon, step, lift_signs=None):
         result = real(setup, q0, q_dot0, horizon, step, lift_signs)
         calls.append(step)
+        if horizons is not None:
+            horizons.append(horizon)
         return edit(result, len(calls) - 1)
 
     monkeypatch.setattr(falsify_module, "_integrate", wrapper)
@@ -171,14 +174,20 @@ def test_a_candidate_the_finer_steps_do_not_reproduce_is_not_counted(puma, monke
             torque_value=np.full(count, 2.0 * config.chain.effort_limits[0]),
         )  # fmt: skip
 
-    calls = _patched_integrate(monkeypatch, artefact)
+    horizons = []
+    calls = _patched_integrate(monkeypatch, artefact, horizons)
     result = _falsify(config, certificate, gains, runs=10)
     check = result.check()
-    # h/4 refuted them all, a batch at a time: one h/4 call per batch, none at h/16.
+    # h/4 refuted them all, a batch at a time: per batch, a re-run up to just past the
+    # violation at t = 0.5 s and then one over the whole horizon; none at h/16.
     from qverify.proofs.falsify import CONFIRMATION_BATCH
 
-    assert len(calls) == 1 + math.ceil(result.unconfirmed / CONFIRMATION_BATCH)
+    batches = math.ceil(result.unconfirmed / CONFIRMATION_BATCH)
+    assert len(calls) == 1 + 2 * batches
     assert all(c == pytest.approx(calls[0] / 4) for c in calls[1:])
+    whole = horizons[0]
+    assert all(0.5 < h < 0.75 * whole for h in horizons[1::2])
+    assert horizons[2::2] == [whole] * batches
     assert result.counterexamples == []
     assert result.unconfirmed == result.placed["envelope"] > 0
     assert check.status is Status.PASS, check.reason
@@ -215,6 +224,59 @@ def test_one_confirmed_batch_decides_the_fail_and_the_rest_are_untested(puma, mo
     outcomes = result.samples["outcome"]
     assert outcomes.count("not re-run") == result.untested  # never drawn as clean runs
     assert outcomes.count("counterexample") == len(result.counterexamples)
+
+
+def test_a_violation_the_finer_steps_show_only_later_is_still_confirmed(puma, monkeypatch):
+    """The coarse step puts an effort violation at t = 0.5 s, the finer steps at t = 3 s: the
+    short re-runs (up to just past 0.5 s) do not show it, so the candidates are re-run over
+    the whole horizon, where both finer steps confirm it."""
+    config, certificate, gains = puma
+    limit = config.chain.effort_limits[0]
+
+    def later(result, call):
+        count = result.q.shape[0]
+        at = 0.5 if call == 0 else 3.0
+        if result.t[-1] < at:
+            return result
+        return replace(
+            result, torque_ratio=np.full(count, 2.0), torque_joint=np.zeros(count),
+            torque_exceeded_at=np.full(count, at), torque_peak_at=np.full(count, at),
+            torque_value=np.full(count, 2.0 * limit),
+        )  # fmt: skip
+
+    horizons = []
+    calls = _patched_integrate(monkeypatch, later, horizons)
+    result = _falsify(config, certificate, gains, runs=8)
+    whole = horizons[0]
+    assert result.check().status is Status.FAIL
+    assert len(result.counterexamples) == result.placed["envelope"] > 0
+    assert all("at t = 3 s" in c["what"] for c in result.counterexamples)
+    # Coarse, short h/4 (refuted), whole h/4, whole h/16.
+    assert [h == whole for h in horizons] == [True, False, True, True]
+    assert calls[1:] == pytest.approx([calls[0] / 4, calls[0] / 4, calls[0] / 16])
+
+
+def test_short_re_runs_confirm_what_whole_ones_confirm(monkeypatch):
+    """The wrist-singularity example's envelope starts break the margin within 0.03 s: the
+    re-runs cut short there confirm the same counterexamples as re-runs over the whole horizon
+    (the cut switched off), with the same figures for the limit they break."""
+    config, certificate, gains = _proved("puma560_rmrc_wrist_singularity.yaml")
+    short, horizons = [], []
+    _patched_integrate(monkeypatch, lambda result, call: result, short)
+    cut = _falsify(config, certificate, gains, runs=60, seed=3)
+    assert max(short[1:]) < 0.2 * short[0]  # the re-runs stop just past the violations
+    _patched_integrate(monkeypatch, lambda result, call: result, horizons)
+    monkeypatch.setattr(falsify_module, "_violation_window", lambda *args: None)
+    whole = _falsify(config, certificate, gains, runs=60, seed=3)
+    assert set(horizons) == {horizons[0]}  # with the cut off, every re-run is whole
+    assert cut.counterexamples, "the example must be refuted"
+    assert [(c["index"], c["what"]) for c in cut.counterexamples] == \
+        [(c["index"], c["what"]) for c in whole.counterexamples]
+    kind = cut.counterexamples[0]["limit"]["kind"]
+    assert cut.worst_limits[kind] == whole.worst_limits[kind]
+    # The other kinds' figures come from a run that covers their closest approach.
+    for entry in cut.worst_limits.values():
+        assert entry["t"] <= cut.horizon_s
 
 
 # ------------------------------------------------------------------------------- Lyapunov rise
