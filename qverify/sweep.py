@@ -754,7 +754,7 @@ def dask_client(scheduler: str | None, workers: int, connect_timeout: float):
     finally:
         interrupted = isinstance(sys.exc_info()[1], KeyboardInterrupt)
         _close_dask(client, cluster, CLOSE_TIMEOUT_INTERRUPTED_S if interrupted
-                    else CLOSE_TIMEOUT_S)  # fmt: skip
+                    else CLOSE_TIMEOUT_S, interrupted=interrupted)  # fmt: skip
 
 
 CLOSE_TIMEOUT_S = 30.0
@@ -765,17 +765,38 @@ CLOSE_TIMEOUT_INTERRUPTED_S = 3.0
 does not answer a close, and an interrupted run must end now."""
 
 
-def _close_dask(client, cluster, timeout_s: float) -> None:
+def _close_dask(client, cluster, timeout_s: float, interrupted: bool = False) -> None:
     """Close ``client`` and, if this run started it, ``cluster`` within ``timeout_s`` each;
-    worker processes still alive then are killed, so nothing outlives the command."""
+    worker processes still alive then are killed, so nothing outlives the command.
+
+    After Ctrl-C or SIGTERM the workers of a cluster this run started are killed first, and
+    ``distributed``'s own logging is held to critical messages while it closes: a worker that
+    outlived its scheduler, or a scheduler that lost a worker mid-transfer, would otherwise
+    print tracebacks about the shutdown the user asked for."""
+    import logging
+
+    logger = logging.getLogger("distributed")
+    level = logger.level
+    if interrupted:
+        logger.setLevel(logging.CRITICAL)
+        if cluster is not None:
+            _kill_local_workers()
+    try:
+        with contextlib.suppress(Exception):
+            client.close(timeout=timeout_s)
+        if cluster is None:
+            return
+        with contextlib.suppress(Exception):
+            cluster.close(timeout=timeout_s)
+        _kill_local_workers()
+    finally:
+        logger.setLevel(level)
+
+
+def _kill_local_workers() -> None:
+    """Kill this process's multiprocessing children (a LocalCluster's nannies) and theirs."""
     import multiprocessing
 
-    with contextlib.suppress(Exception):
-        client.close(timeout=timeout_s)
-    if cluster is None:
-        return
-    with contextlib.suppress(Exception):
-        cluster.close(timeout=timeout_s)
     for child in multiprocessing.active_children():  # the nannies, and their workers
         with contextlib.suppress(Exception):
             import psutil  # a dependency of distributed
