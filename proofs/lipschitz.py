@@ -43,7 +43,10 @@ Derivation in ``docs/decay_and_settle_time.md`` (section 5, item 1); in brief:
 4. **Vertex value.** At each tuple, ``||T|| <= min`` of the spectral norms of its three
    unfoldings (rows × (j, k), k × (r, j), j × (r, k)): each relaxes two of the rank-one
    factors ``y ⊗ x ⊗ v`` to an arbitrary unit matrix. Each is ``sqrt(λ_max)`` of a Gram
-   matrix (at most 7×7 here) from LAPACK's ``eigvalsh``. The unfoldings are 1.1–1.3 times
+   matrix ``G`` (at most 7×7 here), bounded by ``λ_max(G) <= ||S⁴||_F^{1/4} = (Σ λ_i⁸)^{1/8}``
+   (``S`` the symmetric part of the computed ``G``; three matrix products instead of an
+   eigensolver, at most ``rank^{1/8}`` and in practice well under 1% above ``λ_max``; the
+   sphere covers below use LAPACK's ``eigvalsh``). The unfoldings are 1.1–1.3 times
    ``||T||``; where that matters a **quartic bound** is taken too and the smaller kept. With
    ``M(y) = Σ_r y_r T[r]`` (``T[r]`` the ``k × j`` slice of row ``r``) and ``|y| = 1``,
    ``||M(y)||_2⁴ = λ_max(M(y)ᵀ M(y))² <= ||M(y)ᵀ M(y)||_F² = ||Σ_{r,s} y_r y_s H_rs||_F²``
@@ -51,11 +54,13 @@ Derivation in ``docs/decay_and_settle_time.md`` (section 5, item 1); in brief:
    symmetric matrices ``y yᵀ`` has unit coordinates ``(y_r², √2 y_r y_s)``, so the last is
    ``zᵀ Q z <= λ_max(Q)`` with ``Q`` the Gram matrix of ``H_rr`` and ``(H_rs + H_sr)/√2``
    (6×6 for three rows, 21×21 for six), and ``||T|| <= λ_max(Q)^{1/4}`` (1.05–1.15 times
-   ``||T||`` at the largest sampled configurations, against 1.1–1.25 for the unfoldings).
-   ``λ_max(Q) <= ||S⁴||_F^{1/4} = (Σ λ_i⁸)^{1/8}`` (``S`` the symmetric part of the computed
-   ``Q``) replaces the eigensolver there. It is taken for every tuple whose unfolding bound
-   exceeds the largest bound so far (grid order, the floor seeded by :data:`_SEED_COUNT`
-   evenly spaced tuples), so the maximum is that of the smaller of the two over every tuple.
+   ``||T||`` at the largest sampled configurations, against 1.1–1.25 for the unfoldings),
+   ``λ_max(Q)`` bounded as above. It is taken for every tuple whose unfolding bound exceeds
+   the largest bound so far (grid order, the floor seeded by :data:`_SEED_COUNT` evenly
+   spaced tuples), so the maximum is that of the smaller of the two over every tuple. For
+   the pose rows, ``||T|| <= sqrt(||T_p||² + ||T_o||²)`` (``T(y, x, v) = T_p(y_p, x, v) +
+   T_o(y_o, x, v)`` and Cauchy–Schwarz over ``(|y_p|, |y_o|)``) with the two three-row quartic
+   bounds comes first, and the six-row one only where that still exceeds the floor.
    With ``sphere_cover=True`` (opt-in), the tuples whose bound still exceeds the largest
    tighter bound found so far, taken in decreasing order, get a **sphere cover** too:
    ``||T|| = sup_{|y|=1} f(y)`` with ``f(y) = ||Σ_r y_r T[r]||_2`` convex, even and
@@ -71,11 +76,14 @@ Derivation in ``docs/decay_and_settle_time.md`` (section 5, item 1); in brief:
    separately, ``g(0, w) <= g(u, w)``, and ``g(su, sw) = s g(u, w)``, so the same cover of
    each factor gives ``sup <= max_{vertex pairs} g / h``. A cheap filter comes first:
    ``||T|| <= sqrt(||T_p||² + ||T_o||²)`` with the three-row covers.
-5. **Round-off.** ``eigvalsh`` is backward stable (the computed eigenvalues are those of
-   ``G + E`` with ``||E||_2`` a modest multiple of ``u ||G||_2``, ``u`` the unit round-off;
-   Weyl's theorem moves ``λ_max`` by at most ``||E||_2``); a relative margin of ``1e-9 tr G``
-   (``tr G = ||T||_F² >= ||G||_2``) covers it and the forming of ``G`` by many orders of
-   magnitude. The entries of ``T`` are products of at most ``2n`` factors of norm at most
+5. **Round-off.** The computed Gram matrix is ``G + E`` with ``||E||_2`` a modest multiple
+   of ``u tr G`` (``u`` the unit round-off); Weyl's theorem moves ``λ_max`` by at most
+   ``||E||_2``. ``eigvalsh`` is backward stable (the same kind of ``E`` again). The two
+   products of ``||S⁴||_F`` err by at most ``3 γ_d ||S||_F⁴`` (``γ_d ≈ d u``, ``d <= 21``),
+   and ``||S||_F⁴ <= d² λ_max⁴ <= d² ||S⁴||_F``, so the computed value is within
+   ``3 γ_d d²`` (below ``1e-11``) relative of the exact one, and its fourth root within a
+   quarter of that. A relative margin of ``1e-9 tr G`` (``tr G = ||T||_F² >= ||G||_2``)
+   covers all of it. The entries of ``T`` are products of at most ``2n`` factors of norm at most
    ``ρ = 1/cos(π/N)`` times the arm scale, each computed to a few ``n u`` of that at the
    nodes; the interpolation sums them with weights of absolute sum at most
    ``Λ = Π_k max_vertex Σ_i |ℓ_i|`` (at most ``(1 + 4ρ/3)^m``), adding ``(m + 2) u Λ`` relative.
@@ -87,7 +95,12 @@ Derivation in ``docs/decay_and_settle_time.md`` (section 5, item 1); in brief:
 
 The vertex count is capped by :data:`MAX_TUPLES` (fixed counts, so the number is
 reproducible; so is :data:`MAX_QUARTIC`, past which tuples keep their unfolding bound). The
-bound is proved whatever the ``N_k``; larger ones only make it tighter.
+bound is proved whatever the ``N_k``; larger ones only make it tighter. The grid is first
+built with a quarter of the count (:data:`_LADDER`); the full count is spent only while the
+bound exceeds :data:`_ENOUGH` (1.25) times a lower estimate (the power iteration at the real
+configurations of the largest tuples), and the smaller proved bound is kept. The rule only
+chooses how much work to do, from fixed counts: the result is reproducible and proved
+either way.
 
 **Why not a branch and bound over arcs.** An arc of half-angle ``φ`` lies in the triangle
 ``e^{i(θ0 ± φ)}``, ``e^{iθ0}/cos φ``, and a product of arcs could be bounded by its ``3^m``
@@ -141,6 +154,12 @@ _METHOD_VERSION = "polygon-lagrange-weighted-3"
 _SPHERE_LEVELS = (1, 2)
 _POSE_LEVELS = (1,)
 _LAZY_CHUNK = 128
+#: Shares of the tuple budget tried in turn; the next is tried only while the bound exceeds
+#: :data:`_ENOUGH` times the lower estimate (fixed counts: the result is reproducible).
+_LADDER = (1 / 4, 1.0)
+_ENOUGH = 1.25
+#: Tuples whose real configurations give the lower estimate, per level.
+_PROBES = 256
 #: Tuples whose quartic bound seeds the floor of :func:`_streamed_bounds`.
 _SEED_COUNT = 256
 _cache: dict[tuple[str, int, int], float] = {}
@@ -308,7 +327,7 @@ def _unfolding_bound_squared(tensor: Array) -> Array:
         tensor.reshape(batch, n, rows * n),
         tensor.transpose(0, 3, 1, 2).reshape(batch, n, n * rows),
     ):
-        top = np.maximum(np.linalg.eigvalsh(matrix @ matrix.transpose(0, 2, 1))[:, -1], 0.0)
+        top = _top_eigenvalue_bound(matrix @ matrix.transpose(0, 2, 1))
         best = np.minimum(best, top + _RELATIVE_MARGIN * trace)
     return best
 
@@ -480,6 +499,11 @@ def _streamed_bounds(grid: Array, weights: list[Array],
         bound = np.sqrt(_unfolding_bound_squared(tensor)) * (1.0 + _RELATIVE_MARGIN)
         above = np.flatnonzero(bound > floor)[: max(0, MAX_QUARTIC - spent)]
         spent += above.size
+        if above.size and tensor.shape[2] == 6:  # the pose: the blocks' quartic bounds first
+            blocks = np.hypot(quartic_bound(tensor[above, :, :3]),
+                              quartic_bound(tensor[above, :, 3:])) * (1.0 + _RELATIVE_MARGIN)
+            bound[above] = np.minimum(bound[above], blocks)
+            above = above[bound[above] > floor]
         if above.size:
             bound[above] = np.minimum(bound[above], quartic_bound(tensor[above]))
         floor = max(floor, float(np.max(bound)))
@@ -643,22 +667,45 @@ def vertex_lipschitz_bound(chain: SerialChain, rows: slice = slice(0, 6), *,
         finite = np.isfinite(joint.lower) and np.isfinite(joint.upper)
         if joint.kind == "prismatic" and not finite:
             return math.inf
-    n = chain.dof
     grid = _node_grid(chain, rows, variables)
+    amplitudes = _amplitudes(grid)
     budget = MAX_TUPLES if rows.stop - rows.start == 6 else MAX_TUPLES_THREE_ROWS
-    sides = _sides(chain, variables, _amplitudes(grid), budget)
+    bound = math.inf
+    for share in _LADDER:  # coarse to fine; each level is a proved bound, the least is kept
+        sides = _sides(chain, variables, amplitudes, max(1, int(budget * share)))
+        level, lower = _grid_bound(chain, rows, variables, grid, sides, sphere_cover)
+        bound = min(bound, level)
+        if bound <= _ENOUGH * lower:
+            break
+    with _lock:
+        _cache[key] = bound
+    return bound
+
+
+def _grid_bound(chain: SerialChain, rows: slice, variables: list[int], grid: Array,
+                sides: list[int], sphere_cover: bool) -> tuple[float, float]:
+    """The proved bound from the polygons of ``sides`` (module docstring, items 3-5), and a
+    lower estimate of ``||T||`` (not proved: the stopping rule's yardstick) from the power
+    iteration at the real configurations of the :data:`_PROBES` tuples with the largest
+    bounds (their angles on the unit circles)."""
+    n = chain.dof
     weights: list[Array] = []
+    circle: list[Array] = []
     radius, lebesgue = 1.0, 1.0
     for i, count in zip(variables, sides, strict=True):
         if chain.revolute_mask[i]:
             apex = (1.0 + 8.0 * _UNIT_ROUNDOFF) / math.cos(math.pi / count)
             angles = 2.0 * np.pi * np.arange(count) / count
-            weight = lagrange_weights(np.stack([np.cos(angles), np.sin(angles)], axis=1) * apex)
+            unit = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+            weight = lagrange_weights(unit * apex)
+            circle.append(lagrange_weights(unit))
             radius = max(radius, apex)
             lebesgue *= float(np.max(np.sum(np.abs(weight), axis=1)))
         else:
             weight = np.eye(2)
+            circle.append(weight)
         weights.append(weight)
+
     def fetch(flat: NDArray[np.intp]) -> Array:
         return _tuple_tensors(grid, weights, flat)
 
@@ -669,7 +716,23 @@ def vertex_lipschitz_bound(chain: SerialChain, rows: slice = slice(0, 6), *,
         largest = float(np.max(bounds)) ** 2
     margin = _ABSOLUTE_MARGIN * n * lebesgue * radius**n * (_arm_scale(chain) + 1.0)
     bound = math.sqrt(largest) * (1.0 + _RELATIVE_MARGIN) + margin
-    bound = float(np.nextafter(bound, np.inf))
-    with _lock:
-        _cache[key] = bound
-    return bound
+    probes = np.argsort(-bounds, kind="stable")[:_PROBES]
+    lower = float(np.max(_power_norms(_tuple_tensors(grid, circle, probes))))
+    return float(np.nextafter(bound, np.inf)), lower
+
+
+def _power_norms(tensor: Array, iterations: int = 30) -> Array:
+    """``Σ y_r x_j v_k T[k, r, j]`` at the unit vectors reached by alternating power iteration
+    from a fixed start: a lower estimate of ``||T||`` per tuple (no claim of optimality)."""
+    batch, n = tensor.shape[:2]
+    v = np.ones((batch, n)) / math.sqrt(n)
+    value = np.zeros(batch)
+    for _ in range(iterations):
+        matrix = np.einsum("bk,bkrj->brj", v, tensor)
+        left, singular, right = np.linalg.svd(matrix)
+        value = np.maximum(value, singular[:, 0])
+        step = np.einsum("bkrj,br,bj->bk", tensor, left[:, :, 0], right[:, 0, :])
+        size = np.linalg.norm(step, axis=1, keepdims=True)
+        v = np.where(size > 0, step / np.where(size > 0, size, 1.0), v)
+    return value
+
