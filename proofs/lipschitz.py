@@ -677,6 +677,8 @@ def vertex_lipschitz_bound(chain: SerialChain, rows: slice = slice(0, 6), *,
         bound = min(bound, level)
         if bound <= _ENOUGH * lower:
             break
+    if sphere_cover:  # the ladder may stop at another level: never above the default
+        bound = min(bound, vertex_lipschitz_bound(chain, rows))
     with _lock:
         _cache[key] = bound
     return bound
