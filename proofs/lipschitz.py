@@ -159,7 +159,7 @@ _LAZY_CHUNK = 128
 _LADDER = (1 / 4, 1.0)
 _ENOUGH = 1.25
 #: Tuples whose real configurations give the lower estimate, per level.
-_PROBES = 256
+_PROBES = 128
 #: Tuples whose quartic bound seeds the floor of :func:`_streamed_bounds`.
 _SEED_COUNT = 256
 _cache: dict[tuple[str, int, int], float] = {}
@@ -723,7 +723,7 @@ def _grid_bound(chain: SerialChain, rows: slice, variables: list[int], grid: Arr
     return float(np.nextafter(bound, np.inf)), lower
 
 
-def _power_norms(tensor: Array, iterations: int = 30) -> Array:
+def _power_norms(tensor: Array, iterations: int = 20) -> Array:
     """``Σ y_r x_j v_k T[k, r, j]`` at the unit vectors reached by alternating power iteration
     from a fixed start: a lower estimate of ``||T||`` per tuple (no claim of optimality)."""
     batch, n = tensor.shape[:2]
