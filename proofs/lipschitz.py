@@ -149,7 +149,7 @@ _UNIT_ROUNDOFF = float(np.finfo(float).eps) / 2.0
 _RELATIVE_MARGIN = 1e-9
 _ABSOLUTE_MARGIN = 1e-10
 _CHUNK = 8192
-_METHOD_VERSION = "polygon-lagrange-weighted-3"
+_METHOD_VERSION = "polygon-lagrange-quartic-ladder-4"
 #: Subdivision levels of the geodesic sphere cover, tried in turn (module docstring, item 4).
 _SPHERE_LEVELS = (1, 2)
 _POSE_LEVELS = (1,)
