@@ -27,11 +27,12 @@ Each run integrates the closed loop of the *actual arm* (``q`` evolves; the pose
 A violation is a *candidate* until re-integrations at a quarter and at a sixteenth of the step
 both reproduce it (an envelope run whose violations are all early is re-run first only up to
 just past them, :func:`_confirm`); only a confirmed counterexample fails the check, and it is
-reported with its initial state and, for a limit, the joint, the value, the limit and the time. Per limit kind
-(joint position, joint velocity, effort, ``sigma_min``) the result also keeps the run that came
-closest over every run made (``worst_limits``, and per family), so the gate can report the
-worst of the Drake and the compiled runs. A start at a singularity is reported, never raised.
-Sampled evidence, never a proof: a pass here says that no counterexample was found.
+reported with its initial state and, for a limit, the joint, the value, the limit and the
+time. Per limit kind (joint position, joint velocity, effort, ``sigma_min``) the result also
+keeps the run that came closest over every run made (``worst_limits``, and per family), so the
+gate can report the worst of the Drake and the compiled runs. A start at a singularity is
+reported, never raised. Sampled evidence, never a proof: a pass here says that no
+counterexample was found.
 """
 
 from __future__ import annotations
@@ -420,12 +421,14 @@ def _initial_lift(setup: _Setup, starts: _Starts) -> np.ndarray:
     return np.array([-1.0 if hybrid and f == "near_2pi" else 1.0 for f in starts.family])
 
 
-def _integrate(setup: _Setup, q0, q_dot0, horizon, step, lift_signs=None):
+def _integrate(setup: _Setup, q0, q_dot0, horizon, step, lift_signs=None, guard_speeds=None):
     from qverify.kernels.integrate import simulate_batch
 
     # The divergence guard sits well above any speed a start begins with and above every
     # velocity limit of the arm; the limits themselves are judged by their own monitor.
-    speeds = np.abs(np.asarray(q_dot0, dtype=float))
+    # Re-runs pass every start's speeds (``guard_speeds``), so a run's guard does not depend on
+    # the batch it is re-run in.
+    speeds = np.abs(np.asarray(q_dot0 if guard_speeds is None else guard_speeds, dtype=float))
     limits = np.asarray(setup.chain.velocity_limits, dtype=float)
     guard = max(
         100.0,
@@ -800,7 +803,8 @@ def _confirm(setup, batch, families, starts, result, q0, q_dot0, signs, horizon_
         until = max(windows[b] for b in short)
         kept = short
         for divisor in (4, 16):
-            rerun = _integrate(setup, q0[kept], q_dot0[kept], until, step / divisor, signs[kept])
+            rerun = _integrate(setup, q0[kept], q_dot0[kept], until, step / divisor, signs[kept],
+                               guard_speeds=q_dot0)
             verdicts = _verdicts(setup, [families[b] for b in kept], rerun, q_dot0[kept],
                                  judge_end=False)
             finest_run.update({b: (rerun, row, until) for row, b in enumerate(kept)})
@@ -812,12 +816,14 @@ def _confirm(setup, batch, families, starts, result, q0, q_dot0, signs, horizon_
         reproduced = {b: (what, detail) for b, what, detail in hits}
     whole = [b for b in batch if b not in reproduced]
     if whole:
-        fine = _integrate(setup, q0[whole], q_dot0[whole], horizon_s, step / 4, signs[whole])
+        fine = _integrate(setup, q0[whole], q_dot0[whole], horizon_s, step / 4, signs[whole],
+                          guard_speeds=q_dot0)
         fine_verdicts = _verdicts(setup, [families[b] for b in whole], fine, q_dot0[whole])
         finest_run.update({b: (fine, row, math.inf) for row, b in enumerate(whole)})
         kept = [b for b, (what, _, _) in zip(whole, fine_verdicts, strict=True) if what]
         if kept:
-            finer = _integrate(setup, q0[kept], q_dot0[kept], horizon_s, step / 16, signs[kept])
+            finer = _integrate(setup, q0[kept], q_dot0[kept], horizon_s, step / 16, signs[kept],
+                               guard_speeds=q_dot0)
             finest = dict(zip(kept, _verdicts(setup, [families[b] for b in kept], finer,
                                               q_dot0[kept]), strict=True))
             finest_run.update({b: (finer, row, math.inf) for row, b in enumerate(kept)})

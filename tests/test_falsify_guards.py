@@ -10,6 +10,7 @@ torque, numpy's SVD of the numpy Jacobian for ``sigma_min``, Drake's placement
 
 from __future__ import annotations
 
+import json
 import math
 import re
 from dataclasses import replace
@@ -149,8 +150,8 @@ def _patched_integrate(monkeypatch, edit, horizons=None):
     real = falsify_module._integrate
     calls = []
 
-    def wrapper(setup, q0, q_dot0, horizon, step, lift_signs=None):
-        result = real(setup, q0, q_dot0, horizon, step, lift_signs)
+    def wrapper(setup, q0, q_dot0, horizon, step, lift_signs=None, **options):
+        result = real(setup, q0, q_dot0, horizon, step, lift_signs, **options)
         calls.append(step)
         if horizons is not None:
             horizons.append(horizon)
@@ -272,11 +273,34 @@ def test_short_re_runs_confirm_what_whole_ones_confirm(monkeypatch):
     assert cut.counterexamples, "the example must be refuted"
     assert [(c["index"], c["what"]) for c in cut.counterexamples] == \
         [(c["index"], c["what"]) for c in whole.counterexamples]
-    kind = cut.counterexamples[0]["limit"]["kind"]
-    assert cut.worst_limits[kind] == whole.worst_limits[kind]
-    # The other kinds' figures come from a run that covers their closest approach.
-    for entry in cut.worst_limits.values():
-        assert entry["t"] <= cut.horizon_s
+    for kind, entry in whole.worst_limits.items():
+        assert json.dumps(cut.worst_limits[kind]) == json.dumps(entry), kind  # nan-safe
+
+
+def test_a_limit_whose_closest_approach_is_after_the_cut_keeps_the_coarse_figures(
+    puma, monkeypatch
+):
+    """Every run breaks an effort limit at t = 0.5 s (short re-runs cover it), and the coarse
+    run puts each run's fastest joint speed at t = 3 s, after the cut: the envelope's worst
+    effort figure comes from the h/16 short re-run, its worst speed from the coarse run."""
+    config, certificate, gains = puma
+
+    def planted(result, call):
+        count = result.q.shape[0]
+        edited = replace(
+            result, torque_ratio=np.full(count, 2.0), torque_joint=np.zeros(count),
+            torque_exceeded_at=np.full(count, 0.5), torque_peak_at=np.full(count, 0.5),
+            torque_value=np.full(count, 2.0 * config.chain.effort_limits[0]),
+        )  # fmt: skip
+        return replace(edited, speed_at=np.full(count, 3.0)) if call == 0 else edited
+
+    calls = _patched_integrate(monkeypatch, planted)
+    result = _falsify(config, certificate, gains, runs=8)
+    assert len(result.counterexamples) == result.placed["envelope"] > 0
+    envelope = result.worst_limits_by_family["envelope"]
+    assert envelope["effort"]["run"]["step_s"] == pytest.approx(calls[0] / 16)
+    assert envelope["velocity"]["run"]["step_s"] == pytest.approx(calls[0])
+    assert envelope["velocity"]["t"] == 3.0
 
 
 # ------------------------------------------------------------------------------- Lyapunov rise
