@@ -46,15 +46,27 @@ Derivation in ``docs/decay_and_settle_time.md`` (section 5, item 1); in brief:
    matrix ``G`` (at most 7×7 here), bounded by ``λ_max(G) <= ||S⁴||_F^{1/4} = (Σ λ_i⁸)^{1/8}``
    (``S`` the symmetric part of the computed ``G``; three matrix products instead of an
    eigensolver, at most ``rank^{1/8}`` and in practice well under 1% above ``λ_max``; the
-   sphere covers below use LAPACK's ``eigvalsh``). The unfoldings are 1.1–1.3 times
-   ``||T||``; where that matters a **quartic bound** is taken too and the smaller kept. With
+   sphere covers below use LAPACK's ``eigvalsh``). **Stages.** ``λ_max(S) <= ||S||_F <=
+   ||G||_F`` (no product) and ``λ_max(S) <= ||S²||_F^{1/2} = (Σ λ_i⁴)^{1/4}`` (one) come
+   first, and each dearer stage is formed only where the smallest bound so far exceeds the
+   largest bound found so far (the floor below); a tuple left at a cheaper stage is then at
+   or below the floor, so the maximum over the tuples is the same. Likewise the
+   ``k × (r, j)`` unfolding (its Gram ``C Cᵀ`` needs no copy) comes first, and only where
+   it exceeds the floor the products ``P[(r, j), (s, l)] = Σ_k T[k, r, j] T[k, s, l]`` are
+   formed, from which the other two Gram matrices (``Σ_j P[(r, j), (s, j)]`` and
+   ``Σ_r P[(r, j), (r, l)]``) and every quartic form below are read. The unfoldings are
+   1.1–1.3 times ``||T||``; where that matters a **quartic bound** is taken too and the
+   smaller kept. With
    ``M(y) = Σ_r y_r T[r]`` (``T[r]`` the ``k × j`` slice of row ``r``) and ``|y| = 1``,
    ``||M(y)||_2⁴ = λ_max(M(y)ᵀ M(y))² <= ||M(y)ᵀ M(y)||_F² = ||Σ_{r,s} y_r y_s H_rs||_F²``
    with ``H_rs = T[r]ᵀ T[s]``; in the orthonormal basis ``e_rr``, ``(e_rs + e_sr)/√2`` of the
    symmetric matrices ``y yᵀ`` has unit coordinates ``(y_r², √2 y_r y_s)``, so the last is
    ``zᵀ Q z <= λ_max(Q)`` with ``Q`` the Gram matrix of ``H_rr`` and ``(H_rs + H_sr)/√2``
-   (6×6 for three rows, 21×21 for six), and ``||T|| <= λ_max(Q)^{1/4}`` (1.05–1.15 times
-   ``||T||`` at the largest sampled configurations, against 1.1–1.25 for the unfoldings),
+   (6×6 for three rows, 21×21 for six; each of those symmetric ``n × n`` matrices is taken
+   by its coordinates in the orthonormal basis ``e_jj``, ``(e_jl + e_lj)/√2``, which keeps
+   the inner products: ``(H_rs + H_rsᵀ)[j, l] = P[(r, j), (s, l)] + P[(r, l), (s, j)]``), and
+   ``||T|| <= λ_max(Q)^{1/4}`` (1.05–1.15 times ``||T||`` at the largest sampled
+   configurations, against 1.1–1.25 for the unfoldings),
    ``λ_max(Q)`` bounded as above. It is taken for every tuple whose unfolding bound exceeds
    the largest bound so far (grid order, the floor seeded by :data:`_SEED_COUNT` evenly
    spaced tuples), so the maximum is that of the smaller of the two over every tuple. For
@@ -82,7 +94,11 @@ Derivation in ``docs/decay_and_settle_time.md`` (section 5, item 1); in brief:
    products of ``||S⁴||_F`` err by at most ``3 γ_d ||S||_F⁴`` (``γ_d ≈ d u``, ``d <= 21``),
    and ``||S||_F⁴ <= d² λ_max⁴ <= d² ||S⁴||_F``, so the computed value is within
    ``3 γ_d d²`` (below ``1e-11``) relative of the exact one, and its fourth root within a
-   quarter of that. A relative margin of ``1e-9 tr G`` (``tr G = ||T||_F² >= ||G||_2``)
+   quarter of that; the one product of ``||S²||_F`` errs by at most ``γ_d ||S||_F²`` (``<=
+   γ_d d ||S²||_F``), and ``||G||_F`` (``d²`` squares summed) by ``γ_{d²}`` relative
+   (``d² <= 441``: below ``1e-13``), with ``||G||_F <= tr G`` for the PSD ``G``. The Gram
+   matrices summed from ``P`` are the same products summed in another order (the same
+   kind of ``E``). A relative margin of ``1e-9 tr G`` (``tr G = ||T||_F² >= ||G||_2``)
    covers all of it. The entries of ``T`` are products of at most ``2n`` factors of norm at most
    ``ρ = 1/cos(π/N)`` times the arm scale, each computed to a few ``n u`` of that at the
    nodes; the interpolation sums them with weights of absolute sum at most
@@ -98,8 +114,12 @@ reproducible; so is :data:`MAX_QUARTIC`, past which tuples keep their unfolding 
 bound is proved whatever the ``N_k``; larger ones only make it tighter. The grid is first
 built with a quarter of the count (:data:`_LADDER`); the full count is spent only while the
 bound exceeds :data:`_ENOUGH` (1.25) times a lower estimate (the power iteration at the real
-configurations of the largest tuples), and the smaller proved bound is kept. The rule only
-chooses how much work to do, from fixed counts: the result is reproducible and proved
+configurations of the largest tuples), and the smaller proved bound is kept. The quarter
+grid is abandoned (its work discarded, the full grid built) as soon as its running maximum,
+a lower bound on its result, exceeds :data:`_ABANDON` (1.375) times the power iteration at
+the real configurations of its first :data:`_SEED_PROBES` seed tuples: the Panda's quarter
+grids end at 1.27-1.51 times their lower estimate, the other arms' at 1.07-1.21. The rules
+only choose how much work to do, from fixed counts: the result is reproducible and proved
 either way.
 
 **Why not a branch and bound over arcs.** An arc of half-angle ``φ`` lies in the triangle
@@ -149,7 +169,7 @@ _UNIT_ROUNDOFF = float(np.finfo(float).eps) / 2.0
 _RELATIVE_MARGIN = 1e-9
 _ABSOLUTE_MARGIN = 1e-10
 _CHUNK = 8192
-_METHOD_VERSION = "polygon-lagrange-quartic-ladder-4"
+_METHOD_VERSION = "polygon-lagrange-quartic-ladder-5-staged"
 #: Subdivision levels of the geodesic sphere cover, tried in turn (module docstring, item 4).
 _SPHERE_LEVELS = (1, 2)
 _POSE_LEVELS = (1,)
@@ -162,6 +182,11 @@ _ENOUGH = 1.25
 _PROBES = 128
 #: Tuples whose quartic bound seeds the floor of :func:`_streamed_bounds`.
 _SEED_COUNT = 256
+#: A level before the last is abandoned once its running maximum exceeds this times the
+#: power iteration at the real configurations of its first :data:`_SEED_PROBES` seeds
+#: (:data:`_ENOUGH` with room for that estimate being below the probes' one).
+_ABANDON = 1.1 * _ENOUGH
+_SEED_PROBES = 64
 _cache: dict[tuple[str, int, int], float] = {}
 _lock = threading.Lock()
 
@@ -316,31 +341,80 @@ def _sides(chain: SerialChain, variables: list[int], weights: list[float] | None
     return [sides.get(i, 2) for i in variables]
 
 
-def _unfolding_bound_squared(tensor: Array) -> Array:
-    """Per tuple, ``min`` over the three unfoldings of ``λ_max`` (Gram) plus ``1e-9 tr G``."""
-    batch, n, rows, _ = tensor.shape
-    flat = tensor.reshape(batch, -1)
-    trace = np.einsum("bi,bi->b", flat, flat)
-    best = np.full(batch, np.inf)
-    for matrix in (
-        tensor.transpose(0, 2, 1, 3).reshape(batch, rows, n * n),
-        tensor.reshape(batch, n, rows * n),
-        tensor.transpose(0, 3, 1, 2).reshape(batch, n, n * rows),
-    ):
-        top = _top_eigenvalue_bound(matrix @ matrix.transpose(0, 2, 1))
-        best = np.minimum(best, top + _RELATIVE_MARGIN * trace)
+def _unfolding_bound_squared(tensor: Array, floor: float = -math.inf) -> Array:
+    """Per tuple, ``min`` over the three unfoldings of ``λ_max`` (Gram) plus ``1e-9 tr G``;
+    where the ``k × (r, j)`` unfolding's (formed first, without a copy) is at most ``floor``,
+    that one alone (a valid bound too: module docstring, item 4)."""
+    best, above, products = _unfoldings(tensor, floor)
+    if above.size:
+        best[above] = np.minimum(best[above], _other_unfoldings(products, tensor.shape[2]))
     return best
 
 
-def _top_eigenvalue_bound(gram: Array) -> Array:
+def _unfoldings(tensor: Array, floor: float) -> tuple[Array, NDArray[np.intp], Array]:
+    """The ``k × (r, j)`` unfolding's bound (squared, with its margin) per tuple, the tuples
+    where it exceeds ``floor``, and their products ``P = Cᵀ C`` of :func:`_products`."""
+    batch, n, rows, _ = tensor.shape
+    flat = tensor.reshape(batch, -1)
+    margin = _RELATIVE_MARGIN * np.einsum("bi,bi->b", flat, flat)
+    columns = tensor.reshape(batch, n, rows * n)
+    best = _top_eigenvalue_bound(columns @ columns.transpose(0, 2, 1), margin, floor) + margin
+    above = np.flatnonzero(best > floor)
+    return best, above, _products(tensor[above])
+
+
+def _products(tensor: Array) -> Array:
+    """(B, r n, r n): ``P[(r, j), (s, l)] = Σ_k T[k, r, j] T[k, s, l]`` (``(T_rᵀ T_s)[j, l]``),
+    from which the other two unfoldings' Gram matrices and the quartic bound are formed."""
+    batch, n, rows, _ = tensor.shape
+    columns = tensor.reshape(batch, n, rows * n)  # k × (r, j)
+    return columns.transpose(0, 2, 1) @ columns
+
+
+def _other_unfoldings(products: Array, rows: int) -> Array:
+    """The smaller of the ``r × (j, k)`` and ``j × (r, k)`` unfoldings' bounds (squared, with
+    their margin) from the products: ``G_r[r, s] = Σ_j P[(r, j), (s, j)]`` and
+    ``G_j[j, l] = Σ_r P[(r, j), (r, l)]``."""
+    batch = products.shape[0]
+    n = math.isqrt(products[0].size) // rows
+    blocks = products.reshape(batch, rows, n, rows, n)
+    trace = np.einsum("brjrj->b", blocks)
+    best = np.full(batch, np.inf)
+    for gram in (np.einsum("brjsj->brs", blocks), np.einsum("brjrl->bjl", blocks)):
+        best = np.minimum(best, _top_eigenvalue_bound(gram))
+    return best + _RELATIVE_MARGIN * trace
+
+
+def _top_eigenvalue_bound(gram: Array, margin: Array | None = None,
+                          floor: float = -math.inf) -> Array:
     """``λ_max <= (Σ λ_i⁸)^{1/8} = ||S⁴||_F^{1/4}`` of the symmetric part ``S`` of each
     (positive semidefinite up to round-off) matrix: three matrix products instead of an
     eigensolver, at most ``rank^{1/8}`` above ``λ_max`` and about ``1 + (λ_2/λ_1)⁸/8`` in
-    practice (module docstring, item 5)."""
-    symmetric = (gram + gram.transpose(0, 2, 1)) / 2.0
+    practice (module docstring, item 5). With ``margin`` (per matrix), the cheaper
+    ``||S||_F <= ||G||_F`` and ``||S²||_F^{1/2} = (Σ λ_i⁴)^{1/4}`` come first, and each
+    further product is formed only where the smallest so far plus ``margin`` exceeds
+    ``floor``; elsewhere that smaller bound is returned (also an upper bound)."""
+    if margin is None:
+        symmetric = (gram + gram.transpose(0, 2, 1)) / 2.0
+        square = symmetric @ symmetric
+        fourth = square @ square
+        return np.sqrt(np.sqrt(np.sqrt(np.einsum("bij,bij->b", fourth, fourth))))
+    top = np.sqrt(np.einsum("bij,bij->b", gram, gram))
+    selected = np.flatnonzero(top + margin > floor)
+    if selected.size == 0:
+        return top
+    part = gram[selected]
+    symmetric = (part + part.transpose(0, 2, 1)) / 2.0
     square = symmetric @ symmetric
-    fourth = square @ square
-    return np.sqrt(np.sqrt(np.sqrt(np.einsum("bij,bij->b", fourth, fourth))))
+    top[selected] = np.minimum(top[selected],
+                               np.sqrt(np.sqrt(np.einsum("bij,bij->b", square, square))))
+    keep = top[selected] + margin[selected] > floor
+    selected, square = selected[keep], square[keep]
+    if selected.size:
+        fourth = square @ square
+        top[selected] = np.minimum(top[selected], np.sqrt(np.sqrt(np.sqrt(
+            np.einsum("bij,bij->b", fourth, fourth)))))
+    return top
 
 
 def _icosphere(level: int) -> tuple[Array, NDArray[np.intp]]:
@@ -450,62 +524,114 @@ def _pose_filter(tensor: Array) -> Array:
     return np.sqrt(parts[0] ** 2 + parts[1] ** 2) * (1.0 + _RELATIVE_MARGIN)
 
 
-_symmetrizers: dict[int, Array] = {}
+_quartic_indices: dict[tuple[int, int, int, int],
+                       tuple[NDArray[np.intp], NDArray[np.intp], Array]] = {}
 
 
-def _symmetrizer(rows: int) -> Array:
-    """(r(r+1)/2, r²): rows ``e_rr`` and ``(e_rs + e_sr)/√2`` (r < s), an orthonormal basis of
-    the symmetric ``r × r`` matrices, flattened."""
-    if rows not in _symmetrizers:
-        basis = []
-        for r, s in zip(*np.triu_indices(rows), strict=True):
-            row = np.zeros((rows, rows))
-            row[r, s] += 1.0 if r == s else 1.0 / math.sqrt(2.0)
-            row[s, r] += 0.0 if r == s else 1.0 / math.sqrt(2.0)
-            basis.append(row.ravel())
-        _symmetrizers[rows] = np.array(basis)
-    return _symmetrizers[rows]
+def _quartic_index(rows: int, n: int, first_row: int = 0,
+                   total_rows: int | None = None) -> tuple[NDArray[np.intp], NDArray[np.intp],
+                                                           Array]:
+    """Where the coordinates of item 4's vectors for rows ``first_row, …, first_row + rows - 1``
+    sit in the flattened ``(r, j) × (s, l)`` products of :func:`_products` (``total_rows``
+    rows): for ``r <= s`` and ``j <= l``, ``(H_rs + H_rsᵀ)[j, l]`` is ``P[(r, j), (s, l)] +
+    P[(r, l), (s, j)]``, times ``w_rs w_jl / 2`` (``w`` = 1 on the diagonal, ``√2`` off it):
+    the coordinates of ``H_rr`` and ``(H_rs + H_sr)/√2`` in the orthonormal basis ``e_jj``,
+    ``(e_jl + e_lj)/√2`` of the symmetric ``n × n`` matrices (the same inner products as
+    their ``n²`` entries)."""
+    total_rows = rows if total_rows is None else total_rows
+    key = (rows, n, first_row, total_rows)
+    if key not in _quartic_indices:
+        pairs = [(r + first_row, s + first_row) for r, s in zip(*np.triu_indices(rows),
+                                                                strict=True)]
+        entries = list(zip(*np.triu_indices(n), strict=True))
+        size = total_rows * n
+        first = [(r * n + j) * size + s * n + l for r, s in pairs for j, l in entries]
+        second = [(r * n + l) * size + s * n + j for r, s in pairs for j, l in entries]
+        weight = [(1.0 if r == s else math.sqrt(2.0)) * (1.0 if j == l else math.sqrt(2.0)) / 2
+                  for r, s in pairs for j, l in entries]
+        _quartic_indices[key] = (np.array(first, dtype=np.intp), np.array(second, dtype=np.intp),
+                                 np.array(weight).reshape(len(pairs), len(entries)))
+    return _quartic_indices[key]
 
 
-def quartic_bound(tensor: Array) -> Array:
+def quartic_bound(tensor: Array, floor: float = -math.inf) -> Array:
     """Per tuple, an upper bound on ``||T||`` for ``tensor`` (B, n, r, n) from the rows'
-    quartic form (module docstring, item 4): ``(||Q⁴||_F^{1/4} + 1e-9 tr Q)^{1/4}``."""
-    batch, n, rows, _ = tensor.shape
-    columns = tensor.reshape(batch, n, rows * n)  # k × (r, j)
-    products = columns.transpose(0, 2, 1) @ columns  # [(r, j), (s, l)] = (T_rᵀ T_s)[j, l]
-    blocks = products.reshape(batch, rows, n, rows, n).transpose(0, 1, 3, 2, 4)
-    vectors = _symmetrizer(rows) @ blocks.reshape(batch, rows * rows, n * n)
+    quartic form (module docstring, item 4): ``(λ + 1e-9 tr Q)^{1/4}``, ``λ`` the eigenvalue
+    bound of :func:`_top_eigenvalue_bound` (its dearer stages only where the bound so far
+    exceeds ``floor``)."""
+    rows = tensor.shape[2]
+    return _quartic_from_products(_products(tensor), rows, 0, rows, floor)
+
+
+def _quartic_from_products(products: Array, total_rows: int, first_row: int, rows: int,
+                           floor: float = -math.inf, sub: NDArray[np.intp] | None = None
+                           ) -> Array:
+    """:func:`quartic_bound` of rows ``first_row, …, first_row + rows - 1`` from the products
+    of all ``total_rows`` rows (flattened or not; of the tuples ``sub`` only, if given)."""
+    flat = products.reshape(products.shape[0], -1)
+    n = math.isqrt(flat.shape[1]) // total_rows
+    first, second, weight = _quartic_index(rows, n, first_row, total_rows)
+    if sub is None:
+        vectors = np.take(flat, first, axis=1) + np.take(flat, second, axis=1)
+    else:
+        vectors = flat[sub[:, None], first] + flat[sub[:, None], second]
+    batch = vectors.shape[0]
+    vectors = vectors.reshape(batch, *weight.shape) * weight
     trace = np.einsum("bij,bij->b", vectors, vectors)
-    top = _top_eigenvalue_bound(vectors @ vectors.transpose(0, 2, 1))
-    return (top + _RELATIVE_MARGIN * trace) ** 0.25 * (1.0 + _RELATIVE_MARGIN)
+    margin = _RELATIVE_MARGIN * trace
+    # (x + margin)^{1/4} (1 + m) > floor needs x + margin > floor⁴ / (1 + m)⁴: room to spare.
+    threshold = floor**4 * (1.0 - 1e-6) if floor > 0 else -math.inf
+    top = _top_eigenvalue_bound(vectors @ vectors.transpose(0, 2, 1), margin, threshold)
+    return (top + margin) ** 0.25 * (1.0 + _RELATIVE_MARGIN)
+
+
+def _seeds(total: int) -> NDArray[np.intp]:
+    """The :data:`_SEED_COUNT` evenly spaced flat indices of a grid of ``total`` tuples."""
+    return np.arange(0, total, max(1, total // _SEED_COUNT))
 
 
 def _streamed_bounds(grid: Array, weights: list[Array],
-                     fetch: Callable[[NDArray[np.intp]], Array]) -> Array:
+                     fetch: Callable[[NDArray[np.intp]], Array],
+                     give_up: float = math.inf) -> Array | None:
     """Per vertex tuple, an upper bound on ``||T||`` (module docstring, item 4): the unfolding
     bound, and the smaller of it and the quartic bound for every tuple whose unfolding bound
     exceeds the largest bound so far (seeded by the quartic bound of
-    :data:`_SEED_COUNT` evenly spaced tuples), while :data:`MAX_QUARTIC` lasts. The maximum over the
-    tuples is that of the smaller bounds whichever tuples get the quartic one."""
+    :data:`_SEED_COUNT` evenly spaced tuples), while :data:`MAX_QUARTIC` lasts. Each stage's
+    cheap part (one unfolding; ``||Q||_F``) decides whether its dearer part is formed: a
+    tuple left at a cheap bound is at most the floor. The maximum over the tuples is that of
+    the smaller bounds whichever tuples get the quartic one. ``None`` once the largest bound
+    so far exceeds ``give_up`` (the level's maximum would too)."""
     total = math.prod(w.shape[0] for w in weights)
-    seed = np.arange(0, total, max(1, total // _SEED_COUNT))
+    seed = _seeds(total)
     seeded = fetch(seed)
     floor = float(np.max(np.minimum(
         np.sqrt(_unfolding_bound_squared(seeded)) * (1.0 + _RELATIVE_MARGIN),
         quartic_bound(seeded))))
     spent = seed.size
+    rows = grid.shape[-2]
     bounds = []
     for tensor in _grid_chunks(grid, weights):
-        bound = np.sqrt(_unfolding_bound_squared(tensor)) * (1.0 + _RELATIVE_MARGIN)
-        above = np.flatnonzero(bound > floor)[: max(0, MAX_QUARTIC - spent)]
-        spent += above.size
-        if above.size and tensor.shape[2] == 6:  # the pose: the blocks' quartic bounds first
-            blocks = np.hypot(quartic_bound(tensor[above, :, :3]),
-                              quartic_bound(tensor[above, :, 3:])) * (1.0 + _RELATIVE_MARGIN)
-            bound[above] = np.minimum(bound[above], blocks)
-            above = above[bound[above] > floor]
+        if floor > give_up:
+            return None
+        # sqrt(x) (1 + m) > floor needs x > floor² / (1 + m)²: 1e-6 of room to spare.
+        squared, above, products = _unfoldings(tensor, floor**2 * (1.0 - 1e-6))
+        bound = np.sqrt(squared) * (1.0 + _RELATIVE_MARGIN)
+        products = products.reshape(above.size, products[0].size if above.size else 0)
+        sub = np.arange(above.size)
         if above.size:
-            bound[above] = np.minimum(bound[above], quartic_bound(tensor[above]))
+            bound[above] = np.minimum(bound[above], np.sqrt(
+                _other_unfoldings(products, rows)) * (1.0 + _RELATIVE_MARGIN))
+            sub = sub[bound[above] > floor]
+        sub = sub[: max(0, MAX_QUARTIC - spent)]
+        spent += sub.size
+        if sub.size and rows == 6:  # the pose: the blocks' quartic bounds first
+            blocks = np.hypot(_quartic_from_products(products, 6, 0, 3, sub=sub),
+                              _quartic_from_products(products, 6, 3, 3, sub=sub))
+            bound[above[sub]] = np.minimum(bound[above[sub]], blocks * (1.0 + _RELATIVE_MARGIN))
+            sub = sub[bound[above[sub]] > floor]
+        if sub.size:
+            bound[above[sub]] = np.minimum(bound[above[sub]], _quartic_from_products(
+                products, rows, 0, rows, floor, sub))
         floor = max(floor, float(np.max(bound)))
         bounds.append(bound)
     return np.concatenate(bounds)
@@ -671,9 +797,14 @@ def vertex_lipschitz_bound(chain: SerialChain, rows: slice = slice(0, 6), *,
     amplitudes = _amplitudes(grid)
     budget = MAX_TUPLES if rows.stop - rows.start == 6 else MAX_TUPLES_THREE_ROWS
     bound = math.inf
-    for share in _LADDER:  # coarse to fine; each level is a proved bound, the least is kept
+    for index, share in enumerate(_LADDER):  # coarse to fine; each level is a proved bound,
+        # the least is kept; a level before the last may be abandoned (``None``)
         sides = _sides(chain, variables, amplitudes, max(1, int(budget * share)))
-        level, lower = _grid_bound(chain, rows, variables, grid, sides, sphere_cover)
+        result = _grid_bound(chain, rows, variables, grid, sides, sphere_cover,
+                             abandon=index < len(_LADDER) - 1)
+        if result is None:
+            continue
+        level, lower = result
         bound = min(bound, level)
         if bound <= _ENOUGH * lower:
             break
@@ -685,11 +816,14 @@ def vertex_lipschitz_bound(chain: SerialChain, rows: slice = slice(0, 6), *,
 
 
 def _grid_bound(chain: SerialChain, rows: slice, variables: list[int], grid: Array,
-                sides: list[int], sphere_cover: bool) -> tuple[float, float]:
+                sides: list[int], sphere_cover: bool,
+                abandon: bool = False) -> tuple[float, float] | None:
     """The proved bound from the polygons of ``sides`` (module docstring, items 3-5), and a
     lower estimate of ``||T||`` (not proved: the stopping rule's yardstick) from the power
     iteration at the real configurations of the :data:`_PROBES` tuples with the largest
-    bounds (their angles on the unit circles)."""
+    bounds (their angles on the unit circles). With ``abandon``, ``None`` as soon as the
+    largest bound so far exceeds :data:`_ABANDON` times the power iteration at the real
+    configurations of the first :data:`_SEED_PROBES` seeds (the next level is then built)."""
     n = chain.dof
     weights: list[Array] = []
     circle: list[Array] = []
@@ -711,7 +845,13 @@ def _grid_bound(chain: SerialChain, rows: slice, variables: list[int], grid: Arr
     def fetch(flat: NDArray[np.intp]) -> Array:
         return _tuple_tensors(grid, weights, flat)
 
-    bounds = _streamed_bounds(grid, weights, fetch)
+    give_up = math.inf
+    if abandon:
+        seed = _seeds(math.prod(w.shape[0] for w in weights))[:_SEED_PROBES]
+        give_up = _ABANDON * float(np.max(_power_norms(_tuple_tensors(grid, circle, seed))))
+    bounds = _streamed_bounds(grid, weights, fetch, give_up)
+    if bounds is None:
+        return None
     if sphere_cover:
         largest = _tight_bounds(fetch, rows, bounds) ** 2
     else:

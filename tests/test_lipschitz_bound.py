@@ -290,3 +290,61 @@ def test_quartic_bound_bounds_the_injective_norm_of_random_tensors():
     top = np.linalg.eigvalsh(gram)[:, -1]
     bound = lipschitz._top_eigenvalue_bound(gram)
     assert np.all(top <= bound) and np.all(bound <= 21 ** 0.125 * top * (1 + 1e-12))
+
+
+def test_eigenvalue_bound_stages_bound_lapack_and_stop_only_below_the_floor():
+    """The staged eigenvalue bound (``||G||_F``, ``||S²||_F^(1/2)``, ``||S⁴||_F^(1/4)``) plus
+    its margin ``1e-9 tr G`` is >= LAPACK's largest eigenvalue of random PSD matrices (the
+    sizes of the unfoldings and the quartic forms) whatever the floor, and a matrix left at
+    a cheaper stage has its bound at or below the floor. Planted: rank-one matrices, where
+    ``||G||_F = λ_max`` exactly, so the first stage without the margin falls below LAPACK's
+    value in floating point (it is found here) while with the margin it never does."""
+    rng = np.random.default_rng(31)
+    for size, rank in ((3, 3), (6, 4), (7, 7), (21, 21), (21, 5)):
+        factors = rng.normal(size=(300, size, rank)) * rng.uniform(0.01, 10.0, (300, 1, 1))
+        gram = factors @ factors.transpose(0, 2, 1)
+        top = np.linalg.eigvalsh(gram)[:, -1]
+        margin = 1e-9 * np.trace(gram, axis1=1, axis2=2)
+        full = lipschitz._top_eigenvalue_bound(gram, margin)
+        assert np.all(top <= full + margin)
+        assert np.all(full <= lipschitz._top_eigenvalue_bound(gram) * (1 + 1e-12))
+        for floor in np.quantile(top, [0.1, 0.5, 0.9]) * np.array([1.0, 1.02, 1.1]):
+            staged = lipschitz._top_eigenvalue_bound(gram, margin, floor)
+            assert np.all(top <= staged + margin)
+            cheaper = staged > full
+            assert np.all(staged[cheaper] + margin[cheaper] <= floor)
+            assert np.array_equal(staged[~cheaper], full[~cheaper])
+    vectors = rng.normal(size=(2000, 21)) * rng.uniform(0.1, 10.0, (2000, 1))
+    gram = vectors[:, :, None] * vectors[:, None, :]
+    top = np.linalg.eigvalsh(gram)[:, -1]
+    margin = 1e-9 * np.trace(gram, axis1=1, axis2=2)
+    first = lipschitz._top_eigenvalue_bound(gram, margin, np.inf)  # Frobenius stage only
+    assert np.any(first < top), "no planted case: the margin would not be tested"
+    assert np.all(top <= first + margin)
+
+
+def test_unfoldings_from_the_products_and_the_floor_bound_the_exact_unfoldings():
+    """The unfolding bound (the ``k`` unfolding first, the other two from the products
+    ``T_rᵀ T_s``) is >= the least of the three unfoldings' squared spectral norms (LAPACK's
+    SVD of the explicit matrices), within ``7^(1/8)`` of it, and a tuple left at the first
+    unfolding by the floor is at or below the floor; the quartic bound from the products of
+    all six rows, for rows 0-2 and 3-5, equals it from those rows' own tensors."""
+    rng = np.random.default_rng(37)
+    for rows in (3, 6):
+        tensor = rng.normal(size=(200, 7, rows, 7)) * rng.uniform(0.1, 3.0, (200, 1, 1, 1))
+        batch = tensor.shape[0]
+        exact = np.min([np.linalg.norm(m, 2, axis=(1, 2)) ** 2 for m in (
+            tensor.transpose(0, 2, 1, 3).reshape(batch, rows, -1),
+            tensor.reshape(batch, 7, -1),
+            tensor.transpose(0, 3, 1, 2).reshape(batch, 7, -1))], axis=0)
+        bound = lipschitz._unfolding_bound_squared(tensor)
+        assert np.all(exact <= bound) and np.all(bound <= exact * 7 ** 0.125 * (1 + 1e-9))
+        floor = float(np.median(bound))
+        staged = lipschitz._unfolding_bound_squared(tensor, floor)
+        assert np.all(exact <= staged)
+        assert np.all(staged[staged > bound] <= floor) and np.any(staged > bound)
+    products = lipschitz._products(tensor)
+    for first in (0, 3):
+        np.testing.assert_allclose(
+            lipschitz._quartic_from_products(products, 6, first, 3),
+            lipschitz.quartic_bound(tensor[:, :, first:first + 3]), rtol=1e-12)
