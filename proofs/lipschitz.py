@@ -117,8 +117,10 @@ bound exceeds :data:`_ENOUGH` (1.25) times a lower estimate (the power iteration
 configurations of the largest tuples), and the smaller proved bound is kept. The quarter
 grid is abandoned (its work discarded, the full grid built) as soon as its running maximum,
 a lower bound on its result, exceeds :data:`_ABANDON` (1.375) times the power iteration at
-the real configurations of its first :data:`_SEED_PROBES` seed tuples: the Panda's quarter
-grids end at 1.27-1.51 times their lower estimate, the other arms' at 1.07-1.21. The rules
+the real configurations of its first :data:`_SEED_PROBES` seed tuples (computed only once
+the maximum exceeds 1.375 times the iteration's first two steps, at most its result):
+the Panda's quarter grids end at 1.34-1.60 times that estimate, the other arms' at
+1.11-1.21. The rules
 only choose how much work to do, from fixed counts: the result is reproducible and proved
 either way.
 
@@ -183,10 +185,12 @@ _PROBES = 128
 #: Tuples whose quartic bound seeds the floor of :func:`_streamed_bounds`.
 _SEED_COUNT = 256
 #: A level before the last is abandoned once its running maximum exceeds this times the
-#: power iteration at the real configurations of its first :data:`_SEED_PROBES` seeds
+#: power iteration (:data:`_SEED_ITERATIONS` steps) at the real configurations of its first
+#: :data:`_SEED_PROBES` seeds
 #: (:data:`_ENOUGH` with room for that estimate being below the probes' one).
 _ABANDON = 1.1 * _ENOUGH
 _SEED_PROBES = 64
+_SEED_ITERATIONS = 8
 _cache: dict[tuple[str, int, int], float] = {}
 _lock = threading.Lock()
 
@@ -344,45 +348,27 @@ def _sides(chain: SerialChain, variables: list[int], weights: list[float] | None
 def _unfolding_bound_squared(tensor: Array, floor: float = -math.inf) -> Array:
     """Per tuple, ``min`` over the three unfoldings of ``λ_max`` (Gram) plus ``1e-9 tr G``;
     where the ``k × (r, j)`` unfolding's (formed first, without a copy) is at most ``floor``,
-    that one alone (a valid bound too: module docstring, item 4)."""
-    best, above, products = _unfoldings(tensor, floor)
-    if above.size:
-        best[above] = np.minimum(best[above], _other_unfoldings(products, tensor.shape[2]))
-    return best
-
-
-def _unfoldings(tensor: Array, floor: float) -> tuple[Array, NDArray[np.intp], Array]:
-    """The ``k × (r, j)`` unfolding's bound (squared, with its margin) per tuple, the tuples
-    where it exceeds ``floor``, and their products ``P = Cᵀ C`` of :func:`_products`."""
+    that one alone may be returned (a valid bound too: module docstring, item 4)."""
     batch, n, rows, _ = tensor.shape
     flat = tensor.reshape(batch, -1)
     margin = _RELATIVE_MARGIN * np.einsum("bi,bi->b", flat, flat)
-    columns = tensor.reshape(batch, n, rows * n)
-    best = _top_eigenvalue_bound(columns @ columns.transpose(0, 2, 1), margin, floor) + margin
-    above = np.flatnonzero(best > floor)
-    return best, above, _products(tensor[above])
+    first = tensor.reshape(batch, n, rows * n)
+    best = _top_eigenvalue_bound(first @ first.transpose(0, 2, 1), margin, floor) + margin
+    above = _where_above(best, floor)
+    part = tensor[above]
+    count = part.shape[0]
+    for matrix in (part.transpose(0, 2, 1, 3).reshape(count, rows, n * n),
+                   part.transpose(0, 3, 1, 2).reshape(count, n, n * rows)):
+        top = _top_eigenvalue_bound(matrix @ matrix.transpose(0, 2, 1))
+        best[above] = np.minimum(best[above], top + margin[above])
+    return best
 
 
-def _products(tensor: Array) -> Array:
-    """(B, r n, r n): ``P[(r, j), (s, l)] = Σ_k T[k, r, j] T[k, s, l]`` (``(T_rᵀ T_s)[j, l]``),
-    from which the other two unfoldings' Gram matrices and the quartic bound are formed."""
-    batch, n, rows, _ = tensor.shape
-    columns = tensor.reshape(batch, n, rows * n)  # k × (r, j)
-    return columns.transpose(0, 2, 1) @ columns
-
-
-def _other_unfoldings(products: Array, rows: int) -> Array:
-    """The smaller of the ``r × (j, k)`` and ``j × (r, k)`` unfoldings' bounds (squared, with
-    their margin) from the products: ``G_r[r, s] = Σ_j P[(r, j), (s, j)]`` and
-    ``G_j[j, l] = Σ_r P[(r, j), (r, l)]``."""
-    batch = products.shape[0]
-    n = math.isqrt(products[0].size) // rows
-    blocks = products.reshape(batch, rows, n, rows, n)
-    trace = np.einsum("brjrj->b", blocks)
-    best = np.full(batch, np.inf)
-    for gram in (np.einsum("brjsj->brs", blocks), np.einsum("brjrl->bjl", blocks)):
-        best = np.minimum(best, _top_eigenvalue_bound(gram))
-    return best + _RELATIVE_MARGIN * trace
+def _where_above(values: Array, floor: float) -> NDArray[np.intp] | slice:
+    """The entries above ``floor``, or all of them when most are (no copy: an entry at or
+    below the floor may get a dearer bound too)."""
+    above = np.flatnonzero(values > floor)
+    return slice(None) if 2 * above.size > values.size else above
 
 
 def _top_eigenvalue_bound(gram: Array, margin: Array | None = None,
@@ -400,20 +386,17 @@ def _top_eigenvalue_bound(gram: Array, margin: Array | None = None,
         fourth = square @ square
         return np.sqrt(np.sqrt(np.sqrt(np.einsum("bij,bij->b", fourth, fourth))))
     top = np.sqrt(np.einsum("bij,bij->b", gram, gram))
-    selected = np.flatnonzero(top + margin > floor)
-    if selected.size == 0:
-        return top
+    selected = _where_above(top + margin, floor)
     part = gram[selected]
     symmetric = (part + part.transpose(0, 2, 1)) / 2.0
     square = symmetric @ symmetric
     top[selected] = np.minimum(top[selected],
                                np.sqrt(np.sqrt(np.einsum("bij,bij->b", square, square))))
-    keep = top[selected] + margin[selected] > floor
-    selected, square = selected[keep], square[keep]
-    if selected.size:
-        fourth = square @ square
-        top[selected] = np.minimum(top[selected], np.sqrt(np.sqrt(np.sqrt(
-            np.einsum("bij,bij->b", fourth, fourth)))))
+    index = np.arange(top.size)[selected]
+    keep = _where_above(top[index] + margin[index], floor)
+    fourth = square[keep] @ square[keep]
+    top[index[keep]] = np.minimum(top[index[keep]], np.sqrt(np.sqrt(np.sqrt(
+        np.einsum("bij,bij->b", fourth, fourth)))))
     return top
 
 
@@ -524,34 +507,21 @@ def _pose_filter(tensor: Array) -> Array:
     return np.sqrt(parts[0] ** 2 + parts[1] ** 2) * (1.0 + _RELATIVE_MARGIN)
 
 
-_quartic_indices: dict[tuple[int, int, int, int],
-                       tuple[NDArray[np.intp], NDArray[np.intp], Array]] = {}
+_symmetrizers: dict[int, Array] = {}
 
 
-def _quartic_index(rows: int, n: int, first_row: int = 0,
-                   total_rows: int | None = None) -> tuple[NDArray[np.intp], NDArray[np.intp],
-                                                           Array]:
-    """Where the coordinates of item 4's vectors for rows ``first_row, …, first_row + rows - 1``
-    sit in the flattened ``(r, j) × (s, l)`` products of :func:`_products` (``total_rows``
-    rows): for ``r <= s`` and ``j <= l``, ``(H_rs + H_rsᵀ)[j, l]`` is ``P[(r, j), (s, l)] +
-    P[(r, l), (s, j)]``, times ``w_rs w_jl / 2`` (``w`` = 1 on the diagonal, ``√2`` off it):
-    the coordinates of ``H_rr`` and ``(H_rs + H_sr)/√2`` in the orthonormal basis ``e_jj``,
-    ``(e_jl + e_lj)/√2`` of the symmetric ``n × n`` matrices (the same inner products as
-    their ``n²`` entries)."""
-    total_rows = rows if total_rows is None else total_rows
-    key = (rows, n, first_row, total_rows)
-    if key not in _quartic_indices:
-        pairs = [(r + first_row, s + first_row) for r, s in zip(*np.triu_indices(rows),
-                                                                strict=True)]
-        entries = list(zip(*np.triu_indices(n), strict=True))
-        size = total_rows * n
-        first = [(r * n + j) * size + s * n + l for r, s in pairs for j, l in entries]
-        second = [(r * n + l) * size + s * n + j for r, s in pairs for j, l in entries]
-        weight = [(1.0 if r == s else math.sqrt(2.0)) * (1.0 if j == l else math.sqrt(2.0)) / 2
-                  for r, s in pairs for j, l in entries]
-        _quartic_indices[key] = (np.array(first, dtype=np.intp), np.array(second, dtype=np.intp),
-                                 np.array(weight).reshape(len(pairs), len(entries)))
-    return _quartic_indices[key]
+def _symmetrizer(rows: int) -> Array:
+    """(r(r+1)/2, r²): rows ``e_rr`` and ``(e_rs + e_sr)/√2`` (r < s), an orthonormal basis of
+    the symmetric ``r × r`` matrices, flattened."""
+    if rows not in _symmetrizers:
+        basis = []
+        for r, s in zip(*np.triu_indices(rows), strict=True):
+            row = np.zeros((rows, rows))
+            row[r, s] += 1.0 if r == s else 1.0 / math.sqrt(2.0)
+            row[s, r] += 0.0 if r == s else 1.0 / math.sqrt(2.0)
+            basis.append(row.ravel())
+        _symmetrizers[rows] = np.array(basis)
+    return _symmetrizers[rows]
 
 
 def quartic_bound(tensor: Array, floor: float = -math.inf) -> Array:
@@ -559,26 +529,12 @@ def quartic_bound(tensor: Array, floor: float = -math.inf) -> Array:
     quartic form (module docstring, item 4): ``(λ + 1e-9 tr Q)^{1/4}``, ``λ`` the eigenvalue
     bound of :func:`_top_eigenvalue_bound` (its dearer stages only where the bound so far
     exceeds ``floor``)."""
-    rows = tensor.shape[2]
-    return _quartic_from_products(_products(tensor), rows, 0, rows, floor)
-
-
-def _quartic_from_products(products: Array, total_rows: int, first_row: int, rows: int,
-                           floor: float = -math.inf, sub: NDArray[np.intp] | None = None
-                           ) -> Array:
-    """:func:`quartic_bound` of rows ``first_row, …, first_row + rows - 1`` from the products
-    of all ``total_rows`` rows (flattened or not; of the tuples ``sub`` only, if given)."""
-    flat = products.reshape(products.shape[0], -1)
-    n = math.isqrt(flat.shape[1]) // total_rows
-    first, second, weight = _quartic_index(rows, n, first_row, total_rows)
-    if sub is None:
-        vectors = np.take(flat, first, axis=1) + np.take(flat, second, axis=1)
-    else:
-        vectors = flat[sub[:, None], first] + flat[sub[:, None], second]
-    batch = vectors.shape[0]
-    vectors = vectors.reshape(batch, *weight.shape) * weight
-    trace = np.einsum("bij,bij->b", vectors, vectors)
-    margin = _RELATIVE_MARGIN * trace
+    batch, n, rows, _ = tensor.shape
+    columns = tensor.reshape(batch, n, rows * n)  # k × (r, j)
+    products = columns.transpose(0, 2, 1) @ columns  # [(r, j), (s, l)] = (T_rᵀ T_s)[j, l]
+    blocks = products.reshape(batch, rows, n, rows, n).transpose(0, 1, 3, 2, 4)
+    vectors = _symmetrizer(rows) @ blocks.reshape(batch, rows * rows, n * n)
+    margin = _RELATIVE_MARGIN * np.einsum("bij,bij->b", vectors, vectors)
     # (x + margin)^{1/4} (1 + m) > floor needs x + margin > floor⁴ / (1 + m)⁴: room to spare.
     threshold = floor**4 * (1.0 - 1e-6) if floor > 0 else -math.inf
     top = _top_eigenvalue_bound(vectors @ vectors.transpose(0, 2, 1), margin, threshold)
@@ -592,15 +548,15 @@ def _seeds(total: int) -> NDArray[np.intp]:
 
 def _streamed_bounds(grid: Array, weights: list[Array],
                      fetch: Callable[[NDArray[np.intp]], Array],
-                     give_up: float = math.inf) -> Array | None:
+                     give_up: Callable[[float], bool] | None = None) -> Array | None:
     """Per vertex tuple, an upper bound on ``||T||`` (module docstring, item 4): the unfolding
     bound, and the smaller of it and the quartic bound for every tuple whose unfolding bound
     exceeds the largest bound so far (seeded by the quartic bound of
     :data:`_SEED_COUNT` evenly spaced tuples), while :data:`MAX_QUARTIC` lasts. Each stage's
     cheap part (one unfolding; ``||Q||_F``) decides whether its dearer part is formed: a
     tuple left at a cheap bound is at most the floor. The maximum over the tuples is that of
-    the smaller bounds whichever tuples get the quartic one. ``None`` once the largest bound
-    so far exceeds ``give_up`` (the level's maximum would too)."""
+    the smaller bounds whichever tuples get the quartic one. ``None`` as soon as
+    ``give_up(largest bound so far)`` (the level's maximum is at least that bound)."""
     total = math.prod(w.shape[0] for w in weights)
     seed = _seeds(total)
     seeded = fetch(seed)
@@ -611,27 +567,20 @@ def _streamed_bounds(grid: Array, weights: list[Array],
     rows = grid.shape[-2]
     bounds = []
     for tensor in _grid_chunks(grid, weights):
-        if floor > give_up:
+        if give_up is not None and give_up(floor):
             return None
         # sqrt(x) (1 + m) > floor needs x > floor² / (1 + m)²: 1e-6 of room to spare.
-        squared, above, products = _unfoldings(tensor, floor**2 * (1.0 - 1e-6))
-        bound = np.sqrt(squared) * (1.0 + _RELATIVE_MARGIN)
-        products = products.reshape(above.size, products[0].size if above.size else 0)
-        sub = np.arange(above.size)
+        bound = np.sqrt(_unfolding_bound_squared(tensor, floor**2 * (1.0 - 1e-6)))
+        bound *= 1.0 + _RELATIVE_MARGIN
+        above = np.flatnonzero(bound > floor)[: max(0, MAX_QUARTIC - spent)]
+        spent += above.size
+        if above.size and rows == 6:  # the pose: the blocks' quartic bounds first
+            part = tensor[above]
+            blocks = np.hypot(quartic_bound(part[:, :, :3]), quartic_bound(part[:, :, 3:]))
+            bound[above] = np.minimum(bound[above], blocks * (1.0 + _RELATIVE_MARGIN))
+            above = above[bound[above] > floor]
         if above.size:
-            bound[above] = np.minimum(bound[above], np.sqrt(
-                _other_unfoldings(products, rows)) * (1.0 + _RELATIVE_MARGIN))
-            sub = sub[bound[above] > floor]
-        sub = sub[: max(0, MAX_QUARTIC - spent)]
-        spent += sub.size
-        if sub.size and rows == 6:  # the pose: the blocks' quartic bounds first
-            blocks = np.hypot(_quartic_from_products(products, 6, 0, 3, sub=sub),
-                              _quartic_from_products(products, 6, 3, 3, sub=sub))
-            bound[above[sub]] = np.minimum(bound[above[sub]], blocks * (1.0 + _RELATIVE_MARGIN))
-            sub = sub[bound[above[sub]] > floor]
-        if sub.size:
-            bound[above[sub]] = np.minimum(bound[above[sub]], _quartic_from_products(
-                products, rows, 0, rows, floor, sub))
+            bound[above] = np.minimum(bound[above], quartic_bound(tensor[above], floor))
         floor = max(floor, float(np.max(bound)))
         bounds.append(bound)
     return np.concatenate(bounds)
@@ -845,10 +794,7 @@ def _grid_bound(chain: SerialChain, rows: slice, variables: list[int], grid: Arr
     def fetch(flat: NDArray[np.intp]) -> Array:
         return _tuple_tensors(grid, weights, flat)
 
-    give_up = math.inf
-    if abandon:
-        seed = _seeds(math.prod(w.shape[0] for w in weights))[:_SEED_PROBES]
-        give_up = _ABANDON * float(np.max(_power_norms(_tuple_tensors(grid, circle, seed))))
+    give_up = _abandon_rule(grid, circle, weights) if abandon else None
     bounds = _streamed_bounds(grid, weights, fetch, give_up)
     if bounds is None:
         return None
@@ -861,6 +807,27 @@ def _grid_bound(chain: SerialChain, rows: slice, variables: list[int], grid: Arr
     probes = np.argsort(-bounds, kind="stable")[:_PROBES]
     lower = float(np.max(_power_norms(_tuple_tensors(grid, circle, probes))))
     return float(np.nextafter(bound, np.inf)), lower
+
+
+def _abandon_rule(grid: Array, circle: list[Array],
+                  weights: list[Array]) -> Callable[[float], bool]:
+    """``floor > _ABANDON * e`` with ``e`` the power iteration (:data:`_SEED_ITERATIONS`
+    steps) at the real configurations of the first :data:`_SEED_PROBES` seeds, computed
+    only once ``floor`` exceeds :data:`_ABANDON` times its first two steps' value (which is
+    at most ``e``: the same iterates): the same rule, mostly without the iteration."""
+    seed = _seeds(math.prod(w.shape[0] for w in weights))[:_SEED_PROBES]
+    tensor = _tuple_tensors(grid, circle, seed)
+    estimate: list[float] = []
+
+    def give_up(floor: float) -> bool:
+        if not estimate:
+            estimate.append(float(np.max(_power_norms(tensor, 2))))
+        if floor <= _ABANDON * estimate[-1] or len(estimate) > 1:
+            return floor > _ABANDON * estimate[-1]
+        estimate.append(float(np.max(_power_norms(tensor, _SEED_ITERATIONS))))
+        return floor > _ABANDON * estimate[-1]
+
+    return give_up
 
 
 def _power_norms(tensor: Array, iterations: int = 20) -> Array:

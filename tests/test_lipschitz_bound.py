@@ -323,12 +323,12 @@ def test_eigenvalue_bound_stages_bound_lapack_and_stop_only_below_the_floor():
     assert np.all(top <= first + margin)
 
 
-def test_unfoldings_from_the_products_and_the_floor_bound_the_exact_unfoldings():
-    """The unfolding bound (the ``k`` unfolding first, the other two from the products
-    ``T_rᵀ T_s``) is >= the least of the three unfoldings' squared spectral norms (LAPACK's
-    SVD of the explicit matrices), within ``7^(1/8)`` of it, and a tuple left at the first
-    unfolding by the floor is at or below the floor; the quartic bound from the products of
-    all six rows, for rows 0-2 and 3-5, equals it from those rows' own tensors."""
+def test_unfolding_and_quartic_bounds_left_at_a_cheap_stage_are_below_the_floor():
+    """The unfolding bound (the ``k`` unfolding first) is >= the least of the three
+    unfoldings' squared spectral norms (LAPACK's SVD of the explicit matrices) and within
+    ``7^(1/8)`` of it; with a floor, every bound is still >= those norms (the quartic one >=
+    the power-iteration norm), and a tuple left at a cheaper stage is at or below the floor
+    (the property the streamed maximum relies on), while some tuples are."""
     rng = np.random.default_rng(37)
     for rows in (3, 6):
         tensor = rng.normal(size=(200, 7, rows, 7)) * rng.uniform(0.1, 3.0, (200, 1, 1, 1))
@@ -339,12 +339,16 @@ def test_unfoldings_from_the_products_and_the_floor_bound_the_exact_unfoldings()
             tensor.transpose(0, 3, 1, 2).reshape(batch, 7, -1))], axis=0)
         bound = lipschitz._unfolding_bound_squared(tensor)
         assert np.all(exact <= bound) and np.all(bound <= exact * 7 ** 0.125 * (1 + 1e-9))
-        floor = float(np.median(bound))
-        staged = lipschitz._unfolding_bound_squared(tensor, floor)
-        assert np.all(exact <= staged)
-        assert np.all(staged[staged > bound] <= floor) and np.any(staged > bound)
-    products = lipschitz._products(tensor)
-    for first in (0, 3):
-        np.testing.assert_allclose(
-            lipschitz._quartic_from_products(products, 6, first, 3),
-            lipschitz.quartic_bound(tensor[:, :, first:first + 3]), rtol=1e-12)
+        quartic = lipschitz.quartic_bound(tensor)
+        norms = _operator_norms(tensor, 40)
+        for quantile in (0.3, 0.7, 0.9):
+            floor = float(np.quantile(bound, quantile))
+            staged = lipschitz._unfolding_bound_squared(tensor, floor)
+            assert np.all(exact <= staged)
+            assert np.all(staged[staged > bound] <= floor)
+            assert np.any(staged > bound) or quantile < 0.5  # most above: all get every stage
+            floor = float(np.quantile(quartic, quantile))
+            staged = lipschitz.quartic_bound(tensor, floor)
+            assert np.all(norms <= staged)
+            assert np.all(staged[staged > quartic] <= floor)
+            assert np.any(staged > quartic) or quantile < 0.5
