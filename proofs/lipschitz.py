@@ -548,7 +548,8 @@ def _seeds(total: int) -> NDArray[np.intp]:
 
 def _streamed_bounds(grid: Array, weights: list[Array],
                      fetch: Callable[[NDArray[np.intp]], Array],
-                     give_up: Callable[[float], bool] | None = None) -> Array | None:
+                     give_up: Callable[[float], bool] | None = None,
+                     staged: bool = True) -> Array | None:
     """Per vertex tuple, an upper bound on ``||T||`` (module docstring, item 4): the unfolding
     bound, and the smaller of it and the quartic bound for every tuple whose unfolding bound
     exceeds the largest bound so far (seeded by the quartic bound of
@@ -556,7 +557,9 @@ def _streamed_bounds(grid: Array, weights: list[Array],
     cheap part (one unfolding; ``||Q||_F``) decides whether its dearer part is formed: a
     tuple left at a cheap bound is at most the floor. The maximum over the tuples is that of
     the smaller bounds whichever tuples get the quartic one. ``None`` as soon as
-    ``give_up(largest bound so far)`` (the level's maximum is at least that bound)."""
+    ``give_up(largest bound so far)`` (the level's maximum is at least that bound).
+    ``staged=False`` (the sphere covers, which start from every tuple's bound) forms every
+    stage for every tuple that reaches it."""
     total = math.prod(w.shape[0] for w in weights)
     seed = _seeds(total)
     seeded = fetch(seed)
@@ -570,7 +573,9 @@ def _streamed_bounds(grid: Array, weights: list[Array],
         if give_up is not None and give_up(floor):
             return None
         # sqrt(x) (1 + m) > floor needs x > floor² / (1 + m)²: 1e-6 of room to spare.
-        bound = np.sqrt(_unfolding_bound_squared(tensor, floor**2 * (1.0 - 1e-6)))
+        stage_floor = floor if staged else -math.inf
+        bound = np.sqrt(_unfolding_bound_squared(tensor, stage_floor**2 * (1.0 - 1e-6)
+                                                 if staged else -math.inf))
         bound *= 1.0 + _RELATIVE_MARGIN
         above = np.flatnonzero(bound > floor)[: max(0, MAX_QUARTIC - spent)]
         spent += above.size
@@ -580,7 +585,7 @@ def _streamed_bounds(grid: Array, weights: list[Array],
             bound[above] = np.minimum(bound[above], blocks * (1.0 + _RELATIVE_MARGIN))
             above = above[bound[above] > floor]
         if above.size:
-            bound[above] = np.minimum(bound[above], quartic_bound(tensor[above], floor))
+            bound[above] = np.minimum(bound[above], quartic_bound(tensor[above], stage_floor))
         floor = max(floor, float(np.max(bound)))
         bounds.append(bound)
     return np.concatenate(bounds)
@@ -795,7 +800,7 @@ def _grid_bound(chain: SerialChain, rows: slice, variables: list[int], grid: Arr
         return _tuple_tensors(grid, weights, flat)
 
     give_up = _abandon_rule(grid, circle, weights) if abandon else None
-    bounds = _streamed_bounds(grid, weights, fetch, give_up)
+    bounds = _streamed_bounds(grid, weights, fetch, give_up, staged=not sphere_cover)
     if bounds is None:
         return None
     if sphere_cover:
