@@ -51,22 +51,17 @@ Derivation in ``docs/decay_and_settle_time.md`` (section 5, item 1); in brief:
    first, and each dearer stage is formed only where the smallest bound so far exceeds the
    largest bound found so far (the floor below); a tuple left at a cheaper stage is then at
    or below the floor, so the maximum over the tuples is the same. Likewise the
-   ``k × (r, j)`` unfolding (its Gram ``C Cᵀ`` needs no copy) comes first, and only where
-   it exceeds the floor the products ``P[(r, j), (s, l)] = Σ_k T[k, r, j] T[k, s, l]`` are
-   formed, from which the other two Gram matrices (``Σ_j P[(r, j), (s, j)]`` and
-   ``Σ_r P[(r, j), (r, l)]``) and every quartic form below are read. The unfoldings are
-   1.1–1.3 times ``||T||``; where that matters a **quartic bound** is taken too and the
-   smaller kept. With
-   ``M(y) = Σ_r y_r T[r]`` (``T[r]`` the ``k × j`` slice of row ``r``) and ``|y| = 1``,
+   ``k × (r, j)`` unfolding (its Gram ``C Cᵀ`` needs no copy) comes first, and the other
+   two only where it exceeds the floor (or for every tuple of a chunk where most do). The
+   unfoldings are 1.1–1.3 times ``||T||``; where that matters a **quartic bound** is taken
+   too and the smaller kept. With ``M(y) = Σ_r y_r T[r]`` (``T[r]`` the ``k × j`` slice of
+   row ``r``) and ``|y| = 1``,
    ``||M(y)||_2⁴ = λ_max(M(y)ᵀ M(y))² <= ||M(y)ᵀ M(y)||_F² = ||Σ_{r,s} y_r y_s H_rs||_F²``
    with ``H_rs = T[r]ᵀ T[s]``; in the orthonormal basis ``e_rr``, ``(e_rs + e_sr)/√2`` of the
    symmetric matrices ``y yᵀ`` has unit coordinates ``(y_r², √2 y_r y_s)``, so the last is
    ``zᵀ Q z <= λ_max(Q)`` with ``Q`` the Gram matrix of ``H_rr`` and ``(H_rs + H_sr)/√2``
-   (6×6 for three rows, 21×21 for six; each of those symmetric ``n × n`` matrices is taken
-   by its coordinates in the orthonormal basis ``e_jj``, ``(e_jl + e_lj)/√2``, which keeps
-   the inner products: ``(H_rs + H_rsᵀ)[j, l] = P[(r, j), (s, l)] + P[(r, l), (s, j)]``), and
-   ``||T|| <= λ_max(Q)^{1/4}`` (1.05–1.15 times ``||T||`` at the largest sampled
-   configurations, against 1.1–1.25 for the unfoldings),
+   (6×6 for three rows, 21×21 for six), and ``||T|| <= λ_max(Q)^{1/4}`` (1.05–1.15 times
+   ``||T||`` at the largest sampled configurations, against 1.1–1.25 for the unfoldings),
    ``λ_max(Q)`` bounded as above. It is taken for every tuple whose unfolding bound exceeds
    the largest bound so far (grid order, the floor seeded by :data:`_SEED_COUNT` evenly
    spaced tuples), so the maximum is that of the smaller of the two over every tuple. For
@@ -96,9 +91,8 @@ Derivation in ``docs/decay_and_settle_time.md`` (section 5, item 1); in brief:
    ``3 γ_d d²`` (below ``1e-11``) relative of the exact one, and its fourth root within a
    quarter of that; the one product of ``||S²||_F`` errs by at most ``γ_d ||S||_F²`` (``<=
    γ_d d ||S²||_F``), and ``||G||_F`` (``d²`` squares summed) by ``γ_{d²}`` relative
-   (``d² <= 441``: below ``1e-13``), with ``||G||_F <= tr G`` for the PSD ``G``. The Gram
-   matrices summed from ``P`` are the same products summed in another order (the same
-   kind of ``E``). A relative margin of ``1e-9 tr G`` (``tr G = ||T||_F² >= ||G||_2``)
+   (``d² <= 441``: below ``1e-13``), with ``||G||_F <= tr G`` for the PSD ``G``.
+   A relative margin of ``1e-9 tr G`` (``tr G = ||T||_F² >= ||G||_2``)
    covers all of it. The entries of ``T`` are products of at most ``2n`` factors of norm at most
    ``ρ = 1/cos(π/N)`` times the arm scale, each computed to a few ``n u`` of that at the
    nodes; the interpolation sums them with weights of absolute sum at most
