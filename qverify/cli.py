@@ -1229,11 +1229,19 @@ def main(argv: Sequence[str] | None = None) -> int:
                 continue  # ignored by whoever started us (a background job), or not Python's
             previous[signum] = signal.signal(signum, _on_signal)
         sys.unraisablehook = _unraisable_hook(previous_hook)
+    code = None
     try:
-        return _main(args, debug)
+        code = _main(args, debug)
+        return code
     finally:
         for signum, handler in previous.items():
-            signal.signal(signum, handler)
+            try:
+                signal.signal(signum, handler)
+            except KeyboardInterrupt:
+                # Putting a handler back runs a signal still pending: an interrupted run has
+                # already said so and returns its code; any other run stops here as before.
+                if code not in (EXIT_INTERRUPTED, EXIT_TERMINATED):
+                    raise
         if not _signals_received:  # else the interpreter's exit may still meet the exception
             sys.unraisablehook = previous_hook
 

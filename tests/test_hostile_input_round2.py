@@ -884,3 +884,47 @@ def test_an_interrupted_sweep_does_not_wait_for_a_busy_worker():
     assert not worker.is_alive()
     assert elapsed < 5.0  # two bounded closes and the kill, not the worker's minute
 
+
+
+def test_a_signal_pending_when_the_handlers_are_put_back_keeps_the_exit_code(
+    tmp_path, capsys, monkeypatch
+):
+    """Ctrl-C interrupts the gate (exit 130), and putting the previous SIGINT handler back
+    runs a signal still pending (``signal.signal`` runs pending handlers): that second
+    KeyboardInterrupt must not escape ``main`` (the interpreter would then die of SIGINT, as
+    a CI run once showed: exit -2 after "interrupted; no output of this run was written").
+    A run that was not interrupted still stops at such a signal."""
+    import signal
+
+    from qverify.errors import ModelError
+
+    real_signal = signal.signal
+    # An xdist worker ignores SIGINT, and main() leaves an ignored signal alone.
+    outer = real_signal(signal.SIGINT, signal.default_int_handler)
+
+    def pending_on_restore(signum, handler):
+        previous = real_signal(signum, handler)
+        if signum == signal.SIGINT and handler is signal.default_int_handler:
+            raise KeyboardInterrupt  # the pending signal's handler, run by signal.signal
+        return previous
+
+    def interrupted_gate(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    def refused_gate(*args, **kwargs):
+        raise ModelError("planted refusal")
+
+    try:
+        monkeypatch.setattr(qverify.gate, "run_gate", interrupted_gate)
+        monkeypatch.setattr(signal, "signal", pending_on_restore)
+        junit = tmp_path / "j.xml"
+        code, _, err = _run(capsys, "check", RRR, "--no-sim", "--junit", junit)
+        assert code == 130, err
+        assert err.count("no output of this run was written") == 1
+        assert not junit.exists()
+        monkeypatch.setattr(qverify.gate, "run_gate", refused_gate)
+        with pytest.raises(KeyboardInterrupt):
+            main(["check", str(RRR), "--no-sim"])
+    finally:
+        monkeypatch.undo()
+        real_signal(signal.SIGINT, outer)
