@@ -783,54 +783,52 @@ def _violation_window(setup: _Setup, family: str, result, b: int, horizon_s: flo
     return until if until <= 0.75 * horizon_s else None
 
 
+def _reproduce(setup, runs, families, q0, q_dot0, signs, until, step, finest_run,
+               whole_horizon=False) -> dict[int, tuple[str, Any]]:
+    """``{run: (what, detail)}`` for the ``runs`` whose re-runs up to ``until`` at h/4, then
+    (those it keeps) at h/16 both show a violation; the end-of-horizon tolerance counts only
+    with ``whole_horizon``. Records each re-run in ``finest_run`` as ``(result, row, until)``
+    (``until`` infinite for a whole-horizon re-run). The divergence guard is that of every
+    start, so a run's guard does not depend on the batch it is re-run in."""
+    hits: list[tuple[int, str, Any]] = []
+    kept = list(runs)
+    for divisor in (4, 16):
+        rerun = _integrate(setup, q0[kept], q_dot0[kept], until, step / divisor, signs[kept],
+                           guard_speeds=q_dot0)
+        verdicts = _verdicts(setup, [families[b] for b in kept], rerun, q_dot0[kept],
+                             judge_end=whole_horizon)
+        recorded = math.inf if whole_horizon else until
+        finest_run.update({b: (rerun, row, recorded) for row, b in enumerate(kept)})
+        hits = [(b, what, detail)
+                for b, (what, _, detail) in zip(kept, verdicts, strict=True) if what]
+        kept = [b for b, _, _ in hits]
+        if not kept:
+            break
+    return {b: (what, detail) for b, what, detail in hits}
+
+
 def _confirm(setup, batch, families, starts, result, q0, q_dot0, signs, horizon_s, step,
              finest_run) -> list[dict]:
     """The counterexamples among the candidate runs ``batch``: two finer steps (h/4, then h/16
     for what h/4 keeps) must both reproduce a violation before it counts, since a fast
-    transient a step cannot resolve fools one. Records each re-run in ``finest_run`` as
-    ``(result, row, until)``.
+    transient a step cannot resolve fools one (:func:`_reproduce`).
 
     An envelope run whose violations all happen early (:func:`_violation_window`) is re-run
     first up to then, since the motion before a time does not depend on the horizon: a
     violation both finer steps show by then is a counterexample, whatever the rest of the run
     does. What the short re-runs do not reproduce is re-run over the whole horizon, as every
     other candidate is, so the cut changes the cost and never the verdict's count."""
-    reproduced: dict[int, tuple[str, Any]] = {}
     windows = {b: _violation_window(setup, families[b], result, b, horizon_s, step)
                for b in batch}
     short = [b for b in batch if windows[b] is not None]
+    reproduced: dict[int, tuple[str, Any]] = {}
     if short:
-        until = max(windows[b] for b in short)
-        kept = short
-        for divisor in (4, 16):
-            rerun = _integrate(setup, q0[kept], q_dot0[kept], until, step / divisor, signs[kept],
-                               guard_speeds=q_dot0)
-            verdicts = _verdicts(setup, [families[b] for b in kept], rerun, q_dot0[kept],
-                                 judge_end=False)
-            finest_run.update({b: (rerun, row, until) for row, b in enumerate(kept)})
-            hits = [(b, what, detail)
-                    for b, (what, _, detail) in zip(kept, verdicts, strict=True) if what]
-            kept = [b for b, _, _ in hits]
-            if not kept:
-                break
-        reproduced = {b: (what, detail) for b, what, detail in hits}
+        reproduced = _reproduce(setup, short, families, q0, q_dot0, signs,
+                                max(windows[b] for b in short), step, finest_run)
     whole = [b for b in batch if b not in reproduced]
     if whole:
-        fine = _integrate(setup, q0[whole], q_dot0[whole], horizon_s, step / 4, signs[whole],
-                          guard_speeds=q_dot0)
-        fine_verdicts = _verdicts(setup, [families[b] for b in whole], fine, q_dot0[whole])
-        finest_run.update({b: (fine, row, math.inf) for row, b in enumerate(whole)})
-        kept = [b for b, (what, _, _) in zip(whole, fine_verdicts, strict=True) if what]
-        if kept:
-            finer = _integrate(setup, q0[kept], q_dot0[kept], horizon_s, step / 16, signs[kept],
-                               guard_speeds=q_dot0)
-            finest = dict(zip(kept, _verdicts(setup, [families[b] for b in kept], finer,
-                                              q_dot0[kept]), strict=True))
-            finest_run.update({b: (finer, row, math.inf) for row, b in enumerate(kept)})
-            fine_verdicts = [finest.get(b, (None, True, None)) for b in whole]
-        for b, (what, _, detail) in zip(whole, fine_verdicts, strict=True):
-            if what is not None:
-                reproduced[b] = (what, detail)
+        reproduced.update(_reproduce(setup, whole, families, q0, q_dot0, signs, horizon_s, step,
+                                     finest_run, whole_horizon=True))
     confirmed = []
     for b in batch:
         if b not in reproduced:
@@ -989,7 +987,7 @@ def falsify(
     candidates = [b for b, (what, _, _) in enumerate(verdicts) if what is not None]
     confirmed: list[dict] = []
     # The limit figures of a candidate come from its finest re-run (the coarse step's are
-    # what the finer steps overrule): (result, row) per run index.
+    # what the finer steps overrule): (result, row, until) per run index (:func:`_reproduce`).
     finest_run: dict[int, tuple[Any, int, float]] = {}
     tried: list[int] = []
     # Candidates are re-run a batch at a time until one is confirmed: one counterexample
