@@ -57,6 +57,7 @@ from qverify.trajectory import Trajectory
 __all__ = [
     "Ingredient",
     "PayloadBounds",
+    "WeightedBounds",
     "ModelErrorMargin",
     "ModelErrorInputError",
     "mass_matrix",
@@ -69,6 +70,9 @@ __all__ = [
 RECHECK = 1e-9
 _COM_EVALUATIONS = 4_000_000  # branch-and-bound budget for sup ||J_c|| (proved either way)
 _MASS_SAMPLES = 4000  # configurations for the estimate of λ_min(M) (no rotor inertia)
+# Column splits of the weighted bounds: suffix sub-chains of at most this many joints get their
+# own branch and bound (cost; any split gives a proved bound, the choice only affects tightness).
+_SUFFIX_JOINTS = 4
 
 
 class ModelErrorInputError(QverifyError, ValueError):
@@ -146,6 +150,29 @@ def payload_gravity(chain: SerialChain, q) -> np.ndarray:
 
 # ---------------------------------------------------------------------- payload bounds
 @dataclass(frozen=True)
+class WeightedBounds:
+    """Constants of the disturbance in the weighted joint coordinates ``S v``, ``S = R^½``,
+    ``R = diag(reflected rotor inertia)`` (``docs/model_error.md``, Section 2b), all proved:
+    ``M ⪰ S² + m J_cᵀ J_c`` and ``M ⪰ S² + λ_m(I) J_oᵀ J_o`` (every link term PSD)."""
+
+    weights: tuple[float, ...]  # s_j = sqrt(ρ_j)
+    kjp: float  # >= sup ||J_p S⁻¹|| (0 when J_p ≡ 0)
+    kjo: float  # >= sup ||J_o S⁻¹||
+    kjc: float  # >= sup ||J_c S⁻¹||
+    k_c: float  # >= m ||S M⁻¹ J_cᵀ||
+    k_o: float  # >= ||S M⁻¹ J_oᵀ||
+    acceleration_gain: float  # K1_S
+    spin_gain: float  # K2_S
+    inverse_weight: float  # 1 / min s_j: |v| <= |S v| / min s_j
+    split: tuple[int, ...]  # the column groups' first joints in the ||J_c S⁻¹|| bound
+
+    @property
+    def kj(self) -> float:
+        """``>= sup ||J S⁻¹||``: ``||[A; B]||² <= ||A||² + ||B||²``."""
+        return math.hypot(self.kjp, self.kjo)
+
+
+@dataclass(frozen=True)
 class PayloadBounds:
     """Proved (or estimated) constants of the payload disturbance (module docstring)."""
 
@@ -163,6 +190,7 @@ class PayloadBounds:
     k_c: float  # >= m ||M⁻¹ J_cᵀ||
     k_o: float  # >= ||M⁻¹ J_oᵀ||
     ingredients: tuple[Ingredient, ...]
+    weighted: WeightedBounds | None = None  # the S-weighted constants (rotor inertia on all)
 
     @property
     def acceleration_gain(self) -> float:
@@ -272,10 +300,90 @@ def payload_bounds(chain: SerialChain, samples: int = _MASS_SAMPLES) -> PayloadB
                 psd and inertia_min > 0) else kjo / rho
         else:
             k_c = k_o = math.inf
+    weighted = None
+    if reflected > 0.0 and psd:
+        weighted = _weighted_bounds(chain, body, lever, kjp, kjo, kjc,
+                                    float(np.max(np.abs(values))), inertia_min,
+                                    np.sqrt(np.array([j.reflected_inertia for j in chain.joints])))
+        ingredients.append(Ingredient(
+            "weighted_k_c", weighted.k_c, True,
+            f"m ||S M⁻¹ J_cᵀ|| with S = diag(sqrt(reflected inertia)), from M ⪰ S² + m J_cᵀ J_c "
+            f"and sup ||J_c S⁻¹|| <= {weighted.kjc:.4g} (column groups from joints "
+            f"{weighted.split}, branch and bound of each suffix)",
+        ))
     return PayloadBounds(
         body.mass, lever, float(np.max(np.abs(values))), float(values[0]),
         float(np.linalg.norm(chain.gravity)), kjc, kjp, kjo, lipschitz, speed, rho, k_c, k_o,
-        tuple(ingredients),
+        tuple(ingredients), weighted,
+    )
+
+
+def _suffix_chain(chain: SerialChain, k: int, point: np.ndarray | None = None) -> SerialChain:
+    """Joints ``k..n-1`` of ``chain`` with the base at link ``k``'s frame (the tool, or
+    ``point`` in the last link's frame): its Jacobian is ``R_0k^T`` times columns ``k..`` of
+    the chain's, so the two have the same norms, and its joint box is the chain's."""
+    tool = {} if point is None else dict(tool_position=point,
+                                         tool_quaternion=np.array([1.0, 0.0, 0.0, 0.0]))
+    return replace(chain, name=f"{chain.name}[{k}:]", joints=list(chain.joints[k:]),
+                   named_poses={}, dh=None, **tool)
+
+
+def _partition_norm(tails: dict[int, float], weights: np.ndarray, cap=None) -> tuple[float, tuple]:
+    """``sup ||X S⁻¹||`` over contiguous column groups ``[k_0, k_1), [k_1, k_2), ...``
+    (``k_0 = 0``): ``X S⁻² Xᵀ = Σ_g X_g S_g⁻² X_gᵀ ⪯ Σ_g ||X_g||² / (min_g s)² I``, with
+    ``||X_g|| <= tails[k]`` (a proved bound of the columns from ``k`` on, ``tails[0]`` the
+    whole matrix) and, when given, ``<= cap(k, k')`` (``J_o``: ``sqrt(#revolute)``). A dynamic
+    programme over the cut points; returns the bound and the cuts."""
+    n = len(weights)
+    best: dict[int, tuple[float, tuple]] = {n: (0.0, ())}
+    for start in sorted(tails, reverse=True):
+        options = []
+        for stop in [k for k in best if k > start]:
+            group = tails[start] if cap is None else min(tails[start], cap(start, stop))
+            value = (group / float(weights[start:stop].min())) ** 2 + best[stop][0]
+            options.append((value, (start, *best[stop][1])))
+        best[start] = min(options)
+    return _up(math.sqrt(best[0][0])), best[0][1]
+
+
+def _weighted_bounds(chain, body, lever, kjp, kjo, kjc, inertia_max, inertia_min,
+                     weights: np.ndarray) -> WeightedBounds:
+    """:class:`WeightedBounds` of ``chain`` for ``S = diag(weights)`` with
+    ``M ⪰ S² + m J_cᵀ J_c`` and ``M ⪰ S² + λ_m(I) J_oᵀ J_o`` proved
+    (``docs/model_error.md``, Section 2b). ``||X S⁻¹||`` is bounded by :func:`_partition_norm`
+    with the columns from ``k`` on bounded by the branch and bound of the suffix sub-chain
+    (``n - k <= _SUFFIX_JOINTS``) and the whole matrix by its proved bound."""
+    n = chain.dof
+    tails = {"p": {0: kjp}, "o": {0: kjo}, "c": {0: kjc}}
+    for k in range(1, n):
+        if n - k > _SUFFIX_JOINTS or not float(weights[:k].min()) > float(weights.min()):
+            continue  # too costly, or no group before k is heavier than the lightest joint
+        try:
+            tail = certify_jacobian_bounds(_suffix_chain(chain, k),
+                                           max_evaluations=_COM_EVALUATIONS)
+            tail_c = certify_jacobian_bounds(_suffix_chain(chain, k, body.com),
+                                             max_evaluations=_COM_EVALUATIONS).kJp.bound
+        except QverifyError:
+            continue
+        tails["p"][k] = tail.kJp.bound
+        tails["o"][k] = tail.kJo.bound
+        tails["c"][k] = min(tail_c, _up(tail.kJp.bound + lever * tail.kJo.bound))
+    revolute = chain.revolute_mask
+
+    def unit_columns(start: int, stop: int) -> float:
+        return math.sqrt(float(np.sum(revolute[start:stop])))  # J_o's columns: unit or 0
+
+    kjp_w = 0.0 if kjp == 0.0 else _partition_norm(tails["p"], weights)[0]
+    kjo_w = _partition_norm(tails["o"], weights, unit_columns)[0]
+    kjc_w, cuts = _partition_norm(tails["c"], weights)
+    # N = S⁻¹ M S⁻¹ ⪰ I + m Y Yᵀ, Y = S⁻¹ J_cᵀ: ||N⁻¹ Y|| <= (σ² / (1 + m σ²))^½, σ >= ||Y||.
+    k_c = _up(body.mass * kjc_w / math.sqrt(1.0 + body.mass * kjc_w**2))
+    k_o = _up(kjo_w / math.sqrt(1.0 + inertia_min * kjo_w**2))
+    return WeightedBounds(
+        tuple(float(w) for w in weights), kjp_w, kjo_w, kjc_w, k_c, k_o,
+        _up(k_c * math.sqrt(1.0 + lever**2) + k_o * inertia_max),
+        _up(k_c * lever + 0.5 * k_o * (inertia_max - inertia_min)),
+        _up(1.0 / float(weights.min())), cuts,
     )
 
 
@@ -623,6 +731,23 @@ def _orientation_angle_deg(w: float) -> float:
     return math.degrees(2.0 * math.acos(max(-1.0, 1.0 - w)))
 
 
+@dataclass(frozen=True)
+class _Frame:
+    """Constants of the velocity loop in the coordinate ``S v~`` (``S = I``, or the weighting
+    of :class:`WeightedBounds`): ``|S d| <= |δ| (k1 |ẍ_cmd| + k2 |ω|² + k_c |g0|)``,
+    ``||J_p S⁻¹|| <= kjp``, ``||J_o S⁻¹|| <= kjo``, ``||J S⁻¹|| <= kj``,
+    ``|v~| <= inverse_weight |S v~|``."""
+
+    k1: float
+    k2: float
+    k_c: float
+    kjp: float
+    kjo: float
+    kj: float
+    inverse_weight: float
+    kv_gain: float  # k_c ||J_c S⁻¹|| + k_o Λ(I) ||J_o S⁻¹||: the gain of J Kv v~ in |S d|
+
+
 class _RmrcAnalysis(_Analysis):
     """RMRC (57) with ``ṽ' = -Kv ṽ - d``; rows ``(|p~|, |eps~|, |v~|)``."""
 
@@ -637,6 +762,20 @@ class _RmrcAnalysis(_Analysis):
         kjp = bounds.kjp if task == "pose" else 0.0
         self.kjp, self.kjo = kjp, bounds.kjo
         self.kj = math.hypot(kjp, bounds.kjo)
+        self.frames = [_Frame(bounds.acceleration_gain, bounds.spin_gain, bounds.k_c, kjp,
+                              bounds.kjo, self.kj, 1.0,
+                              bounds.k_c * bounds.kjc
+                              + bounds.k_o * bounds.inertia_max * bounds.kjo)]
+        weighted = bounds.weighted
+        kv = np.asarray(gains.Kv)
+        if weighted is not None and np.array_equal(kv, np.diag(np.diag(kv))):
+            # S v~' = -Kv S v~ - S d needs S Kv = Kv S: Kv diagonal.
+            kjp_w = weighted.kjp if task == "pose" else 0.0
+            self.frames.append(_Frame(weighted.acceleration_gain, weighted.spin_gain,
+                                      weighted.k_c, kjp_w, weighted.kjo,
+                                      math.hypot(kjp_w, weighted.kjo), weighted.inverse_weight,
+                                      weighted.k_c * weighted.kjc
+                                      + weighted.k_o * bounds.inertia_max * weighted.kjo))
         lp, lo, lv = self.lm
         denominator = lp * bounds.kjo**2 + lo * kjp**2 if task == "pose" else bounds.kjo**2
         cap = (4 * lp * lo * lv / denominator if task == "pose" else 4 * lo * lv / denominator)
@@ -650,19 +789,23 @@ class _RmrcAnalysis(_Analysis):
         }
         self.top = {a: 4.0 * a * (1.0 - 1e-9) for a in self.parameters}
 
-    def _coefficients(self, alpha: float, c: float) -> tuple[float, float, float]:
-        """``(g_p, g_e, g_v)``: ``|d| <= |δ| (D_0 + g_p |p~| + g_e |eps~| + g_v |v~|)`` on
-        ``{V <= c}`` (``docs/model_error.md``, Section 3)."""
-        b = self.b
+    def _coefficients(self, alpha: float, c: float, frame: _Frame | None = None,
+                      w_d: float | None = None) -> tuple[float, float, float]:
+        """``(g_p, g_e, g_v)``: ``|S d| <= |δ| (D_0 + g_p |p~| + g_e |eps~| + g_v |S v~|)`` on
+        ``{V <= c}`` (``docs/model_error.md``, Sections 3 and 4); ``frame`` gives the
+        constants of the weighting ``S`` (None: ``S = I``), ``w_d`` the bound of ``|w_d|``
+        (None: its sup over the motion)."""
+        f = self.frames[0] if frame is None else frame
+        w_d = self.w_d if w_d is None else w_d
         omega = self.norm_ko * math.sqrt(c / alpha) + self.kjo * math.sqrt(2.0 * c)  # sup |w~|
-        k1, k2 = b.acceleration_gain, b.spin_gain
-        spin = k2 * (2.0 * self.w_d + omega)
+        k1, k2 = f.k1, f.k2
+        spin = k2 * (2.0 * w_d + omega)
         g_p = k1 * self.norm_kp**2 if self.task == "pose" else 0.0
-        g_e = k1 * self.norm_ko * (0.5 * self.norm_ko + self.w_d) + spin * self.norm_ko
+        g_e = k1 * self.norm_ko * (0.5 * self.norm_ko + w_d) + spin * self.norm_ko
         g_v = k1 * (
-            self.norm_kp * self.kjp + 0.5 * self.norm_ko * self.kjo + self.kj * self.norm_kv
-            + b.lipschitz * b.speed
-        ) + spin * self.kjo
+            self.norm_kp * f.kjp + 0.5 * self.norm_ko * f.kjo
+            + self.b.lipschitz * self.b.speed * f.inverse_weight
+        ) + f.kv_gain * self.norm_kv + spin * f.kjo
         return g_p, g_e, g_v
 
     def level(self, alpha, c, delta) -> _Level:
@@ -685,18 +828,32 @@ class _RmrcAnalysis(_Analysis):
 
     def cascade(self, alpha: float, c: float, delta: float) -> tuple[float, float] | None:
         """Asymptotic gains of the cascade (``docs/model_error.md``, Section 4): with
-        ``L_v = limsup |v~|``, ``L_v <= limsup |d| / λ(Kv)``, ``limsup |p~| <= kJp L_v / λ(Kp)``
-        and ``limsup |eps~| <= kJo L_v / λ(Ko)``, for a trajectory that stays in ``{V <= c}``.
-        Returns ``(|p~| bound, w bound)``, or None when the loop gain is not below 1."""
+        ``L_v = limsup |S v~|``, ``L_v <= limsup |S d| / λ(Kv)``,
+        ``limsup |p~| <= ||J_p S⁻¹|| L_v / λ(Kp)`` and
+        ``limsup |eps~| <= ||J_o S⁻¹|| L_v / λ(Ko)``, for a trajectory that stays in
+        ``{V <= c}``. The limsup is taken after the trajectory ends (``p̈_d``, ``ẇ_d``, ``w_d``
+        vanish there). Each frame (``S = I``; ``S = R^½`` when ``Kv`` is diagonal) bounds the
+        same trajectories: the smaller bounds are returned, as ``(|p~| bound, w bound)``, or
+        None when no frame's loop gain is below 1."""
+        best = None
+        for frame in self.frames:
+            found = self._cascade(frame, alpha, c, delta)
+            if found is not None:
+                best = found if best is None else (min(best[0], found[0]),
+                                                   min(best[1], found[1]))
+        return best
+
+    def _cascade(self, frame: _Frame, alpha: float, c: float, delta: float):
         lp, lo, lv = self.lm
-        g_p, g_e, g_v = self._coefficients(alpha, c)
-        loop = g_v + g_e * self.kjo / lo + (g_p * self.kjp / lp if self.task == "pose" else 0.0)
+        g_p, g_e, g_v = self._coefficients(alpha, c, frame, w_d=0.0)
+        kjp = frame.kjp if self.task == "pose" else 0.0
+        loop = g_v + g_e * frame.kjo / lo + (g_p * kjp / lp if self.task == "pose" else 0.0)
         denominator = lv - delta * loop
         if not denominator > 0:
             return None
-        velocity = delta * self.constant() / denominator
-        position = self.kjp * velocity / lp if self.task == "pose" else 0.0
-        sine = self.kjo * velocity / lo
+        velocity = delta * frame.k_c * self.b.gravity / denominator  # D_0 after the end
+        position = kjp * velocity / lp if self.task == "pose" else 0.0
+        sine = frame.kjo * velocity / lo
         if not sine < 1.0:
             return None
         w_star = 1.0 - math.sqrt(1.0 - sine**2)
