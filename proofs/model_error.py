@@ -42,7 +42,7 @@ from typing import Any
 import numpy as np
 from qverify.proofs.decay import rac_orientation_rate_matrices, rmrc_rate_matrices
 from qverify.proofs.full_rank import jacobian_lipschitz
-from qverify.proofs.jacobian_bounds import certify_jacobian_bounds
+from qverify.proofs.jacobian_bounds import certify_jacobian_bounds, chain_geometry_key
 from qverify.proofs.roa import Envelope
 from qverify.proofs.status import CheckResult, Status
 
@@ -302,12 +302,22 @@ def payload_bounds(chain: SerialChain, samples: int = _MASS_SAMPLES) -> PayloadB
             k_c = k_o = math.inf
     weighted = None
     if reflected > 0.0 and psd:
+        # M ⪰ R + diag(c, 0) + m J_cᵀ J_c (Section 2c): S² = R + diag(c, 0).
+        block = arm_block_bound(chain)
+        squares = np.array([j.reflected_inertia for j in chain.joints])
+        squares[:block.joints] += np.array(block.diagonal)
         weighted = _weighted_bounds(chain, body, lever, kjp, kjo, kjc,
                                     float(np.max(np.abs(values))), inertia_min,
-                                    np.sqrt(np.array([j.reflected_inertia for j in chain.joints])))
+                                    np.sqrt(squares))
+        ingredients.append(Ingredient(
+            "arm_block_diagonal", float(sum(block.diagonal)), True,
+            f"A_{block.joints}(q) ⪰ diag{tuple(round(c, 4) for c in block.diagonal)} over the "
+            f"joint box (links 1..{block.joints}; Fourier series, {block.cells} cells)"
+            if block.joints else "none proved (S² = R)",
+        ))
         ingredients.append(Ingredient(
             "weighted_k_c", weighted.k_c, True,
-            f"m ||S M⁻¹ J_cᵀ|| with S = diag(sqrt(reflected inertia)), from M ⪰ S² + m J_cᵀ J_c "
+            f"m ||S M⁻¹ J_cᵀ|| with S² = R + diag(c, 0), from M ⪰ S² + m J_cᵀ J_c "
             f"and sup ||J_c S⁻¹|| <= {weighted.kjc:.4g} (column groups from joints "
             f"{weighted.split}, branch and bound of each suffix)",
         ))
@@ -326,6 +336,160 @@ def _suffix_chain(chain: SerialChain, k: int, point: np.ndarray | None = None) -
                                          tool_quaternion=np.array([1.0, 0.0, 0.0, 0.0]))
     return replace(chain, name=f"{chain.name}[{k}:]", joints=list(chain.joints[k:]),
                    named_poses={}, dh=None, **tool)
+
+
+@dataclass(frozen=True)
+class ArmBlockBound:
+    """A proved ``A_k(q) ⪰ diag(c)`` over the joint box, ``A_k`` the mass matrix of links
+    ``1..k`` alone (joints ``1..k``, no rotor inertia): ``docs/model_error.md``, Section 2c."""
+
+    joints: int  # k (0: none proved)
+    diagonal: tuple[float, ...]  # c, length k
+    cells: int  # cells of the final partition
+    margin: float  # smallest proved lower bound of λ_min(A_k - diag(c)) over the cells
+
+
+_ARM_BLOCK_CACHE: dict[Any, ArmBlockBound] = {}
+
+
+def _prefix_chain(chain: SerialChain, k: int) -> SerialChain:
+    """Joints and links ``1..k`` of ``chain`` without rotor inertia: its mass matrix is
+    ``A_k`` (the links after ``k`` and the rotors dropped)."""
+    joints = [replace(j, rotor_inertia=0.0) for j in chain.joints[:k]]
+    return replace(chain, name=f"{chain.name}[:{k}]", joints=joints, named_poses={}, dh=None)
+
+
+def _fourier_mass_matrix(prefix: SerialChain) -> tuple[np.ndarray, np.ndarray]:
+    """``A(q) = Re Σ_α C_α exp(i α·q')``, ``q' = (q_2, ..., q_k)``, ``α ∈ {-2..2}^(k-1)``:
+    every revolute joint enters each link pose through ``(cos q_j, sin q_j)`` affinely, so
+    ``A = Σ J_iᵀ G_i J_i`` (body Jacobians) has degree <= 2 in each; ``q_1`` never enters.
+    The coefficients are the exact DFT of a 5-point grid per variable. Returns
+    ``(alphas (K, d), C (K, k, k) complex)``."""
+    d = prefix.dof - 1
+    grid = 2.0 * np.pi * np.arange(5) / 5.0
+    mesh = np.stack(np.meshgrid(*([grid] * d), indexing="ij"), axis=-1).reshape(-1, d)
+    q = np.concatenate([np.zeros((len(mesh), 1)), mesh], axis=1)
+    samples = mass_matrix(prefix, q).reshape((5,) * d + (prefix.dof, prefix.dof))
+    coefficients = np.fft.fftn(samples, axes=tuple(range(d))) / 5.0**d
+    index = np.stack(np.meshgrid(*([np.arange(5)] * d), indexing="ij"), axis=-1).reshape(-1, d)
+    alphas = np.where(index <= 2, index, index - 5)
+    return alphas, coefficients.reshape(-1, prefix.dof, prefix.dof)
+
+
+def _fourier_terms(alphas, coefficients, centres):
+    """``A`` and ``∂A/∂q'_j`` at ``centres`` (m, d) from the series: (m, k, k), (m, d, k, k)."""
+    phase = np.exp(1j * centres @ alphas.T)  # (m, K)
+    value = np.einsum("mK,Kab->mab", phase, coefficients).real
+    gradient = np.einsum("mK,Kj,Kab->mjab", phase, 1j * alphas, coefficients).real
+    return value, gradient
+
+
+def _cell_lower_bounds(alphas, coefficients, norms, diagonal, centres, halves):
+    """Proved lower bounds of ``λ_min(A(q) - diag(c))`` on cells ``centre ± half``:
+    ``A(q0 + Δ) = A(q0) + Σ_j Δ_j ∂_j A(q0) + E``, ``||E|| <= ½ Σ_α ||C_α|| (Σ_j |α_j| h_j)²``
+    (``|e^{ix} - 1 - ix| <= x²/2``), and ``λ_min`` of the affine part is concave in ``Δ``, so
+    its minimum over the cell is at a vertex ``Δ ∈ {±h}^d``."""
+    value, gradient = _fourier_terms(alphas, coefficients, centres)
+    d = alphas.shape[1]
+    signs = np.array(np.meshgrid(*([[-1.0, 1.0]] * d), indexing="ij")).reshape(d, -1).T
+    shifted = (value[:, None] - np.diag(diagonal)
+               + np.einsum("vj,mj,mjab->mvab", signs, halves, gradient))
+    low = np.linalg.eigvalsh(shifted)[..., 0].min(axis=1)
+    reach = halves @ np.abs(alphas).T  # (m, K): Σ_j |α_j| h_j
+    remainder = 0.5 * (reach**2) @ norms
+    # Round-off of the coefficients and of eigvalsh: a generous relative charge.
+    return low - remainder - 1e-9 * float(np.sum(norms))
+
+
+def _certify_arm_block(alphas, coefficients, diagonal, lower, upper, max_cells=200_000):
+    """``(proved, cells, margin)``: whether ``A(q) ⪰ diag(c)`` on the box ``[lower, upper]``
+    (of ``q'``), by bisecting every cell whose lower bound is negative (widest side first)."""
+    norms = np.linalg.norm(coefficients, axis=(1, 2))  # Frobenius >= spectral
+    d = alphas.shape[1]
+    count = 8
+    axes = [np.linspace(lo, hi, count + 1) for lo, hi in zip(lower, upper, strict=True)]
+    mids = np.stack(np.meshgrid(*[0.5 * (a[1:] + a[:-1]) for a in axes], indexing="ij"),
+                    axis=-1).reshape(-1, d)
+    halves = np.tile([(hi - lo) / (2 * count) for lo, hi in zip(lower, upper, strict=True)],
+                     (len(mids), 1))
+    done, margin = 0, math.inf
+    while len(mids):
+        bounds = _cell_lower_bounds(alphas, coefficients, norms, diagonal, mids, halves)
+        ok = bounds >= 0.0
+        if np.any(ok):
+            margin = min(margin, float(bounds[ok].min()))
+        done += int(np.sum(ok))
+        mids, halves = mids[~ok], halves[~ok]
+        if not len(mids):
+            break
+        centre_values, _ = _fourier_terms(alphas, coefficients, mids)
+        if float(np.linalg.eigvalsh(centre_values - np.diag(diagonal))[:, 0].min()) < 0.0:
+            return False, done, -math.inf  # violated at a point: not a matter of cells
+        if done + 2 * len(mids) > max_cells:
+            return False, done, -math.inf
+        axis = np.argmax(halves, axis=1)
+        step = np.zeros_like(halves)
+        step[np.arange(len(mids)), axis] = halves[np.arange(len(mids)), axis] / 2
+        halves = halves.copy()
+        halves[np.arange(len(mids)), axis] /= 2
+        mids, halves = np.concatenate([mids - step, mids + step]), np.concatenate([halves,
+                                                                                   halves])
+    return True, done, margin
+
+
+def arm_block_bound(chain: SerialChain, joints: int | None = None) -> ArmBlockBound:
+    """A proved diagonal ``c`` with ``A_k(q) ⪰ diag(c)`` over the joint box, ``A_k`` the
+    mass matrix of links ``1..k`` (``k = min(3, n - 1)`` by default; revolute joints only):
+    then ``M ⪰ R + diag(c, 0) + m J_cᵀ J_c`` (``docs/model_error.md``, Section 2c). The
+    candidate ``c = θ t* c_0`` (``c_0`` the smallest diagonal of ``A_k`` on a grid, ``t*`` the
+    largest uniform factor feasible there, ``θ = 0.8, 0.5, 0.25``) only decides tightness: each
+    is proved by cells or rejected. Cached per arm model."""
+    k = min(3, chain.dof - 1) if joints is None else int(joints)
+    none = ArmBlockBound(0, (), 0, 0.0)
+    if k < 2 or not bool(np.all(chain.revolute_mask[:k])) or not _inertias_psd(chain):
+        return none
+    prefix = _prefix_chain(chain, k)
+    key = (chain_geometry_key(prefix), tuple(
+        (j.inertia.mass, *j.inertia.com, *j.inertia.inertia.ravel()) if j.inertia else None
+        for j in prefix.joints))
+    if key in _ARM_BLOCK_CACHE:
+        return _ARM_BLOCK_CACHE[key]
+    alphas, coefficients = _fourier_mass_matrix(prefix)
+    lower = np.where(np.isfinite(prefix.lower_limits), prefix.lower_limits, -np.pi)[1:]
+    upper = np.where(np.isfinite(prefix.upper_limits), prefix.upper_limits, np.pi)[1:]
+    upper = np.minimum(upper, lower + 2.0 * np.pi)  # a period covers every angle
+    # The series must reproduce A (the degree argument) at points off the DFT grid.
+    rng = np.random.default_rng(7)
+    probe = np.concatenate([np.zeros((16, 1)), rng.uniform(lower, upper, (16, k - 1))], axis=1)
+    series, _ = _fourier_terms(alphas, coefficients, probe[:, 1:])
+    scale = float(np.sum(np.linalg.norm(coefficients, axis=(1, 2))))
+    if not np.allclose(series, mass_matrix(prefix, probe), rtol=0.0, atol=1e-9 * scale):
+        _ARM_BLOCK_CACHE[key] = none
+        return none
+    grid = np.stack(np.meshgrid(*[np.linspace(lo, hi, 41) for lo, hi in zip(lower, upper,
+                                                                             strict=True)],
+                                indexing="ij"), axis=-1).reshape(-1, k - 1)
+    values, _ = _fourier_terms(alphas, coefficients, grid)
+    base = values.diagonal(axis1=1, axis2=2).min(axis=0)
+    if not np.all(base > 0):
+        _ARM_BLOCK_CACHE[key] = none
+        return none
+    low, high = 0.0, 1.0
+    for _ in range(30):
+        middle = 0.5 * (low + high)
+        if float(np.linalg.eigvalsh(values - np.diag(middle * base))[:, 0].min()) >= 0:
+            low = middle
+        else:
+            high = middle
+    result = none
+    for theta in (0.8, 0.5, 0.25):
+        diagonal = theta * low * base
+        proved, cells, margin = _certify_arm_block(alphas, coefficients, diagonal, lower, upper)
+        if proved:
+            result = ArmBlockBound(k, tuple(float(c) for c in diagonal), cells, margin)
+            break
+    _ARM_BLOCK_CACHE[key] = result
+    return result
 
 
 def _partition_norm(tails: dict[int, float], weights: np.ndarray, cap=None) -> tuple[float, tuple]:

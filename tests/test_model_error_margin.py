@@ -174,7 +174,10 @@ def test_small_mismatch_is_a_proved_pass_and_beyond_the_margin_is_not(puma):
     )
     assert small.check().status is Status.PASS, small.check().reason
     assert small.ultimate_position_m <= 1e-3 and small.ultimate_orientation_deg <= 0.1
-    for scale in (1.0 + 1.2 * small.margin, 1.0 - 1.2 * small.margin):
+    # (a payload factor is >= 0: below 1 - margin there is nothing when margin >= 1/1.2)
+    beyond_scales = [1.0 + 1.2 * small.margin] + (
+        [1.0 - 1.2 * small.margin] if 1.2 * small.margin < 1.0 else [])
+    for scale in beyond_scales:
         beyond = prove_model_error_margin(
             puma, "rmrc", RMRC, "pose", trajectory, None, payload_scale=scale,
             envelope=envelope, **TOLERANCE,
