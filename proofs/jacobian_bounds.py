@@ -127,6 +127,7 @@ _FINEST_TOLERANCE = 0.001
 _ON_AXIS = 1e-9  # a tool point this close to an axis (relative to the arm scale) is on it
 _UNIT_ROUNDOFF = float(np.finfo(float).eps) / 2.0
 _CHUNK = 1 << 14  # vertex evaluations per vectorised batch (fits the caches)
+_COMPILED_CHUNK = 1 << 20  # vertex evaluations per call of the compiled kernel
 _MAX_PARTITION_BYTES = 1 << 26  # a stored partition's split codes, decompressed, at most
 
 
@@ -528,7 +529,8 @@ def _skew(a: Array) -> Array:
 
 
 def _vertex_norms_squared(
-    problem: _Problem, options: list[Array], certified: bool = True, gram: bool = False
+    problem: _Problem, options: list[Array], certified: bool = True, gram: bool = False,
+    compiled: bool = True,
 ) -> Array:
     """``||J(w)||_2^2`` at every tuple of options, shape (B, K): certified upper bounds, or
     (``certified=False``) the values by LAPACK, for lower bounds; with ``gram=True``, the
@@ -543,7 +545,13 @@ def _vertex_norms_squared(
     ``M(w) v = a(a·v) + c (v - a(a·v)) + s a × v``; the orthogonal left factor ``R_0`` is
     dropped) depends on joints ``< i``, and ``ℓ_i``, the tool point in joint ``i``'s frame, on
     joints ``>= i``: prefix and suffix products are shared across tuples.
+
+    The certified values come from the compiled kernel
+    :func:`qverify.kernels.vertex_bounds.vertex_norm_bounds` (the same operations, box by box)
+    unless ``compiled=False``: this numpy code is its reference.
     """
+    if certified and not gram and compiled:
+        return _compiled_vertex_norms_squared(problem, options)
     m = problem.size
     batch = options[0].shape[0]
     counts = [opt.shape[1] for opt in options]
@@ -633,6 +641,31 @@ def _vertex_norms_squared(
     return _lambda_max_upper(entries)
 
 
+def _compiled_vertex_norms_squared(problem: _Problem, options: list[Array]) -> Array:
+    """:func:`_vertex_norms_squared` (certified) by the compiled kernel: the options packed as
+    (m, B, 3, 2), ``(cos, sin)`` of a revolute joint, ``(q, 0)`` of a prismatic one."""
+    from qverify.kernels.vertex_bounds import vertex_norm_bounds
+
+    m = problem.size
+    batch = options[0].shape[0]
+    counts = np.array([opt.shape[1] for opt in options], dtype=np.int64)
+    packed = np.zeros((m, batch, 3, 2))
+    for i, option in enumerate(options):
+        if option.ndim == 3:
+            packed[i, :, : option.shape[1], :] = option
+        else:
+            packed[i, :, : option.shape[1], 0] = option
+    out = np.empty((batch, int(np.prod(counts))))
+    vertex_norm_bounds(
+        problem.columns == "p", np.ascontiguousarray(problem.axes, dtype=float),
+        np.ascontiguousarray(problem.revolute, dtype=np.bool_),
+        np.ascontiguousarray(problem.tool, dtype=float),
+        np.ascontiguousarray(problem.positions, dtype=float),
+        np.ascontiguousarray(problem.rotations, dtype=float), packed, counts, out,
+    )  # fmt: skip
+    return out
+
+
 def _options(problem: _Problem, lower: Array, upper: Array, centre: bool) -> list[Array]:
     """Per-joint options for boxes ``lower..upper`` (B, number of variables): the triangle
     ``w(a), w(b), w(m) / cos(h)`` (slightly enlarged) per revolute variable, the two ends per
@@ -698,7 +731,7 @@ def _vertex_values(
     split at its midpoint ``m`` adds: ``w(m)`` and the apexes of ``[a, m]`` and ``[m, b]``; the
     children's other vertices are the parent's (see :func:`_children_values`).
     """
-    step = max(1, _CHUNK // _vertex_count(problem))
+    step = max(1, _COMPILED_CHUNK // _vertex_count(problem))
     values = []
     for start in range(0, lower.shape[0], step):
         low, high = lower[start : start + step], upper[start : start + step]

@@ -3,6 +3,7 @@ independent integration, and against a Drake run from the same state."""
 
 from __future__ import annotations
 
+import functools
 import subprocess
 import sys
 
@@ -13,6 +14,7 @@ from scipy.interpolate import CubicHermiteSpline
 
 from qverify.arms import BUNDLED_ARMS, load_arm
 from qverify.control_laws import DesiredSample, rac_control, rmrc_control
+from qverify.errors import ModelError
 from qverify.gains import RacGains, RmrcGains
 from qverify.kernels import control as kc
 from qverify.kernels import kinematics as kk
@@ -482,3 +484,64 @@ def test_lyapunov_monitor_reports_the_first_rise_before_the_largest():
     assert run.v0[0] == pytest.approx(expected_v0, rel=1e-6, abs=1e-9)
     assert run.v_rise[0] > 0
     assert 0 < run.v_first_rise_at[0] <= run.v_rise_at[0]
+
+
+# ------------------------------------------------------------- Jacobian branch-and-bound vertices
+def _vertex_problems():
+    from qverify.proofs import jacobian_bounds as jb
+
+    for name in [*BUNDLED_ARMS, "rprrp"]:
+        chain = _prismatic_chain() if name == "rprrp" else load_arm(name)
+        for make in (jb._position_problem, jb._orientation_problem):
+            try:
+                problem = make(chain)
+            except ModelError:  # the spherical wrist's tool point is on every axis
+                continue
+            if problem.variables.size and jb._has_columns(problem):
+                yield name, problem
+
+
+@pytest.mark.parametrize("split", [False, True])
+def test_compiled_vertex_bounds_match_the_numpy_reference(rng, split):
+    """The compiled certified ||J(w)||^2 at every vertex tuple equals the numpy reference to
+    round-off (the same operations in another order), on every bundled arm and a chain with
+    prismatic joints, for both Jacobian blocks; with ``split`` the options a bisection adds."""
+    from qverify.proofs import jacobian_bounds as jb
+
+    for name, problem in _vertex_problems():
+        variables = problem.variables
+        low_limit, high_limit = problem.lower[variables], problem.upper[variables]
+        start = rng.uniform(low_limit, high_limit, size=(64, variables.size))
+        width = rng.uniform(0.0, 0.5, size=start.shape) * (high_limit - low_limit)
+        lower, upper = start, np.minimum(start + width, high_limit)
+        if split:
+            choice = rng.integers(0, variables.size, size=lower.shape[0])
+            compiled = jb._vertex_values(problem, lower, upper, choice)
+            with pytest.MonkeyPatch.context() as patch:
+                patch.setattr(jb, "_vertex_norms_squared", functools.partial(
+                    jb._vertex_norms_squared, compiled=False))
+                reference = jb._vertex_values(problem, lower, upper, choice)
+        else:
+            options = jb._options(problem, lower, upper, False)
+            compiled = jb._vertex_norms_squared(problem, options)
+            reference = jb._vertex_norms_squared(problem, options, compiled=False)
+        assert compiled.shape == reference.shape, name
+        assert np.all(np.abs(compiled - reference) <= 1e-13 * np.maximum(reference, 1e-300)), name
+
+
+def test_compiled_vertex_bounds_are_upper_bounds_of_lapack_at_the_vertices(rng):
+    """At box centres (one option per joint) the compiled certified value must bound LAPACK's
+    largest eigenvalue of the same Gram matrix ``J Jᵀ`` and lie within 1e-9 of it: the
+    Sylvester certificate and its Gershgorin fallback, checked by an eigenvalue solver."""
+    from qverify.proofs import jacobian_bounds as jb
+
+    for name, problem in _vertex_problems():
+        variables = problem.variables
+        point = rng.uniform(problem.lower[variables], problem.upper[variables],
+                            size=(32, variables.size))  # fmt: skip
+        values = jb._vertex_norms_squared(problem, jb._options(problem, point, point, True))
+        exact = jb._vertex_norms_squared(
+            problem, jb._options(problem, point, point, True), certified=False, compiled=False
+        )
+        assert np.all(values[:, 0] >= exact[:, 0]), name
+        assert np.all(values[:, 0] <= exact[:, 0] * (1 + 1e-9) + 1e-300), name
