@@ -8,7 +8,8 @@ Gains: RMRC ``Kp = Ko = 8, Kv = 40``; RAC ``Kpp = diag(100, 100, 120), Kvp = 20,
 kv = 20``. Trajectory: 5 cm and 0.3 rad from a named pose in 1.5 s, no initial error. The
 spherical wrist runs the orientation task (its tool point is the wrist centre). "steady" is
 the equilibrium of the perturbed loop at the final pose (an estimate, 6-joint arms only), the
-figure a Drake run settles to; "bound / steady" is how conservative the proof is.
+figure a Drake run settles to; "bound / steady" is how conservative the proof is (position;
+angle). ``--scale 0.5`` and ``--scale 1.5`` are the tightness figures of issue 17.
 """
 
 from __future__ import annotations
@@ -47,8 +48,9 @@ def main() -> None:
     print(f"# Model-error margin, {platform.processor() or platform.machine()}, "
           f"{os.cpu_count()} cores, payload_scale {args.scale:g}\n")
     print("| arm | law | margin (factor range) | proved | ultimate |p~| | ultimate angle | "
-          "steady |p~| (estimate) | bound / steady | status | first (s) | cached (s) |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+          "steady |p~| (estimate) | bound / steady | angle bound / steady | status | first (s) | "
+          "cached (s) |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for name, pose, task in ARMS:
         chain = load_arm(name)
         q0 = chain.named_pose(pose)
@@ -75,6 +77,8 @@ def main() -> None:
             angle = result.ultimate_orientation_deg
             ratio = (f"{position / steady['position_m']:.3g}"
                      if steady and position and steady["position_m"] > 0 else "—")
+            angle_ratio = (f"{angle / steady['orientation_deg']:.3g}"
+                           if steady and angle and steady["orientation_deg"] > 0 else "—")
             proved = "yes" if result.proved else (
                 f"no ({', '.join(result.estimated) or result.unsupported})")
             print(
@@ -82,7 +86,7 @@ def main() -> None:
                 + (f"{position:.3g} m" if position is not None else "—") + " | "
                 + (f"{angle:.3g}°" if angle is not None else "—") + " | "
                 + (f"{steady['position_m']:.3g} m" if steady else "—")
-                + f" | {ratio} | {result.check().status.value} | {times[0]:.2f} | "
+                + f" | {ratio} | {angle_ratio} | {result.check().status.value} | {times[0]:.2f} | "
                 f"{times[1]:.2f} |"
             )
 

@@ -26,6 +26,11 @@ The certificates of Section 5 of Campa & Camarillo (2008) assume exact inverse d
   sharpened for the RMRC by the cascade of asymptotic gains (velocity loop, then (57)), and
   for the RAC by a local quadratic certificate of the orientation loop near E1, used from the
   envelope or entered from the global certificate's ultimate set.
+* **Tightness (RMRC)**: the cascade is also run in the weighted coordinate ``S v~`` with
+  ``S² = R + diag(c, 0)`` (every joint's reflected inertia, and a proved lower bound
+  ``A_k(q) ⪰ diag(c)`` of the arm links' mass matrix: Fourier series and cells), when ``Kv``
+  is diagonal; the ``Kv v~`` term of the payload's acceleration is kept exact
+  (``J_c Kv v~``), and the limsup takes the inputs after the trajectory ends.
 
 Every constant is proved over the joint box, under the assumptions every certificate already
 makes (the motion stays within the joint position **and velocity** limits: ``|q̇|`` is bounded

@@ -270,3 +270,27 @@ def test_tight_bound_holds_on_a_drake_run_with_a_heavier_plant(puma):
             <= result.ultimate_orientation_deg)
     steady = steady_error_estimate(puma, "rmrc", RMRC, run.q[-1], scale)
     assert steady["position_m"] == pytest.approx(np.linalg.norm(run.p_err[-1]), rel=0.02)
+
+
+def test_non_diagonal_kv_keeps_only_the_unweighted_frame(puma):
+    """``S v~' = -Kv S v~ - S d`` needs ``S Kv = Kv S``: with a ``Kv`` that couples joints the
+    weighted frame is not used, and the bound is the unweighted cascade's (looser, still
+    above the steady error)."""
+    from qverify.proofs.model_error import _desired_bounds, _RmrcAnalysis
+
+    coupled = 40.0 * np.eye(6)
+    coupled[0, 1] = coupled[1, 0] = 5.0
+    gains = build_gains("rmrc", "pose", {"Kp": 8, "Ko": 8, "Kv": coupled.tolist()}, 6)
+    _, trajectory, final = _motion(puma)
+    bounds = payload_bounds(puma)
+    accel, w_d, _ = _desired_bounds(trajectory)
+    assert len(_RmrcAnalysis(gains, bounds, accel, w_d, None, "pose").frames) == 1
+    assert len(_RmrcAnalysis(RMRC, bounds, accel, w_d, None, "pose").frames) == 2
+    result = prove_model_error_margin(
+        puma, "rmrc", gains, "pose", trajectory, payload_scale=1.5,
+        tolerance_position_m=1e-3, tolerance_orientation_deg=0.1, final_q=final)
+    diagonal = prove_model_error_margin(
+        puma, "rmrc", RMRC, "pose", trajectory, payload_scale=1.5,
+        tolerance_position_m=1e-3, tolerance_orientation_deg=0.1, final_q=final)
+    assert result.ultimate_position_m > diagonal.ultimate_position_m
+    assert result.ultimate_position_m > result.steady_error_estimate["position_m"]
