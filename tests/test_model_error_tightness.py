@@ -211,25 +211,30 @@ def test_weighted_disturbance_bound_holds_against_drake(puma):
         return [np.array(x) for x in zip(*out, strict=True)]
 
     mass, bias, gravity = dynamics(puma)
-    ratios = []
-    for scale in (0.5, 1.5):
-        m_hat, bias_hat, gravity_hat = dynamics(puma.with_payload_scale(scale))
-        for k in range(count):
-            a = b_acc[k] + z_acc[k]
-            wrench = (m_hat[k] - mass[k]) @ a + bias_hat[k] - bias[k] + gravity_hat[k] - gravity[k]
-            d = np.linalg.solve(mass[k], wrench)
-            jac, jac_dot = puma.jacobian_and_derivative(q[k], q_dot[k])
-            task = np.linalg.norm(jac @ b_acc[k] + jac_dot @ q_dot[k])
-            omega = np.linalg.norm(jac[3:] @ q_dot[k])
-            weighted_z = np.linalg.norm(s * z_acc[k])
-            bound = abs(scale - 1.0) * (
-                w.k_c * (math.sqrt(1 + bounds.lever**2) * task + w.kjc * weighted_z
-                         + bounds.lever * omega**2 + bounds.gravity)
-                + w.k_o * (bounds.inertia_max * (task + w.kjo * weighted_z)
-                           + 0.5 * (bounds.inertia_max - bounds.inertia_min) * omega**2))
-            assert np.linalg.norm(s * d) <= bound
-            ratios.append(np.linalg.norm(s * d) / bound)
-    assert max(ratios) > 0.05  # not vacuous
+    # the weighted frame, and S = I with the unweighted constants (Section 3's g_v)
+    frames = [(s, w.k_c, w.kjc, w.k_o, w.kjo),
+              (np.ones(6), bounds.k_c, bounds.kjc, bounds.k_o, bounds.kjo)]
+    for weights, k_c, kjc, k_o, kjo in frames:
+        ratios = []
+        for scale in (0.5, 1.5):
+            m_hat, bias_hat, gravity_hat = dynamics(puma.with_payload_scale(scale))
+            for k in range(count):
+                a = b_acc[k] + z_acc[k]
+                wrench = ((m_hat[k] - mass[k]) @ a + bias_hat[k] - bias[k] + gravity_hat[k]
+                          - gravity[k])
+                d = np.linalg.solve(mass[k], wrench)
+                jac, jac_dot = puma.jacobian_and_derivative(q[k], q_dot[k])
+                task = np.linalg.norm(jac @ b_acc[k] + jac_dot @ q_dot[k])
+                omega = np.linalg.norm(jac[3:] @ q_dot[k])
+                weighted_z = np.linalg.norm(weights * z_acc[k])
+                bound = abs(scale - 1.0) * (
+                    k_c * (math.sqrt(1 + bounds.lever**2) * task + kjc * weighted_z
+                           + bounds.lever * omega**2 + bounds.gravity)
+                    + k_o * (bounds.inertia_max * (task + kjo * weighted_z)
+                             + 0.5 * (bounds.inertia_max - bounds.inertia_min) * omega**2))
+                assert np.linalg.norm(weights * d) <= bound
+                ratios.append(np.linalg.norm(weights * d) / bound)
+        assert max(ratios) > 0.05  # not vacuous
 
 
 # -------------------------------------------------------------------- the PUMA's tightness
