@@ -21,6 +21,9 @@ lives elsewhere in qverify, and ``tests/test_kernels.py`` holds every kernel to 
 * :mod:`qverify.kernels.placement` — batched continuation IK placing initial task errors on
   the continuous lift (for the falsification); reference
   :func:`qverify.systems.simulation.initial_state_from_error`.
+* :mod:`qverify.kernels.vertex_bounds` — the certified ``||J(w)||^2`` at the vertex tuples
+  of the Jacobian branch and bound; reference ``qverify.proofs.jacobian_bounds``'s numpy
+  ``_vertex_norms_squared``.
 * :mod:`qverify.kernels.error_dynamics` — batched RK4 of the reduced error dynamics (57) and
   (62) for the ROA sampler; reference ``qverify.proofs.roa._rmrc_chunk`` / ``_rac_chunk``.
 
