@@ -644,8 +644,10 @@ def _vertex_norms_squared(
 def _compiled_vertex_norms_squared(problem: _Problem, options: list[Array]) -> Array:
     """:func:`_vertex_norms_squared` (certified) by the compiled kernel: the options packed as
     (m, B, 3, 2), ``(cos, sin)`` of a revolute joint, ``(q, 0)`` of a prismatic one."""
+    from qverify.kernels import launch_worker_threads
     from qverify.kernels.vertex_bounds import vertex_norm_bounds
 
+    launch_worker_threads()  # numba's threads start with SIGINT/SIGTERM held back
     m = problem.size
     batch = options[0].shape[0]
     counts = np.array([opt.shape[1] for opt in options], dtype=np.int64)

@@ -26,6 +26,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+from qverify.kernels import signals_held
+
 __all__ = ["vertex_norm_bounds"]
 
 _UNIT_ROUNDOFF = float(np.finfo(float).eps) / 2.0
@@ -226,3 +228,7 @@ def vertex_norm_bounds(position_columns, axes, revolute, tool, positions, rotati
     for b in prange(out.shape[0]):
         _box(b, position_columns, axes, revolute, tool, positions, rotations, options, counts,
              out)  # fmt: skip
+
+
+# Signals wait for this parallel kernel (see qverify.kernels.signals_held).
+vertex_norm_bounds = signals_held(vertex_norm_bounds)
