@@ -22,6 +22,11 @@ budget of 4·10⁶ evaluations, the second bound a ``qverify check`` pays for): 
 "re-verified" the next call in the same process with the in-process cache bypassed (it replays
 the partition and recomputes every bound and the interval confirmation); the best of
 ``--repeats`` of each. The benchmark uses a temporary ``QVERIFY_CACHE_DIR`` of its own.
+
+``--vertex-ab`` prints only the compiled vertex kernel against its numpy reference
+(``qverify.kernels.vertex_bounds`` vs ``_vertex_norms_squared(compiled=False)``): the same
+searches and re-verifications, alternately with each, the best of ``--repeats``, and the bounds
+of both (they must agree).
 """
 
 from __future__ import annotations
@@ -63,8 +68,13 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--samples", type=int, default=20000)
     parser.add_argument("--repeats", type=int, default=2)
+    parser.add_argument("--vertex-ab", action="store_true",
+                        help="only the compiled vertex kernel against its numpy reference")
     args = parser.parse_args()
     os.environ["QVERIFY_CACHE_DIR"] = tempfile.mkdtemp(prefix="qverify-bench-")
+    if args.vertex_ab:
+        _vertex_kernel_table(args.repeats)
+        return
     print(
         f"# Proved Jacobian bounds, {platform.processor() or platform.machine()}, "
         f"{os.cpu_count()} cores, {args.samples} samples + local maximisation\n"
@@ -152,6 +162,52 @@ def _reverification_table(repeats: int) -> None:
                 f"| {fresh_s:.3f} | {again_s:.3f} | {fresh_s / again_s:.1f}× |"
             )
     print(f"| all | | | | | {totals[0]:.2f} | {totals[1]:.2f} | {totals[0] / totals[1]:.1f}× |\n")
+
+
+def _vertex_kernel_table(repeats: int) -> None:
+    import functools
+
+    from qverify.proofs import jacobian_bounds as jb
+
+    compiled = jb._vertex_norms_squared
+    variants = {"numpy": functools.partial(compiled, compiled=False), "compiled": compiled}
+    print(f"load average {os.getloadavg()[0]:.2f}; best of {repeats}, variants alternating\n")
+    print("| arm | point | call | numpy (s) | compiled (s) | speed-up | kJp numpy = compiled |")
+    print("|---|---|---|---:|---:|---:|---|")
+    totals = {"numpy": 0.0, "compiled": 0.0}
+    for name in BUNDLED_ARMS:
+        arm = load_arm(name)
+        for point, chain, budget in (("tool", arm, None), ("payload COM", _payload_chain(arm),
+                                                              4_000_000)):
+            if chain is None:
+                continue
+            options = {} if budget is None else {"max_evaluations": budget}
+            path = partition_cache_path(chain, **options)
+            times = {(v, c): math.inf for v in variants for c in ("search", "re-verify")}
+            bounds = {}
+            for _ in range(max(repeats, 1)):
+                for label, function in variants.items():
+                    jb._vertex_norms_squared = function
+                    try:
+                        if path is not None:
+                            path.unlink(missing_ok=True)
+                        for call in ("search", "re-verify"):
+                            started = time.perf_counter()
+                            result = certify_jacobian_bounds(chain, use_cache=False, **options)
+                            elapsed = time.perf_counter() - started
+                            times[label, call] = min(times[label, call], elapsed)
+                            bounds[label, call] = result.kJp.bound
+                    finally:
+                        jb._vertex_norms_squared = compiled
+            for call in ("search", "re-verify"):
+                old, new = times["numpy", call], times["compiled", call]
+                totals["numpy"] += old
+                totals["compiled"] += new
+                same = bounds["numpy", call] == bounds["compiled", call]
+                print(f"| {name} | {point} | {call} | {old:.3f} | {new:.3f} | {old / new:.1f}× "
+                      f"| {same} ({bounds['compiled', call]:.9f}) |")
+    print(f"| all | | | {totals['numpy']:.2f} | {totals['compiled']:.2f} "
+          f"| {totals['numpy'] / totals['compiled']:.1f}× | |\n")
 
 
 def _interval_table() -> None:

@@ -128,6 +128,7 @@ _ON_AXIS = 1e-9  # a tool point this close to an axis (relative to the arm scale
 _UNIT_ROUNDOFF = float(np.finfo(float).eps) / 2.0
 _CHUNK = 1 << 14  # vertex evaluations per vectorised batch (fits the caches)
 _COMPILED_CHUNK = 1 << 20  # vertex evaluations per call of the compiled kernel
+_PARALLEL_EVALUATIONS = 1 << 15  # smaller batches run on the calling thread
 _MAX_PARTITION_BYTES = 1 << 26  # a stored partition's split codes, decompressed, at most
 
 
@@ -645,12 +646,15 @@ def _compiled_vertex_norms_squared(problem: _Problem, options: list[Array]) -> A
     """:func:`_vertex_norms_squared` (certified) by the compiled kernel: the options packed as
     (m, B, 3, 2), ``(cos, sin)`` of a revolute joint, ``(q, 0)`` of a prismatic one."""
     from qverify.kernels import launch_worker_threads
-    from qverify.kernels.vertex_bounds import vertex_norm_bounds
+    from qverify.kernels.vertex_bounds import vertex_norm_bounds, vertex_norm_bounds_serial
 
-    launch_worker_threads()  # numba's threads start with SIGINT/SIGTERM held back
     m = problem.size
     batch = options[0].shape[0]
     counts = np.array([opt.shape[1] for opt in options], dtype=np.int64)
+    kernel = vertex_norm_bounds_serial
+    if batch * int(np.prod(counts)) >= _PARALLEL_EVALUATIONS:
+        launch_worker_threads()  # numba's threads start with SIGINT/SIGTERM held back
+        kernel = vertex_norm_bounds
     packed = np.zeros((m, batch, 3, 2))
     for i, option in enumerate(options):
         if option.ndim == 3:
@@ -658,7 +662,7 @@ def _compiled_vertex_norms_squared(problem: _Problem, options: list[Array]) -> A
         else:
             packed[i, :, : option.shape[1], 0] = option
     out = np.empty((batch, int(np.prod(counts))))
-    vertex_norm_bounds(
+    kernel(
         problem.columns == "p", np.ascontiguousarray(problem.axes, dtype=float),
         np.ascontiguousarray(problem.revolute, dtype=np.bool_),
         np.ascontiguousarray(problem.tool, dtype=float),

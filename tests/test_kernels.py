@@ -505,13 +505,15 @@ def _vertex_problems():
 def test_compiled_vertex_bounds_match_the_numpy_reference(rng, split):
     """The compiled certified ||J(w)||^2 at every vertex tuple equals the numpy reference to
     round-off (the same operations in another order), on every bundled arm and a chain with
-    prismatic joints, for both Jacobian blocks; with ``split`` the options a bisection adds."""
+    prismatic joints, for both Jacobian blocks (the serial kernel for small batches, the
+    parallel one for the Panda's 160 × 243 tuples); with ``split`` the options a bisection
+    adds."""
     from qverify.proofs import jacobian_bounds as jb
 
     for name, problem in _vertex_problems():
         variables = problem.variables
         low_limit, high_limit = problem.lower[variables], problem.upper[variables]
-        start = rng.uniform(low_limit, high_limit, size=(64, variables.size))
+        start = rng.uniform(low_limit, high_limit, size=(160, variables.size))  # both kernels
         width = rng.uniform(0.0, 0.5, size=start.shape) * (high_limit - low_limit)
         lower, upper = start, np.minimum(start + width, high_limit)
         if split:

@@ -28,7 +28,7 @@ from numba import njit, prange
 
 from qverify.kernels import signals_held
 
-__all__ = ["vertex_norm_bounds"]
+__all__ = ["vertex_norm_bounds", "vertex_norm_bounds_serial"]
 
 _UNIT_ROUNDOFF = float(np.finfo(float).eps) / 2.0
 
@@ -230,5 +230,17 @@ def vertex_norm_bounds(position_columns, axes, revolute, tool, positions, rotati
              out)  # fmt: skip
 
 
-# Signals wait for this parallel kernel (see qverify.kernels.signals_held).
+@njit(cache=True, error_model="numpy")
+def vertex_norm_bounds_serial(position_columns, axes, revolute, tool, positions, rotations,
+                              options, counts, out):  # fmt: skip
+    """:func:`vertex_norm_bounds` on the calling thread: for the small batches of a search's
+    levels, where waking the worker threads costs more than the work (and a loaded machine
+    may not schedule them for milliseconds)."""
+    for b in range(out.shape[0]):
+        _box(b, position_columns, axes, revolute, tool, positions, rotations, options, counts,
+             out)  # fmt: skip
+
+
+# Signals wait for these kernels (see qverify.kernels.signals_held).
 vertex_norm_bounds = signals_held(vertex_norm_bounds)
+vertex_norm_bounds_serial = signals_held(vertex_norm_bounds_serial)
