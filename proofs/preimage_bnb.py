@@ -12,35 +12,46 @@ at every time ``t`` the pose error to the desired pose ``x_d(t)`` satisfies
 sheet). Let ``A = {(t, q) : t ∈ [t_0, t_1], W(q, t) <= ℓ}`` (``x_d`` rests at its last pose
 after ``t_1``, so every later slice equals the slice at ``t_1``).
 
-**Cells.** The space-time box ``[t_0, t_1] × Q`` (``Q`` the joint limits intersected with a
-box of half-width ``reach`` around ``start_q``) is split in halves, one coordinate at a time.
-Every leaf cell is
+**Moving frame.** The desired pose moves, so the cells are boxes in ``(t, δ)`` with
+``q = q_r(t) + δ``: ``q_r`` is a continuous reference (inverse kinematics of ``x_d`` on the
+branch of ``start_q`` at ``2^b + 1`` equal time steps, joined by straight lines, ``q_r(t_0) =
+start_q``; any continuous ``q_r`` keeps the proof sound, a close one keeps it cheap).
+``(t, q) ↦ (t, q − q_r(t))`` is a homeomorphism, so the connectivity argument below holds in
+either coordinates. The box ``[t_0, t_1] × [−reach, reach]^n`` is split in halves, one
+coordinate at a time (a cell first in time until it lies within one step of ``q_r``). On a
+cell, ``q = c + δ + q_r' s`` with ``|δ_j| <= h_j``, ``|s| <= τ`` (``c = q_r(t_m) + δ_c``,
+``t = t_m + s``), so joint ``j`` ranges over ``c_j ± H_j``, ``H_j = h_j + |q_r'_j| τ``. Every
+leaf cell is
 
 * *excluded*: a proved lower bound of ``W`` on the cell exceeds ``ℓ`` (no point of ``A``);
-* *good*: a proved lower bound of ``σ_min(J)`` on the cell is at least the margin, and the
-  cell does not touch a face of ``Q`` (every cell lies inside the limits, since ``Q`` does);
+* *good*: a proved lower bound of ``σ_min(J)`` on the cell is at least the margin, the joint
+  ranges ``c ± H`` lie inside the joint limits, and the cell does not touch a face of the
+  ``δ`` box;
 * *bad*: neither, at the smallest cell size.
 
-**Bounds local to each cell** (centre ``c``, half-widths ``h``, time centre ``t_m``, half
-``τ``; revolute joints; ``z_j``, ``o_j`` the world axis and origin of joint ``j``,
-``r_j = p − o_j``, ``v_j = z_j × r_j``):
+**Bounds local to each cell** (revolute joints; ``z_j``, ``o_j`` the world axis and origin of
+joint ``j`` at ``c``, ``r_j = p − o_j``, ``v_j = z_j × r_j``):
 
-* *Position.* ``p(c + δ) = p(c) + J_p(c) δ + R`` with ``|R| <= ½ Σ_jk λ_max(j,k) h_j h_k``
+* *Position.* ``p(c + Δ) = p(c) + J_p(c) Δ + R`` with ``|R| <= ½ Σ_jk λ_max(j,k) H_j H_k``
   (``∂_j ∂_k p = z_j × (z_k × r_k)`` for ``j <= k``, so ``|∂_j∂_k p| <= |r_max(j,k)|``;
-  ``λ_m = |r_m(c)| + Σ_{k>m} Λ_k h_k >= |r_m|`` on the cell, ``Λ`` the proved lever arms of
-  :func:`qverify.proofs.full_rank.lever_arm_bounds`). With ``a = p(c) − p_d(t_m)``, for every
-  point of the cell ``|p~| >= â·(p − p_d(t)) >= |a| − Σ_j |â·v_j(c)| h_j − |R| − v τ`` (``v``
-  the closed-form peak speed of the segments the time interval meets).
+  ``λ_m = |r_m(c)| + Σ_{k>m} Λ_k H_k >= |r_m|`` on the cell, ``Λ`` the proved lever arms of
+  :func:`qverify.proofs.full_rank.lever_arm_bounds`), and ``p_d(t_m + s) = p_d + p_d' s +
+  R_d``, ``|R_d| <= ½ a s²`` (``a = |Δp| s''_max``, the closed-form peak ``|p_d''|`` of the
+  segments the interval meets; ``p_d`` is C¹ and piecewise C²). With ``a = p(c) − p_d(t_m)``,
+  every point of the cell has ``|p~| >= â·(p − p_d) >= |a| − Σ_j |â·v_j| h_j
+  − |â·(J_p q_r' − p_d')| τ − |R| − ½ a τ²``: the first-order motion along the path cancels.
 * *Orientation.* ``ξ(q) = Π_i (ξ_origin_i ⊗ [cos(q_i/2), sin(q_i/2) a_i])`` (Section 3.1),
-  ``∂_j ξ = ½ [0, z_j] ⊗ ξ`` and every second partial has norm ``¼``, so
-  ``|η~| = |⟨ξ_d(t), ξ(q)⟩| <= |⟨ξ_d, ξ(c)⟩| + Σ_j |⟨ξ_d, ∂_jξ(c)⟩| h_j + (Σ_j h_j)²/8 + ω τ/2``
-  (``|ξ_d(t) − ξ_d(t_m)| <= ½ ∫|ω_d| <= ω τ / 2``, ``ω`` the peak angular speed).
-* *σ_min.* ``σ_min(J)`` does not depend on a revolute first joint (it turns every column by
-  one rotation) nor on a revolute last joint whose axis passes through the tool point (no
-  column moves), so those ``h`` are set to zero (``S`` the other joints). Weyl:
-  ``σ_min(J(q)) >= σ_min(J(c)) − ‖Σ_k ∂_kJ(c) δ_k‖_F − ½ sup ‖d²J[δ, δ]‖_F`` with
-  ``‖Σ_k ∂_kJ δ_k‖_F² <= Σ_kl |⟨∂_kJ, ∂_lJ⟩| h_k h_l`` and column ``i`` of ``d²J[δ,δ]`` at
-  most ``(Σ_kl λ_max(i,k,l) h_k h_l, (Σ_{k<i} h_k)²)`` in its linear and angular parts
+  ``∂_j ξ = ½ [0, z_j] ⊗ ξ`` and every second partial has norm ``¼`` (remainder at most
+  ``(Σ_j H_j)²/8``); ``ξ_d' = ½ [0, w_d] ⊗ ξ_d`` and ``|ξ_d''| <= ½|w_d'| + ¼|w_d|²``
+  (``w_d = angle · s' · u`` on a geodesic segment). With ``g_j = ⟨ξ_d, ∂_jξ(c)⟩``,
+  ``|η~| = |⟨ξ_d(t), ξ(q)⟩| <= |⟨ξ_d, ξ(c)⟩| + Σ_j |g_j| h_j + |Σ_j g_j q_r'_j + ⟨ξ_d', ξ(c)⟩| τ
+  + |ξ_d'| τ ΣH / 2 + (1 + |ξ_d'| τ) (ΣH)² / 8 + ½ |ξ_d''| τ²``.
+* *σ_min* (on the joint ranges ``c ± H``). ``σ_min(J)`` does not depend on a revolute first
+  joint (it turns every column by one rotation) nor on a revolute last joint whose axis
+  passes through the tool point (no column moves), so those ``H`` are set to zero. Weyl:
+  ``σ_min(J(c + Δ)) >= σ_min(J(c)) − ‖Σ_k ∂_kJ(c) Δ_k‖_F − ½ sup ‖d²J[Δ, Δ]‖_F`` with
+  ``‖Σ_k ∂_kJ Δ_k‖_F² <= Σ_kl |⟨∂_kJ, ∂_lJ⟩| H_k H_l`` and column ``i`` of ``d²J[Δ,Δ]`` at
+  most ``(Σ_kl λ_max(i,k,l) H_k H_l, (Σ_{k<i} H_k)²)`` in its linear and angular parts
   (``∂_k col_i = [z_k × v_i; z_k × z_i]`` for ``k <= i``, ``[z_i × (z_k × r_k); 0]`` after,
   and each second partial is a double cross product of unit axes with one ``r``).
 
@@ -52,9 +63,10 @@ relative ``1e-15`` error of a six-joint forward kinematics.
 are adjacent when they intersect. Let ``N`` be the union of the non-excluded leaves (it holds
 ``A``) and ``C`` the union of those joined to the leaves that contain ``(t_0, start_q)``
 through adjacent non-excluded leaves. ``C`` is closed and also open in ``N`` (a leaf outside
-``C`` meets no leaf of ``C``). The starts of the envelope are the connected set of
-configurations reached from ``start_q`` by continuation inside the envelope's error, which
-lies inside the slice ``t = t_0`` of ``A`` and contains ``start_q``, so they lie in ``C``.
+``C`` meets no leaf of ``C``); in ``(t, δ)`` the start is ``(t_0, 0)``. The starts of the
+envelope are the connected set of configurations reached from ``start_q`` by continuation
+inside the envelope's error, which lies inside the slice ``t = t_0`` of ``A`` and contains
+``start_q``, so they lie in ``C``.
 Suppose every leaf of ``C`` is good. Along a motion ``q(t)`` (continuous), let ``s`` be the
 supremum of the times up to which ``(min(t, t_1), q(t)) ∈ C``. ``C`` is closed, so
 ``(min(s, t_1), q(s)) ∈ C``, where ``σ_min >= margin > 0`` (so, by continuity, ``J`` is full
@@ -62,12 +74,19 @@ rank a little beyond ``s``) and the joints are inside their limits. The certific
 ``V <= c`` a little beyond ``s``, so the curve stays in ``A ⊂ N``; it is connected and meets
 ``C``, which is open and closed in ``N``, so it stays in ``C`` beyond ``s``: a contradiction
 unless ``s = ∞``. Hence along every motion from the envelope ``σ_min(J) >= margin`` (indeed
-``>=`` the smallest proved cell bound of ``C``) and the joints stay inside ``Q``, for all time.
-A non-excluded cell touching a face of ``Q`` is never good, so ``C`` cannot reach past ``Q``.
+``>=`` the smallest proved cell bound of ``C``) and the joints stay inside their limits, for
+all time. A non-excluded cell touching a face of the ``δ`` box is never good, so ``C`` cannot
+reach past the searched box unnoticed.
+
+**Search order.** Cells are refined breadth-first; after each doubling of the cell count a
+flood from the start drops the open cells no longer joined to it (unclassified cells count as
+non-excluded, so this only removes cells that cannot matter), and the search stops as soon as
+a bad cell is joined to the start.
 
 Assumptions: an RMRC pose task with a square ``J`` (six revolute joints), slerp or
 angle-axis interpolation (closed-form peak speeds, :meth:`Trajectory.segment_extents`), the
-envelope inside the certified level (``V(0) <= c``).
+envelope inside the certified level (``V(0) <= c``). The peak accelerations of the time laws
+are read from ``trajectory._laws`` (``segment_extents`` gives only the peak speeds).
 """
 
 from __future__ import annotations
@@ -223,11 +242,13 @@ def _dj(origins, axes, p, columns_v, k, out):
 
 @njit(cache=True)
 def _classify(
-    c, h, t_index, tau, alin, aang, level, margin, active, touches, op, oq, ax, tp, tq,
-    global_levers, pd, xid, pd_dot, wd, scores, origins, axes, columns_v, jac, derivs, work,
+    c, h, qdot, t_index, tau, alin, aang, level, margin, active, touches, limit_lo, limit_hi,
+    op, oq, ax, tp, tq, global_levers, pd, xid, pd_dot, wd, scores, origins, axes, columns_v,
+    jac, derivs, work,
 ):  # fmt: skip
     """Status of one cell (EXCLUDED, GOOD or BAD = undecided) and its σ lower bound;
-    ``scores[d]`` ranks the coordinates for the split (joints, then time). ``origins``,
+    ``scores[d]`` ranks the coordinates for the split (joints, then time). The cell is
+    ``q = c + δ + qdot s``, ``|δ_j| <= h_j``, ``|s| <= τ`` (the moving frame). ``origins``,
     ``axes``, ``columns_v``, ``jac``, ``derivs``, ``work`` are scratch."""
     n = c.shape[0]
     p = work[0, 0:3]
@@ -237,12 +258,15 @@ def _classify(
     local = work[2, 0:n]
     first_p = work[3, 0:n]
     first_o = work[4, 0:n]
+    big = work[7, 0:n]  # H_j = h_j + |qdot_j| τ: the joint's whole range on the cell
+    for j in range(n):
+        big[j] = h[j] + abs(qdot[j]) * tau
     _jacobian_parts(origins, axes, p, jac, levers, columns_v)
     # Local lever bounds λ_m >= |r_m| on the cell.
     for m in range(n):
         extra = 0.0
         for k in range(m + 1, n):
-            extra += global_levers[k] * h[k]
+            extra += global_levers[k] * big[k]
         local[m] = min(levers[m] + extra, global_levers[m])
     # ---------------------------------------------------------------- exclusion
     a0, a1, a2 = p[0] - pd[t_index, 0], p[1] - pd[t_index, 1], p[2] - pd[t_index, 2]
@@ -255,30 +279,38 @@ def _classify(
     remainder_p = 0.0
     for j in range(n):
         for k in range(n):
-            remainder_p += local[max(j, k)] * h[j] * h[k]
+            remainder_p += local[max(j, k)] * big[j] * big[k]
     remainder_p *= 0.5
+    # The s-coefficient: â·(J_p qdot − p_d').
     time_p = 0.0
     if distance > 0:
-        time_p = abs(a0 * pd_dot[t_index, 0] + a1 * pd_dot[t_index, 1]
-                     + a2 * pd_dot[t_index, 2]) / distance * tau
+        m0, m1, m2 = -pd_dot[t_index, 0], -pd_dot[t_index, 1], -pd_dot[t_index, 2]
+        for j in range(n):
+            m0 += columns_v[j, 0] * qdot[j]
+            m1 += columns_v[j, 1] * qdot[j]
+            m2 += columns_v[j, 2] * qdot[j]
+        time_p = abs(a0 * m0 + a1 * m1 + a2 * m2) / distance * tau
     position_low = distance - np.sum(first_p) - remainder_p - time_p - 0.5 * alin * tau * tau
     eta = xid[t_index, 0] * xi[0] + xid[t_index, 1] * xi[1] + xid[t_index, 2] * xi[2] \
         + xid[t_index, 3] * xi[3]
     dxi = work[5, 0:4]
     zq = work[5, 4:8]
     sum_h = 0.0
+    joint_rate = 0.0
     for j in range(n):
         zq[0], zq[1], zq[2], zq[3] = 0.0, 0.5 * axes[j, 0], 0.5 * axes[j, 1], 0.5 * axes[j, 2]
         _qmul(zq, xi, dxi)
         g = xid[t_index, 0] * dxi[0] + xid[t_index, 1] * dxi[1] + xid[t_index, 2] * dxi[2] \
             + xid[t_index, 3] * dxi[3]
         first_o[j] = abs(g) * h[j]
-        sum_h += h[j]
+        joint_rate += g * qdot[j]
+        sum_h += big[j]
     # ξ_d(t) = ξ_d + ξ_d' s + R, ξ_d' = ½ [0, w_d] ⊗ ξ_d, |R| <= ½ (½|w_d'| + ¼|w_d|²) τ².
     zq[0], zq[1], zq[2], zq[3] = 0.0, 0.5 * wd[t_index, 0], 0.5 * wd[t_index, 1], \
         0.5 * wd[t_index, 2]
     _qmul(zq, xid[t_index], dxi)
-    time_o = abs(dxi[0] * xi[0] + dxi[1] * xi[1] + dxi[2] * xi[2] + dxi[3] * xi[3]) * tau
+    time_o = abs(dxi[0] * xi[0] + dxi[1] * xi[1] + dxi[2] * xi[2] + dxi[3] * xi[3]
+                 + joint_rate) * tau
     speed_xi = math.sqrt(dxi[0] ** 2 + dxi[1] ** 2 + dxi[2] ** 2 + dxi[3] ** 2)
     eta_high = min(
         abs(eta) + np.sum(first_o) + time_o + 0.5 * speed_xi * tau * sum_h
@@ -293,7 +325,7 @@ def _classify(
     sigma_centre = math.sqrt(max(np.linalg.eigvalsh(jac.T @ jac)[0], 0.0))
     ha = work[6, 0:n]
     for k in range(n):
-        ha[k] = h[k] * active[k]
+        ha[k] = big[k] * active[k]
     for k in range(n):
         if active[k] > 0:
             _dj(origins, axes, p, columns_v, k, derivs[k])
@@ -319,12 +351,20 @@ def _classify(
             ang += ha[k]
         second_sq += lin * lin + ang**4
     sigma_low = sigma_centre - first_sigma - 0.5 * math.sqrt(second_sq) - _SLACK
-    good = sigma_low >= margin and not touches
+    inside = True
+    for j in range(n):
+        if c[j] - big[j] < limit_lo[j] or c[j] + big[j] > limit_hi[j]:
+            inside = False
+    good = sigma_low >= margin and not touches and inside
     # ---------------------------------------------------------------- split scores
     excl_gap = max(level - w_low, 1e-300)
     sig_gap = max(margin - sigma_low, 1e-300)
     can_exclude = w_centre > level
-    can_good = sigma_centre > margin and not touches
+    centre_inside = True
+    for j in range(n):
+        if c[j] < limit_lo[j] or c[j] > limit_hi[j]:
+            centre_inside = False
+    can_good = sigma_centre > margin and not touches and centre_inside
     for d in range(n):
         e = (distance * (first_p[d] + local[0] * h[d] * h[d])
              + 2.0 * (first_o[d] + 0.25 * sum_h * h[d]))
@@ -340,7 +380,18 @@ def _classify(
             score = e + s
         scores[d] = score
     et = distance * (time_p + alin * tau * tau) + 2.0 * (time_o + aang * tau * tau)
-    scores[n] = et / excl_gap if can_exclude else (et if not can_good else 0.0)
+    st = 0.0
+    for k in range(n):
+        if active[k] > 0:
+            st += math.sqrt(abs(np.sum(derivs[k] * derivs[k]))) * abs(qdot[k]) * tau
+    score = 0.0
+    if can_exclude:
+        score += et / excl_gap
+    if can_good:
+        score += st / sig_gap
+    if not can_exclude and not can_good:
+        score = et + st
+    scores[n] = score
     if good:
         return GOOD, sigma_low
     return BAD, sigma_low
@@ -358,12 +409,15 @@ def _speed(t0, t1, seg_t0, seg_t1, seg_speed):
 @njit(cache=True)
 def _refine(
     lo, hi, child, status, sigma, depth, count, queue, head, tail, budget, lower, upper,
-    face_lower, face_upper, t_start, t_end, level, margin, active, op, oq, ax, tp, tq,
-    global_levers, pd, xid, pd_dot, wd, seg_t0, seg_t1, seg_lin, seg_ang, max_depth,
+    face_lower, face_upper, limit_lo, limit_hi, t_start, t_end, level, margin, active, op, oq,
+    ax, tp, tq, global_levers, pd, xid, pd_dot, wd, reference, reference_bits, seg_t0, seg_t1,
+    seg_lin, seg_ang, max_depth,
 ):  # fmt: skip
     """Breadth-first branch and bound: classify the unclassified leaves ``queue[head:tail]``
     in turn, splitting each undecided one and queueing its halves, until the queue is empty
-    or ``budget`` nodes exist. Returns ``(count, head, tail)``."""
+    or ``budget`` nodes exist. The joint coordinates are ``δ = q − q_r(t)``, ``q_r`` the
+    piecewise-linear ``reference`` on ``2^reference_bits`` equal time steps; a cell wider in
+    time than one step is split in time first. Returns ``(count, head, tail)``."""
     n = lower.shape[0]
     dims = n + 1
     capacity = lo.shape[0]
@@ -379,6 +433,10 @@ def _refine(
     span = upper - lower
     t_span = t_end - t_start
     time_shift = _K - _TIME_BITS
+    step_shift = _K - reference_bits
+    steps = 1 << reference_bits
+    qc = np.empty(n)
+    qdot = np.empty(n)
     while head < tail and count + 2 <= min(budget, capacity):
         node = queue[head]
         head += 1
@@ -397,10 +455,25 @@ def _refine(
         tau = 0.5 * (tb - ta) + 1e-12 * (1.0 + abs(tb))
         alin = _speed(ta, tb, seg_t0, seg_t1, seg_lin)
         aang = _speed(ta, tb, seg_t0, seg_t1, seg_ang)
-        state, bound = _classify(c, h, t_index, tau, alin, aang, level, margin, active,
-                                 touches, op, oq, ax, tp, tq, global_levers, pd, xid, pd_dot,
-                                 wd, scores,
-                                 origins, axes, columns_v, jac, derivs, work)
+        piece = lo[node, n] >> step_shift
+        if piece != (hi[node, n] - 1) >> step_shift:  # spans two steps of q_r: split in t
+            state, bound = BAD, 0.0
+            scores[:] = 0.0
+            scores[n] = 1.0
+        else:
+            duration = t_span / steps
+            fraction = ((ta + tb) * 0.5 - (t_start + piece * duration)) / duration \
+                if duration > 0 else 0.0
+            for d in range(n):
+                qdot[d] = (reference[piece + 1, d] - reference[piece, d]) / duration \
+                    if duration > 0 else 0.0
+                qc[d] = reference[piece, d] + fraction * (reference[piece + 1, d]
+                                                          - reference[piece, d]) + c[d]
+                h[d] += 1e-12 * (1.0 + abs(qc[d]))
+            state, bound = _classify(qc, h, qdot, t_index, tau, alin, aang, level, margin,
+                                     active, touches, limit_lo, limit_hi, op, oq, ax, tp, tq,
+                                     global_levers, pd, xid, pd_dot, wd, scores, origins,
+                                     axes, columns_v, jac, derivs, work)
         sigma[node] = bound
         if state != BAD or depth[node] >= max_depth:
             status[node] = state
@@ -514,12 +587,15 @@ def preimage_bnb(
     task: str = "pose",
     reach: float = 3.0,
     max_depth: int = 80,
+    reference_bits: int = 6,
     capacity: int = 6_000_000,
     keep_leaves: bool = False,
 ) -> PreimageResult:
     """Branch and bound of the module docstring for the error level ``ℓ = level`` (``c/α``)
-    and the singularity margin ``margin``; the search box is the joint limits intersected
-    with ``start_q ± reach`` (rad)."""
+    and the singularity margin ``margin``. The cells' joint coordinates are ``δ = q − q_r(t)``
+    in ``[−reach, reach]`` (rad), ``q_r`` on ``2^reference_bits`` time steps; ``max_depth``
+    bounds the halvings of a cell, ``capacity`` the cells. ``keep_leaves`` returns the leaves'
+    lattice boxes (for tests)."""
     from qverify.proofs.full_rank import lever_arm_bounds
 
     started = time.perf_counter()
@@ -547,9 +623,10 @@ def preimage_bnb(
     limits_hi = np.asarray(chain.upper_limits, float)
     if np.any(start_q < limits_lo) or np.any(start_q > limits_hi):
         return refuse("start_q lies outside the joint limits", "fail")
-    lower = np.maximum(limits_lo, start_q - reach)
-    upper = np.minimum(limits_hi, start_q + reach)
-    # Every face of Q is a face the component must not touch (a limit, or the search box).
+    # The joint coordinates of the cells are δ = q − q_r(t) in [−reach, reach]: a cell on a
+    # face of that box is never good, and a good cell lies inside the joint limits.
+    lower = np.full(n, -float(reach))
+    upper = np.full(n, float(reach))
     face = np.ones(n, dtype=np.bool_)
     ops, oqs, axes, tp, tq = _chain_arrays(chain)
     levers = np.asarray(lever_arm_bounds(chain), float)
@@ -559,6 +636,9 @@ def preimage_bnb(
     if np.all(tool_lever == 0.0):
         active[-1] = 0.0  # the tool point on the last axis: no column moves with it
     t_start, t_end = float(trajectory.start_time), float(trajectory.end_time)
+    if not 0 <= reference_bits <= _TIME_BITS - 2:
+        raise ValueError(f"reference_bits: expected 0..{_TIME_BITS - 2}, found {reference_bits}")
+    steps = 1 << int(reference_bits)
     grid = t_start + (t_end - t_start) * np.arange((1 << _TIME_BITS) + 1) / (1 << _TIME_BITS)
     desired = trajectory.evaluate(grid)
     pd = np.ascontiguousarray(desired.p, float)
@@ -574,9 +654,22 @@ def preimage_bnb(
     pd_dot = np.ascontiguousarray(desired.p_dot, float)
     wd = np.ascontiguousarray(desired.w, float)
     span = upper - lower
-    point = np.clip((start_q - lower) / np.where(span > 0, span, 1.0) * _SIDE, 0, _SIDE)
-    seed_lo = np.concatenate([np.floor(point), [0]]).astype(np.int32)
-    seed_hi = np.concatenate([np.ceil(point), [0]]).astype(np.int32)
+    # The reference q_r: inverse kinematics of x_d on the branch of start_q at 2^bits + 1
+    # times, joined by straight lines (any continuous q_r is sound; a close one is cheap).
+    times = t_start + (t_end - t_start) * np.arange(steps + 1) / steps
+    if t_end > t_start:
+        from qverify.inverse_kinematics import IKError, track_trajectory
+
+        try:
+            reference = track_trajectory(chain, start_q, trajectory, times, slice(0, 6))
+        except IKError as exc:
+            return refuse(f"no reference path: {exc}")
+    else:
+        reference = np.repeat(start_q[None, :], steps + 1, axis=0)
+    reference = np.ascontiguousarray(reference, dtype=float)
+    reference[0] = start_q  # δ = 0 is start_q at t_0
+    seed_lo = np.concatenate([np.full(n, _SIDE // 2), [0]]).astype(np.int32)
+    seed_hi = seed_lo.copy()
     dims = n + 1
     lo = np.zeros((capacity, dims), dtype=np.int32)
     hi = np.zeros((capacity, dims), dtype=np.int32)
@@ -591,9 +684,9 @@ def preimage_bnb(
     while head < tail:
         count, head, tail = _refine(
             lo, hi, child, status, sigma, depth, count, queue, head, tail, budget, lower,
-            upper, face, face, t_start, t_end, float(level), float(margin), active, ops, oqs,
-            axes, tp, tq, levers, pd, xid, pd_dot, wd, seg_t0, seg_t1, seg_lin, seg_ang,
-            int(max_depth),
+            upper, face, face, limits_lo, limits_hi, t_start, t_end, float(level),
+            float(margin), active, ops, oqs, axes, tp, tq, levers, pd, xid, pd_dot, wd,
+            reference, int(reference_bits), seg_t0, seg_t1, seg_lin, seg_ang, int(max_depth),
         )  # fmt: skip
         if head < tail and count + 2 > capacity:
             return refuse(f"more than {capacity} cells: the partition did not finish "
@@ -601,6 +694,8 @@ def preimage_bnb(
         # Drop the open cells no longer joined to the start (unclassified cells count as
         # non-excluded, so the component only shrinks as cells are decided).
         reached = _flood(lo, hi, child, status, count, seed_lo, seed_hi)
+        if np.any(reached & (status[:count] == BAD)):
+            break  # a cell joined to the start is undecided at the smallest size: not proved
         pending = queue[head:tail]
         pending = pending[reached[pending]]
         head, tail = 0, len(pending)
@@ -617,6 +712,7 @@ def preimage_bnb(
         index = np.flatnonzero(leaf)
         leaves = {
             "lower": lower, "upper": upper, "t_start": t_start, "t_end": t_end,
+            "reference_times": times, "reference": reference,
             "lo": lo[index], "hi": hi[index], "status": status[index].copy(),
             "sigma": sigma[index].copy(), "in_component": component[index],
         }  # fmt: skip
@@ -629,15 +725,19 @@ def preimage_bnb(
         boxes_lo = lo[index, :n] / _SIDE * span + lower
         boxes_hi = hi[index, :n] / _SIDE * span + lower
         centres = 0.5 * (boxes_lo + boxes_hi)
-        nearest = int(np.argmin(np.linalg.norm(centres - start_q, axis=1)))
+        nearest = int(np.argmin(np.linalg.norm(centres, axis=1)))
         k = index[nearest]
         t_box = t_start + (t_end - t_start) * np.array([lo[k, n], hi[k, n]]) / _SIDE
+        t_mid = float(np.mean(t_box))
+        q_ref = np.array([np.interp(t_mid, times, reference[:, j]) for j in range(n)])
         worst = {
-            "q_lower": boxes_lo[nearest].tolist(), "q_upper": boxes_hi[nearest].tolist(),
-            "t": t_box.tolist(), "sigma_lower_bound": float(sigma[k]),
+            "delta_lower": boxes_lo[nearest].tolist(), "delta_upper": boxes_hi[nearest].tolist(),
+            "t": t_box.tolist(), "q_centre": (q_ref + centres[nearest]).tolist(),
+            "sigma_lower_bound": float(sigma[k]),
             "touches_search_face": bool(np.any(lo[k, :n] == 0) or np.any(hi[k, :n] == _SIDE)),
         }  # fmt: skip
-        sigma_at = float(np.linalg.svd(chain.jacobian(centres[nearest]), compute_uv=False)[-1])
+        sigma_at = float(np.linalg.svd(chain.jacobian(q_ref + centres[nearest]),
+                                       compute_uv=False)[-1])
         worst["sigma_min_at_centre"] = sigma_at
         return PreimageResult(
             False, "inconclusive", level, margin, 0.0, cells,
