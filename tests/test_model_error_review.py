@@ -13,6 +13,8 @@ closed loop. No defect was found; these are the strongest attacks, kept as regre
   velocity error: a Drake run (torques unsaturated: the proof assumes no saturation) must keep
   the certified Lyapunov function below its level at all times and end, well after the
   trajectory, within the proved ultimate bounds (the post-trajectory limsup).
+* The tightest case found: the spherical wrist with a plant 100x heavier than its model,
+  against a Drake run and the worst rest point over the joint box.
 """
 
 from __future__ import annotations
@@ -243,3 +245,45 @@ def test_closed_loop_at_the_margin_edges_stays_in_the_certified_set(puma):
                 <= result.ultimate_orientation_deg)
         # not vacuous: the run's error is a visible fraction of the bound (~0.12)
         assert np.linalg.norm(run.p_err[-1]) > 0.05 * result.ultimate_position_m
+
+
+def test_spherical_wrist_heavy_plant_edge_is_the_tightest_case_and_holds():
+    """Spherical wrist (orientation task), payload factor 0.01 (the plant carries 100x the
+    model's payload, inside the proved range [0, 60.1]): the Drake run's angle after the
+    motion is below the proved ultimate angle, and so is the equilibrium angle at the worst
+    final pose of the joint box (local maximisation of the closed-form rest point
+    ``a = -δ M̂⁻¹ g_pay``, ``Ko ε~ = J_o Kv⁻¹ a``), which the bound, a box supremum, must cover.
+    Review figures: run / bound 0.62, worst pose / bound 0.72 (the tightest case found)."""
+    from qverify.proofs.model_error import payload_gravity
+
+    wrist = load_arm("spherical_wrist")
+    gains = build_gains("rmrc", "orientation", {"Kp": 8, "Ko": 8, "Kv": 40}, 3)
+    q0 = wrist.named_poses["tilted"]
+    p, xi = wrist.forward_kinematics(q0)
+    turn = quaternion_product(quaternion_from_axis_angle([0.0, 0.0, 1.0], 0.3), xi)
+    trajectory = Trajectory(p, xi, [Waypoint(p, turn, 1.5)])
+    scale = 0.01
+    result = prove_model_error_margin(wrist, "rmrc", gains, "orientation", trajectory,
+                                      payload_scale=scale, tolerance_position_m=1e-3,
+                                      tolerance_orientation_deg=0.1)
+    assert result.invariant and result.proved
+    bound = result.ultimate_orientation_deg
+    spec = ClosedLoopSpec(wrist, "rmrc", gains, trajectory, q0, task="orientation",
+                          controller_chain=wrist.with_payload_scale(scale),
+                          saturate_torque=False)
+    run = simulate(spec, InitialError(), 5.0)
+    assert run.terminated_early is None
+    tail = np.degrees(np.max(run.orientation_error_angle[run.t >= 4.0]))
+    assert 0.3 * bound < tail <= bound
+    model = wrist.with_payload_scale(scale)
+
+    def rest_angle(q):
+        a = (1.0 - scale) * np.linalg.solve(mass_matrix(model, q),
+                                            payload_gravity(wrist, q)[..., None])[..., 0]
+        eps = np.einsum("...ij,...j->...i", wrist.jacobian(q)[..., 3:, :], a / 40.0) / 8.0
+        return np.degrees(2.0 * np.arcsin(np.minimum(np.linalg.norm(eps, axis=-1), 1.0)))
+
+    assert rest_angle(run.q[-1][None])[0] == pytest.approx(
+        np.degrees(run.orientation_error_angle[-1]), rel=0.02)  # the rest point is the run's
+    worst, _ = _maximise(rest_angle, wrist, samples=5000, starts=3)
+    assert tail <= worst <= bound
