@@ -45,7 +45,10 @@ joint ``j`` at ``c``, ``r_j = p − o_j``, ``v_j = z_j × r_j``):
   ``(Σ_j H_j)²/8``); ``ξ_d' = ½ [0, w_d] ⊗ ξ_d`` and ``|ξ_d''| <= ½|w_d'| + ¼|w_d|²``
   (``w_d = angle · s' · u`` on a geodesic segment). With ``g_j = ⟨ξ_d, ∂_jξ(c)⟩``,
   ``|η~| = |⟨ξ_d(t), ξ(q)⟩| <= |⟨ξ_d, ξ(c)⟩| + Σ_j |g_j| h_j + |Σ_j g_j q_r'_j + ⟨ξ_d', ξ(c)⟩| τ
-  + |ξ_d'| τ ΣH / 2 + (1 + |ξ_d'| τ) (ΣH)² / 8 + ½ |ξ_d''| τ²``.
+  + |ξ_d'| τ ΣH / 2 + (1 + |ξ_d'| τ) (ΣH)² / 8 + ½ κ τ²`` with ``κ`` bounding
+  ``|⟨ξ_d'', ξ⟩|``: ``|ξ_d''|``, or, since ``ξ_d'' = ½ [0, w_d'] ⊗ ξ_d − ¼ |w_d|² ξ_d`` and the
+  first part is orthogonal to ``ξ_d``, ``¼ |w_d|² + ½ |w_d'| sqrt(1 − η_low²)`` where the same
+  expansion (with ``|ξ_d''|``) gives ``|η~| >= η_low > 0`` on the cell.
 * *σ_min* (on the joint ranges ``c ± H``). ``σ_min(J)`` does not depend on a revolute first
   joint (it turns every column by one rotation) nor on a revolute last joint whose axis
   passes through the tool point (no column moves), so those ``H`` are set to zero. Weyl:
@@ -242,7 +245,8 @@ def _dj(origins, axes, p, columns_v, k, out):
 
 @njit(cache=True)
 def _classify(
-    c, h, qdot, t_index, tau, alin, aang, level, margin, active, touches, limit_lo, limit_hi,
+    c, h, qdot, t_index, tau, alin, aang, wpeak, wdot, level, margin, active, touches,
+    limit_lo, limit_hi,
     op, oq, ax, tp, tq, global_levers, pd, xid, pd_dot, wd, scores, origins, axes, columns_v,
     jac, derivs, work,
 ):  # fmt: skip
@@ -312,14 +316,21 @@ def _classify(
     time_o = abs(dxi[0] * xi[0] + dxi[1] * xi[1] + dxi[2] * xi[2] + dxi[3] * xi[3]
                  + joint_rate) * tau
     speed_xi = math.sqrt(dxi[0] ** 2 + dxi[1] ** 2 + dxi[2] ** 2 + dxi[3] ** 2)
-    eta_high = min(
-        abs(eta) + np.sum(first_o) + time_o + 0.5 * speed_xi * tau * sum_h
-        + (1.0 + speed_xi * tau) * 0.125 * sum_h * sum_h + 0.5 * aang * tau * tau, 1.0
-    )
+    spread = np.sum(first_o) + time_o + 0.5 * speed_xi * tau * sum_h \
+        + (1.0 + speed_xi * tau) * 0.125 * sum_h * sum_h
+    # ⟨ξ_d'', ξ⟩ = ½ ⟨[0, w_d'] ⊗ ξ_d, ξ⟩ − ¼ |w_d|² ⟨ξ_d, ξ⟩, and [0, w_d'] ⊗ ξ_d is
+    # orthogonal to ξ_d: its part is at most |w_d'| sqrt(1 − ⟨ξ_d, ξ⟩²) <= |w_d'| sqrt(1 − η_low²)
+    # with η_low a lower bound of |η~| on the cell (from the cruder bound aang).
+    eta_low = abs(eta) - spread - 0.5 * aang * tau * tau
+    curvature = aang
+    if eta_low > 0.0:
+        curvature = min(aang, 0.25 * wpeak * wpeak
+                        + 0.5 * wdot * math.sqrt(max(1.0 - eta_low * eta_low, 0.0)))
+    eta_high = min(abs(eta) + spread + 0.5 * curvature * tau * tau, 1.0)
     w_low = 2.0 * (1.0 - eta_high) + 0.5 * max(position_low, 0.0) ** 2
     w_centre = 2.0 * (1.0 - min(abs(eta), 1.0)) + 0.5 * distance**2
     if w_low > level + _SLACK:
-        return EXCLUDED, 0.0
+        return EXCLUDED, 0.0, False
     # ---------------------------------------------------------------- σ_min
     # σ_min² = λ_min(JᵀJ); its round-off (~1e-15 ‖J‖²) is far inside _SLACK for σ > 1e-5.
     sigma_centre = math.sqrt(max(np.linalg.eigvalsh(jac.T @ jac)[0], 0.0))
@@ -379,7 +390,7 @@ def _classify(
         if not can_exclude and not can_good:
             score = e + s
         scores[d] = score
-    et = distance * (time_p + alin * tau * tau) + 2.0 * (time_o + aang * tau * tau)
+    et = distance * (time_p + alin * tau * tau) + 2.0 * (time_o + curvature * tau * tau)
     st = 0.0
     for k in range(n):
         if active[k] > 0:
@@ -393,8 +404,10 @@ def _classify(
         score = et + st
     scores[n] = score
     if good:
-        return GOOD, sigma_low
-    return BAD, sigma_low
+        return GOOD, sigma_low, False
+    # A witness: the centre is a point of A where σ_min < margin or a joint is out of limits.
+    witness = w_centre <= level and (sigma_centre < margin or not centre_inside)
+    return BAD, sigma_low, witness
 
 
 @njit(cache=True)
@@ -408,10 +421,10 @@ def _speed(t0, t1, seg_t0, seg_t1, seg_speed):
 
 @njit(cache=True)
 def _refine(
-    lo, hi, child, status, sigma, depth, count, queue, head, tail, budget, lower, upper,
+    lo, hi, child, status, sigma, depth, carry, count, queue, head, tail, budget, lower, upper,
     face_lower, face_upper, limit_lo, limit_hi, t_start, t_end, level, margin, active, op, oq,
     ax, tp, tq, global_levers, pd, xid, pd_dot, wd, reference, reference_bits, seg_t0, seg_t1,
-    seg_lin, seg_ang, max_depth,
+    seg_lin, seg_ang, seg_w, seg_wdot, max_depth, witness_depth,
 ):  # fmt: skip
     """Breadth-first branch and bound: classify the unclassified leaves ``queue[head:tail]``
     in turn, splitting each undecided one and queueing its halves, until the queue is empty
@@ -455,9 +468,11 @@ def _refine(
         tau = 0.5 * (tb - ta) + 1e-12 * (1.0 + abs(tb))
         alin = _speed(ta, tb, seg_t0, seg_t1, seg_lin)
         aang = _speed(ta, tb, seg_t0, seg_t1, seg_ang)
+        wpeak = _speed(ta, tb, seg_t0, seg_t1, seg_w)
+        wdot = _speed(ta, tb, seg_t0, seg_t1, seg_wdot)
         piece = lo[node, n] >> step_shift
         if piece != (hi[node, n] - 1) >> step_shift:  # spans two steps of q_r: split in t
-            state, bound = BAD, 0.0
+            state, bound, witness = BAD, 0.0, False
             scores[:] = 0.0
             scores[n] = 1.0
         else:
@@ -470,12 +485,18 @@ def _refine(
                 qc[d] = reference[piece, d] + fraction * (reference[piece + 1, d]
                                                           - reference[piece, d]) + c[d]
                 h[d] += 1e-12 * (1.0 + abs(qc[d]))
-            state, bound = _classify(qc, h, qdot, t_index, tau, alin, aang, level, margin,
+            state, bound, witness = _classify(qc, h, qdot, t_index, tau, alin, aang, wpeak, wdot,
+                                     level, margin,
                                      active, touches, limit_lo, limit_hi, op, oq, ax, tp, tq,
                                      global_levers, pd, xid, pd_dot, wd, scores, origins,
                                      axes, columns_v, jac, derivs, work)
         sigma[node] = bound
-        if state != BAD or depth[node] >= max_depth:
+        # The centre of a witness cell is a bad point of A; it lies on the face its halves
+        # share, so both halves carry it on.
+        witness = state == BAD and (witness or carry[node])
+        if state != BAD or depth[node] >= max_depth or (
+            witness and depth[node] >= witness_depth
+        ):
             status[node] = state
             continue
         # Split the best-scoring coordinate that can still be halved.
@@ -502,8 +523,13 @@ def _refine(
             else:
                 lo[new, best] = middle
             status[new] = UNCLASSIFIED
-            queue[tail] = new
-            tail += 1
+            carry[new] = witness
+            if witness and head >= 2:  # dive on a witness first (the slots before head)
+                head -= 1
+                queue[head] = new
+            else:
+                queue[tail] = new
+                tail += 1
         child[node] = count
         status[node] = SPLIT
         count += 2
@@ -587,14 +613,17 @@ def preimage_bnb(
     task: str = "pose",
     reach: float = 3.0,
     max_depth: int = 80,
-    reference_bits: int = 6,
+    reference_bits: int = 3,
+    witness_depth: int = 21,
     capacity: int = 6_000_000,
     keep_leaves: bool = False,
 ) -> PreimageResult:
     """Branch and bound of the module docstring for the error level ``ℓ = level`` (``c/α``)
     and the singularity margin ``margin``. The cells' joint coordinates are ``δ = q − q_r(t)``
     in ``[−reach, reach]`` (rad), ``q_r`` on ``2^reference_bits`` time steps; ``max_depth``
-    bounds the halvings of a cell, ``capacity`` the cells. ``keep_leaves`` returns the leaves'
+    bounds the halvings of a cell, ``capacity`` the cells; an undecided cell whose centre is
+    itself a point of the error set with ``σ_min < margin`` (or out of the limits) is left bad
+    from ``witness_depth`` halvings on. ``keep_leaves`` returns the leaves'
     lattice boxes (for tests)."""
     from qverify.proofs.full_rank import lever_arm_bounds
 
@@ -638,6 +667,8 @@ def preimage_bnb(
     t_start, t_end = float(trajectory.start_time), float(trajectory.end_time)
     if not 0 <= reference_bits <= _TIME_BITS - 2:
         raise ValueError(f"reference_bits: expected 0..{_TIME_BITS - 2}, found {reference_bits}")
+    if t_end == t_start:
+        reference_bits = 0  # a resting x_d: one step, no time splits
     steps = 1 << int(reference_bits)
     grid = t_start + (t_end - t_start) * np.arange((1 << _TIME_BITS) + 1) / (1 << _TIME_BITS)
     desired = trajectory.evaluate(grid)
@@ -651,6 +682,8 @@ def preimage_bnb(
     seg_lin = np.array([e[2] * a for e, a in zip(extents, accelerations, strict=True)], float)
     seg_ang = np.array([0.5 * e[3] * a + 0.25 * (e[3] * e[4]) ** 2
                         for e, a in zip(extents, accelerations, strict=True)], float)
+    seg_w = np.array([e[3] * e[4] for e in extents], float)
+    seg_wdot = np.array([e[3] * a for e, a in zip(extents, accelerations, strict=True)], float)
     pd_dot = np.ascontiguousarray(desired.p_dot, float)
     wd = np.ascontiguousarray(desired.w, float)
     span = upper - lower
@@ -678,15 +711,17 @@ def preimage_bnb(
     status = np.full(capacity, UNCLASSIFIED, dtype=np.int8)
     sigma = np.zeros(capacity)
     depth = np.zeros(capacity, dtype=np.int16)
+    carry = np.zeros(capacity, dtype=np.bool_)
     queue = np.zeros(capacity, dtype=np.int32)
     count, head, tail = 1, 0, 1
     budget = 4096
     while head < tail:
         count, head, tail = _refine(
-            lo, hi, child, status, sigma, depth, count, queue, head, tail, budget, lower,
-            upper, face, face, limits_lo, limits_hi, t_start, t_end, float(level),
+            lo, hi, child, status, sigma, depth, carry, count, queue, head, tail, budget,
+            lower, upper, face, face, limits_lo, limits_hi, t_start, t_end, float(level),
             float(margin), active, ops, oqs, axes, tp, tq, levers, pd, xid, pd_dot, wd,
-            reference, int(reference_bits), seg_t0, seg_t1, seg_lin, seg_ang, int(max_depth),
+            reference, int(reference_bits), seg_t0, seg_t1, seg_lin, seg_ang, seg_w,
+            seg_wdot, int(max_depth), int(witness_depth),
         )  # fmt: skip
         if head < tail and count + 2 > capacity:
             return refuse(f"more than {capacity} cells: the partition did not finish "
