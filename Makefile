@@ -6,7 +6,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test lint bench browser mutants clean
+.PHONY: demo test test-slow lint bench browser mutants clean
 
 $(STAMP): pyproject.toml requirements.lock
 	$(PYTHON) -m venv $(VENV)
@@ -27,7 +27,11 @@ lint: $(STAMP)
 	$(BIN)/ruff check qverify systems proofs reports tests benchmarks
 
 test: $(STAMP) browser lint
-	$(BIN)/python -m pytest -q -n 2 --dist loadfile --durations=20
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile --durations=20 -m "not slow"
+
+# The slow-marked tests (a minute or more each, of research code the gate does not run).
+test-slow: $(STAMP)
+	$(BIN)/python -m pytest -q -m slow --durations=10
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_forward_kinematics.py

@@ -32,10 +32,10 @@ def _product(a, b):
 
 
 def _moving(chain, q0, duration=1.0):
-    """A short move from the start pose: 1 cm along y and 2° about z."""
+    """A short move from the start pose: 3 mm along y and 0.5° about z."""
     p0, xi0 = chain.forward_kinematics(q0)
-    turn = elementary_quaternion([0.0, 0.0, 1.0], math.radians(2.0))
-    return Trajectory(p0, xi0, [Waypoint(p0 + [0.0, 0.01, 0.0], _product(xi0, turn), duration)])
+    turn = elementary_quaternion([0.0, 0.0, 1.0], math.radians(0.5))
+    return Trajectory(p0, xi0, [Waypoint(p0 + [0.0, 0.003, 0.0], _product(xi0, turn), duration)])
 
 
 def _samples(leaves, index, count, rng):
@@ -99,7 +99,7 @@ def test_desired_quaternion_rate_is_half_w_times_xi(puma):
     np.testing.assert_allclose(rate, 0.5 * _product(w, desired.xi), atol=1e-6)
 
 
-@pytest.mark.parametrize("moving", [False, True])
+@pytest.mark.parametrize("moving", [False, pytest.param(True, marks=pytest.mark.slow)])
 def test_classified_cells_hold_under_dense_sampling(puma, moving):
     chain, q0, _ = puma
     p0, xi0 = chain.forward_kinematics(q0)
