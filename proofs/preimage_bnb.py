@@ -644,6 +644,14 @@ def preimage_bnb(
         return refuse("the level allows every orientation (c/α >= 4)")
     if not (math.isfinite(margin) and margin > 0):
         raise ValueError(f"margin: expected a positive finite σ_min margin, found {margin}")
+    for name, value, low in (("reach", reach, 0.0), ("capacity", capacity, 2),
+                             ("max_depth", max_depth, 1)):
+        whole = name != "reach"
+        if isinstance(value, bool) or not isinstance(value, int | float) or not (
+                math.isfinite(value) and value > low) or (whole and value != int(value)):
+            kind = "an integer" if whole else "a number"
+            raise ValueError(f"{name}: expected {kind} above {low}, found {value!r}")
+    capacity, max_depth = int(capacity), int(max_depth)
     extents = trajectory.segment_extents()
     if any(angle is None for *_, angle, _ in extents):
         return refuse("squad has no closed-form angular speed; use slerp or angle_axis")

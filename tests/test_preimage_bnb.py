@@ -184,3 +184,10 @@ def test_bad_input_names_the_field(puma):
         bnb.preimage_bnb(chain, trajectory, q0, 1e-3, 0.0)
     refused = bnb.preimage_bnb(chain, trajectory, q0, 1e-3, MARGIN, task="position")
     assert not refused.proved and refused.status == "inconclusive" and "pose" in refused.reason
+    # A whole-number float is taken; a fraction, a bool or a non-positive size is refused.
+    with pytest.raises(ValueError, match="capacity: expected an integer above 2, found 2.5"):
+        bnb.preimage_bnb(chain, trajectory, q0, 1e-3, MARGIN, capacity=2.5)
+    with pytest.raises(ValueError, match="reach"):
+        bnb.preimage_bnb(chain, trajectory, q0, 1e-3, MARGIN, reach=0.0)
+    with pytest.raises(ValueError, match="max_depth"):
+        bnb.preimage_bnb(chain, trajectory, q0, 1e-3, MARGIN, max_depth=True)
