@@ -127,10 +127,9 @@ def _payload_chain(chain):
                    named_poses=dict(chain.named_poses))
 
 
-def _reverification_table(repeats: int) -> None:
-    print("| arm | point | kJp | kJo | leaves | fresh search (s) | re-verified (s) | speed-up |")
-    print("|---|---|---|---|---|---|---|---|")
-    totals = [0.0, 0.0]
+def _bound_points():
+    """``(arm, point, chain, options, partition file)`` of the two bounds a check proves per
+    bundled arm: the tool point, and the payload's centre of mass with model_error's budget."""
     for name in BUNDLED_ARMS:
         arm = load_arm(name)
         for point, chain, budget in (("tool", arm, None), ("payload COM", _payload_chain(arm),
@@ -138,29 +137,36 @@ def _reverification_table(repeats: int) -> None:
             if chain is None:
                 continue
             options = {} if budget is None else {"max_evaluations": budget}
-            path = partition_cache_path(chain, **options)
-            fresh_s, again_s = math.inf, math.inf
-            for _ in range(max(repeats, 1)):
-                if path is not None:
-                    path.unlink(missing_ok=True)
-                started = time.perf_counter()
-                fresh = certify_jacobian_bounds(chain, use_cache=False, **options)
-                fresh_s = min(fresh_s, time.perf_counter() - started)
-                started = time.perf_counter()
-                again = certify_jacobian_bounds(chain, use_cache=False, **options)
-                again_s = min(again_s, time.perf_counter() - started)
-                for searched, replayed in ((fresh.kJp, again.kJp), (fresh.kJo, again.kJo)):
-                    assert searched.source == "search" or searched.method in ("zero", "exact")
-                    assert replayed.source == "stored_partition" or replayed.method in (
-                        "zero", "exact"), (name, point, replayed.source)
-                    assert math.isclose(replayed.bound, searched.bound, rel_tol=1e-12), name
-            totals[0] += fresh_s
-            totals[1] += again_s
-            leaves = again.kJp.boxes if again.kJp.source == "stored_partition" else 0
-            print(
-                f"| {name} | {point} | {again.kJp.bound:.6f} | {again.kJo.bound:.6f} | {leaves} "
-                f"| {fresh_s:.3f} | {again_s:.3f} | {fresh_s / again_s:.1f}× |"
-            )
+            yield name, point, chain, options, partition_cache_path(chain, **options)
+
+
+def _reverification_table(repeats: int) -> None:
+    print("| arm | point | kJp | kJo | leaves | fresh search (s) | re-verified (s) | speed-up |")
+    print("|---|---|---|---|---|---|---|---|")
+    totals = [0.0, 0.0]
+    for name, point, chain, options, path in _bound_points():
+        fresh_s, again_s = math.inf, math.inf
+        for _ in range(max(repeats, 1)):
+            if path is not None:
+                path.unlink(missing_ok=True)
+            started = time.perf_counter()
+            fresh = certify_jacobian_bounds(chain, use_cache=False, **options)
+            fresh_s = min(fresh_s, time.perf_counter() - started)
+            started = time.perf_counter()
+            again = certify_jacobian_bounds(chain, use_cache=False, **options)
+            again_s = min(again_s, time.perf_counter() - started)
+            for searched, replayed in ((fresh.kJp, again.kJp), (fresh.kJo, again.kJo)):
+                assert searched.source == "search" or searched.method in ("zero", "exact")
+                assert replayed.source == "stored_partition" or replayed.method in (
+                    "zero", "exact"), (name, point, replayed.source)
+                assert math.isclose(replayed.bound, searched.bound, rel_tol=1e-12), name
+        totals[0] += fresh_s
+        totals[1] += again_s
+        leaves = again.kJp.boxes if again.kJp.source == "stored_partition" else 0
+        print(
+            f"| {name} | {point} | {again.kJp.bound:.6f} | {again.kJo.bound:.6f} | {leaves} "
+            f"| {fresh_s:.3f} | {again_s:.3f} | {fresh_s / again_s:.1f}× |"
+        )
     print(f"| all | | | | | {totals[0]:.2f} | {totals[1]:.2f} | {totals[0] / totals[1]:.1f}× |\n")
 
 
@@ -175,37 +181,30 @@ def _vertex_kernel_table(repeats: int) -> None:
     print("| arm | point | call | numpy (s) | compiled (s) | speed-up | kJp numpy = compiled |")
     print("|---|---|---|---:|---:|---:|---|")
     totals = {"numpy": 0.0, "compiled": 0.0}
-    for name in BUNDLED_ARMS:
-        arm = load_arm(name)
-        for point, chain, budget in (("tool", arm, None), ("payload COM", _payload_chain(arm),
-                                                              4_000_000)):
-            if chain is None:
-                continue
-            options = {} if budget is None else {"max_evaluations": budget}
-            path = partition_cache_path(chain, **options)
-            times = {(v, c): math.inf for v in variants for c in ("search", "re-verify")}
-            bounds = {}
-            for _ in range(max(repeats, 1)):
-                for label, function in variants.items():
-                    jb._vertex_norms_squared = function
-                    try:
-                        if path is not None:
-                            path.unlink(missing_ok=True)
-                        for call in ("search", "re-verify"):
-                            started = time.perf_counter()
-                            result = certify_jacobian_bounds(chain, use_cache=False, **options)
-                            elapsed = time.perf_counter() - started
-                            times[label, call] = min(times[label, call], elapsed)
-                            bounds[label, call] = result.kJp.bound
-                    finally:
-                        jb._vertex_norms_squared = compiled
-            for call in ("search", "re-verify"):
-                old, new = times["numpy", call], times["compiled", call]
-                totals["numpy"] += old
-                totals["compiled"] += new
-                same = bounds["numpy", call] == bounds["compiled", call]
-                print(f"| {name} | {point} | {call} | {old:.3f} | {new:.3f} | {old / new:.1f}× "
-                      f"| {same} ({bounds['compiled', call]:.9f}) |")
+    for name, point, chain, options, path in _bound_points():
+        times = {(v, c): math.inf for v in variants for c in ("search", "re-verify")}
+        bounds = {}
+        for _ in range(max(repeats, 1)):
+            for label, function in variants.items():
+                jb._vertex_norms_squared = function
+                try:
+                    if path is not None:
+                        path.unlink(missing_ok=True)
+                    for call in ("search", "re-verify"):
+                        started = time.perf_counter()
+                        result = certify_jacobian_bounds(chain, use_cache=False, **options)
+                        elapsed = time.perf_counter() - started
+                        times[label, call] = min(times[label, call], elapsed)
+                        bounds[label, call] = result.kJp.bound
+                finally:
+                    jb._vertex_norms_squared = compiled
+        for call in ("search", "re-verify"):
+            old, new = times["numpy", call], times["compiled", call]
+            totals["numpy"] += old
+            totals["compiled"] += new
+            same = bounds["numpy", call] == bounds["compiled", call]
+            print(f"| {name} | {point} | {call} | {old:.3f} | {new:.3f} | {old / new:.1f}× "
+                  f"| {same} ({bounds['compiled', call]:.9f}) |")
     print(f"| all | | | {totals['numpy']:.2f} | {totals['compiled']:.2f} "
           f"| {totals['numpy'] / totals['compiled']:.1f}× | |\n")
 

@@ -537,17 +537,10 @@ def _refine(
 
 
 @njit(cache=True)
-def _flood(lo, hi, child, status, count, seed_lo, seed_hi):
-    """Leaves joined to the seed box through intersecting non-excluded leaves (closed
-    boxes). Returns a mask over the nodes."""
+def _enqueue_meeting(box_lo, box_hi, lo, hi, child, status, reached, queue, tail, walk):
+    """Append to ``queue`` every non-excluded leaf not yet ``reached`` that meets the closed
+    box ``box_lo..box_hi`` (a walk down the tree from the root); returns the new tail."""
     dims = lo.shape[1]
-    reached = np.zeros(count, dtype=np.bool_)
-    queue = np.empty(count, dtype=np.int32)
-    head = 0
-    tail = 0
-    walk = np.empty(4096, dtype=np.int32)
-    # Seeds: the leaves meeting the seed box.
-    depth = 0
     walk[0] = 0
     depth = 1
     while depth > 0:
@@ -555,7 +548,7 @@ def _flood(lo, hi, child, status, count, seed_lo, seed_hi):
         node = walk[depth]
         meets = True
         for d in range(dims):
-            if lo[node, d] > seed_hi[d] or hi[node, d] < seed_lo[d]:
+            if lo[node, d] > box_hi[d] or hi[node, d] < box_lo[d]:
                 meets = False
                 break
         if not meets:
@@ -568,29 +561,24 @@ def _flood(lo, hi, child, status, count, seed_lo, seed_hi):
             reached[node] = True
             queue[tail] = node
             tail += 1
+    return tail
+
+
+@njit(cache=True)
+def _flood(lo, hi, child, status, count, seed_lo, seed_hi):
+    """Leaves joined to the seed box through intersecting non-excluded leaves (closed
+    boxes). Returns a mask over the nodes."""
+    reached = np.zeros(count, dtype=np.bool_)
+    queue = np.empty(count, dtype=np.int32)
+    walk = np.empty(4096, dtype=np.int32)
+    # Seeds: the leaves meeting the seed box; then breadth first through meeting leaves.
+    tail = _enqueue_meeting(seed_lo, seed_hi, lo, hi, child, status, reached, queue, 0, walk)
+    head = 0
     while head < tail:
         leaf = queue[head]
         head += 1
-        walk[0] = 0
-        depth = 1
-        while depth > 0:
-            depth -= 1
-            node = walk[depth]
-            meets = True
-            for d in range(dims):
-                if lo[node, d] > hi[leaf, d] or hi[node, d] < lo[leaf, d]:
-                    meets = False
-                    break
-            if not meets:
-                continue
-            if status[node] == SPLIT:
-                walk[depth] = child[node]
-                walk[depth + 1] = child[node] + 1
-                depth += 2
-            elif status[node] != EXCLUDED and not reached[node]:
-                reached[node] = True
-                queue[tail] = node
-                tail += 1
+        tail = _enqueue_meeting(lo[leaf], hi[leaf], lo, hi, child, status, reached, queue,
+                                tail, walk)  # fmt: skip
     return reached
 
 

@@ -33,6 +33,7 @@ from qverify.gains import build_gains
 from qverify.inverse_kinematics import track_trajectory
 from qverify.quaternion import _matrix, quaternion_from_axis_angle, quaternion_product
 from qverify.trajectory import Trajectory, Waypoint
+from tests.test_model_error_margin import _box, _drake
 
 RMRC = build_gains("rmrc", "pose", {"Kp": 8, "Ko": 8, "Kv": 40}, 6)
 
@@ -40,12 +41,6 @@ RMRC = build_gains("rmrc", "pose", {"Kp": 8, "Ko": 8, "Kv": 40}, 6)
 @pytest.fixture(scope="module")
 def puma():
     return load_arm("puma560")
-
-
-def _box(chain, rng, count):
-    lower = np.where(np.isfinite(chain.lower_limits), chain.lower_limits, -np.pi)
-    upper = np.where(np.isfinite(chain.upper_limits), chain.upper_limits, np.pi)
-    return rng.uniform(lower, upper, size=(count, chain.dof))
 
 
 def _drake_mass(chain, q):
@@ -200,24 +195,14 @@ def test_weighted_disturbance_bound_holds_against_drake(puma):
     b_acc = rng.normal(size=q.shape) * 10 ** rng.uniform(-2, 1, (count, 1))
     z_acc = rng.normal(size=q.shape) * 10 ** rng.uniform(-2, 1.5, (count, 1))
 
-    def dynamics(chain):
-        arm = make_arm_plant(chain)
-        context = arm.plant.CreateDefaultContext()
-        out = []
-        for qk, vk in zip(q, q_dot, strict=True):
-            arm.plant.SetPositions(context, qk)
-            arm.plant.SetVelocities(context, vk)
-            out.append(drake_dynamics(arm, context))
-        return [np.array(x) for x in zip(*out, strict=True)]
-
-    mass, bias, gravity = dynamics(puma)
+    mass, bias, gravity = _drake(puma, q, q_dot)
     # the weighted frame, and S = I with the unweighted constants (Section 3's g_v)
     frames = [(s, w.k_c, w.kjc, w.k_o, w.kjo),
               (np.ones(6), bounds.k_c, bounds.kjc, bounds.k_o, bounds.kjo)]
     for weights, k_c, kjc, k_o, kjo in frames:
         ratios = []
         for scale in (0.5, 1.5):
-            m_hat, bias_hat, gravity_hat = dynamics(puma.with_payload_scale(scale))
+            m_hat, bias_hat, gravity_hat = _drake(puma.with_payload_scale(scale), q, q_dot)
             for k in range(count):
                 a = b_acc[k] + z_acc[k]
                 wrench = ((m_hat[k] - mass[k]) @ a + bias_hat[k] - bias[k] + gravity_hat[k]
