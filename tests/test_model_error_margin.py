@@ -174,9 +174,12 @@ def test_small_mismatch_is_a_proved_pass_and_beyond_the_margin_is_not(puma):
     )
     assert small.check().status is Status.PASS, small.check().reason
     assert small.ultimate_position_m <= 1e-3 and small.ultimate_orientation_deg <= 0.1
-    # (a payload factor is >= 0: below 1 - margin there is nothing when margin >= 1/1.2)
+    # Beyond both ends; a payload factor is >= 0, so below 1 - margin the lower one is taken
+    # halfway to 0 when 1.2 margin would reach it (PUMA: margin 0.866, lower edge 0.134).
+    lower_edge = 1.0 - small.margin
     beyond_scales = [1.0 + 1.2 * small.margin] + (
-        [1.0 - 1.2 * small.margin] if 1.2 * small.margin < 1.0 else [])
+        [1.0 - 1.2 * small.margin if 1.2 * small.margin < 1.0 else 0.5 * lower_edge]
+        if lower_edge > 0 else [])
     for scale in beyond_scales:
         beyond = prove_model_error_margin(
             puma, "rmrc", RMRC, "pose", trajectory, None, payload_scale=scale,
