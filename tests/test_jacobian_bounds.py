@@ -532,3 +532,23 @@ def test_jacobian_bounds_keeps_its_fields_and_proved_bounds_match():
     assert record["jacobian_bounds_method"] == "kJp: branch_and_bound, kJo: axis_partition"
     assert record["kJp_lower"] <= record["kJp"]
     assert jacobian_bounds(puma, samples=3000) == bounds  # sampled estimate cached too
+
+
+def test_sampled_figure_is_the_largest_of_the_samples_and_the_certificate_maxima():
+    """``refine=0`` takes the uniform samples alone (their SVD norms, recomputed here), and
+    ``jacobian_bounds`` reports the larger of those and the certificate's ``lower`` (norms at
+    real configurations), never above the proved bound."""
+    chain = load_arm("puma560")
+    samples = 300
+    found = jb.sampled_jacobian_norms(chain, samples, refine=0, seed=4)
+    rng = np.random.default_rng(4)
+    lower, upper = _box(chain)
+    q = rng.uniform(lower, upper, size=(samples, chain.dof))
+    jacobian = chain.jacobian(q)
+    expected = [float(np.max(np.linalg.svd(jacobian[:, rows], compute_uv=False)[:, 0]))
+                for rows in (slice(0, 3), slice(3, 6))]
+    assert found == pytest.approx(expected, rel=1e-12)
+    bounds = jb.jacobian_bounds(chain, samples, seed=4)
+    certificate = jb.certify_jacobian_bounds(chain)
+    assert bounds.kJp_sampled == max(found[0], certificate.kJp.lower) <= bounds.kJp
+    assert bounds.kJo_sampled == max(found[1], certificate.kJo.lower) <= bounds.kJo
