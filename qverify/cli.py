@@ -83,12 +83,17 @@ def _on_signal(signum, frame) -> None:
     raise _interruption_for(signum)
 
 
-def _unraisable_hook(previous):
-    """``sys.unraisablehook`` that keeps quiet about an interruption swallowed where it landed
-    (it is recorded, and raised again by :func:`_raise_if_signalled`)."""
+def _unraisable_hook(previous, debug: bool = False):
+    """``sys.unraisablehook`` that keeps quiet, once a signal has arrived, about what it left
+    behind: its interruption swallowed where it landed (recorded, and raised again by
+    :func:`_raise_if_signalled`), and the ``__del__`` errors of objects it cut off half-built
+    (llvmlite's ``TargetData`` without ``_as_parameter_`` when Ctrl-C lands while numba
+    loads). An interrupted run says only that it was interrupted; ``--debug`` shows them."""
 
     def hook(unraisable) -> None:
-        if isinstance(unraisable.exc_value, KeyboardInterrupt) and _signals_received:
+        if _signals_received and (
+            isinstance(unraisable.exc_value, KeyboardInterrupt) or not debug
+        ):
             return
         previous(unraisable)
 
@@ -1228,7 +1233,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             if signal.getsignal(signum) in (signal.SIG_IGN, None):
                 continue  # ignored by whoever started us (a background job), or not Python's
             previous[signum] = signal.signal(signum, _on_signal)
-        sys.unraisablehook = _unraisable_hook(previous_hook)
+        sys.unraisablehook = _unraisable_hook(previous_hook, debug)
     code = None
     try:
         code = _main(args, debug)
@@ -1300,9 +1305,24 @@ def _error_exit(exc: Exception, debug: bool) -> int:
     return EXIT_INTERNAL
 
 
+def _forget_a_caught_keyboard_interrupt() -> None:
+    """CPython marks a KeyboardInterrupt as unhandled when it leaves code run through
+    ``PyRun_String`` (pybind11's ``py::exec``, which pydrake uses while it loads), even when
+    an outer ``except`` catches it; at exit the interpreter then kills itself with SIGINT
+    instead of exiting with our code. An interrupted run has handled its interrupt, so the
+    mark is cleared (a no-op where the interpreter has no such flag)."""
+    import ctypes
+
+    with contextlib.suppress(AttributeError, ValueError, OSError):
+        ctypes.c_int.in_dll(ctypes.pythonapi, "_Py_UnhandledKeyboardInterrupt").value = 0
+
+
 def main_entry() -> None:
     """Console-script entry point."""
-    sys.exit(main())
+    code = main()
+    if code in (EXIT_INTERRUPTED, EXIT_TERMINATED):
+        _forget_a_caught_keyboard_interrupt()
+    sys.exit(code)
 
 
 if __name__ == "__main__":

@@ -928,3 +928,63 @@ def test_a_signal_pending_when_the_handlers_are_put_back_keeps_the_exit_code(
     finally:
         monkeypatch.undo()
         real_signal(signal.SIGINT, outer)
+
+
+def test_after_a_signal_the_del_errors_of_objects_it_cut_off_stay_quiet_unless_debugging():
+    """Ctrl-C while numba loads once left an llvmlite ``TargetData`` without
+    ``_as_parameter_``; its ``__del__`` printed a traceback at exit beside "interrupted". Once a
+    signal has arrived such errors are its debris; without one, and under --debug, they show."""
+    import types
+
+    from qverify import cli
+
+    seen = []
+    debris = types.SimpleNamespace(
+        exc_type=AttributeError, exc_value=AttributeError("_as_parameter_"),
+        exc_traceback=None, err_msg="Exception ignored in", object=None,
+    )
+    swallowed = types.SimpleNamespace(**{**vars(debris), "exc_value": KeyboardInterrupt()})
+    quiet, debugging = cli._unraisable_hook(seen.append), cli._unraisable_hook(seen.append, True)
+    cli._signals_received.clear()
+    try:
+        quiet(debris)
+        assert seen == [debris]  # no signal: a real error, shown
+        cli._signals_received.append(2)
+        quiet(debris)
+        quiet(swallowed)
+        assert seen == [debris]
+        debugging(swallowed)
+        debugging(debris)
+        assert seen == [debris, debris]  # --debug shows the debris, never the recorded signal
+    finally:
+        cli._signals_received.clear()
+
+
+def test_an_interrupt_caught_after_pydrake_loading_code_still_exits_130(tmp_path):
+    """A KeyboardInterrupt that leaves code run by ``PyRun_String`` (pybind11's ``py::exec``,
+    as pydrake loads) marks CPython's exit as killed by SIGINT, though qverify caught it and
+    said "interrupted". Under ``python -m`` (how the tests and many CI scripts run qverify)
+    the interpreter then dies by SIGINT (-2 to a parent) instead of exiting 130; the entry
+    point clears the mark."""
+    import subprocess
+
+    program = (
+        "import ctypes, sys\n"
+        "from qverify import cli\n"
+        "def interrupted_while_loading(argv=None):\n"
+        "    ctypes.pythonapi.PyRun_SimpleString(b'raise KeyboardInterrupt')\n"
+        "    return cli.EXIT_INTERRUPTED\n"
+        "cli.main = interrupted_while_loading\n"
+        "{exit}\n"
+    )
+
+    def run(name, exit_line):
+        (tmp_path / f"{name}.py").write_text(program.format(exit=exit_line))
+        env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), *sys.path])}
+        return subprocess.run(
+            [sys.executable, "-m", name], capture_output=True, text=True, timeout=60, env=env,
+            cwd=tmp_path,
+        ).returncode
+
+    assert run("plain_exit", "sys.exit(cli.main())") == -2  # CPython's behaviour: the test bites
+    assert run("entry_point", "cli.main_entry()") == 130
