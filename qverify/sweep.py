@@ -19,6 +19,7 @@ import csv
 import io
 import itertools
 import json
+import logging
 import math
 import os
 import re
@@ -744,7 +745,10 @@ def dask_client(scheduler: str | None, workers: int, connect_timeout: float):
                 threads_per_worker=1,
                 processes=True,
                 dashboard_address=None,
-                silence_logs=40,
+                # Workers log only critical messages: a task's failure reaches this command
+                # as its exception (an error row, or the run's error), and a worker's ERROR
+                # lines are about connections, e.g. to a peer killed on Ctrl-C.
+                silence_logs=logging.CRITICAL,
             )
         client = Client(cluster)
     else:
@@ -797,14 +801,22 @@ def _kill_local_workers() -> None:
     """Kill this process's multiprocessing children (a LocalCluster's nannies) and theirs."""
     import multiprocessing
 
-    for child in multiprocessing.active_children():  # the nannies, and their workers
-        with contextlib.suppress(Exception):
-            import psutil  # a dependency of distributed
+    nannies = multiprocessing.active_children()
+    workers = []
+    with contextlib.suppress(Exception):
+        import psutil  # a dependency of distributed
 
-            for worker in psutil.Process(child.pid).children(recursive=True):
-                worker.kill()
-        child.kill()
-        child.join(1.0)
+        for nanny in nannies:
+            workers += psutil.Process(nanny.pid).children(recursive=True)
+    # Every worker in one sweep before any nanny: a worker killed while another still runs
+    # left that one to log "failed during get data" with a traceback (seen in CI).
+    for process in workers:
+        with contextlib.suppress(Exception):
+            process.kill()
+    for nanny in nannies:
+        nanny.kill()
+    for nanny in nannies:
+        nanny.join(1.0)
 
 
 def _error_row(point: dict[str, float], message: str) -> dict[str, Any]:

@@ -311,3 +311,39 @@ def test_check_with_workers_spreads_the_falsification_and_reports_every_run(tmp_
                           capture_output=True, text=True, timeout=120)
     assert both.returncode == 2, both.stderr
     assert "--workers" in both.stderr and "--scheduler" in both.stderr
+
+
+def test_interrupted_cluster_kills_every_worker_before_any_nanny(monkeypatch):
+    """Killed nanny by nanny, a worker still running logged "failed during get data" with a
+    traceback about its killed peer (CI, Ctrl-C to the process group). Every worker of every
+    nanny now dies in one sweep first, then the nannies."""
+    import multiprocessing
+    import types
+
+    import psutil
+
+    from qverify import sweep
+
+    killed = []
+
+    class Nanny:
+        def __init__(self, pid):
+            self.pid = pid
+
+        def kill(self):
+            killed.append(("nanny", self.pid))
+
+        def join(self, timeout):
+            killed.append(("joined", self.pid))
+
+    def process(pid):
+        workers = [types.SimpleNamespace(kill=lambda w=w: killed.append(("worker", w)))
+                   for w in (pid * 10, pid * 10 + 1)]
+        return types.SimpleNamespace(children=lambda recursive: workers)
+
+    monkeypatch.setattr(multiprocessing, "active_children", lambda: [Nanny(1), Nanny(2)])
+    monkeypatch.setattr(psutil, "Process", process)
+    sweep._kill_local_workers()
+    kinds = [kind for kind, _ in killed]
+    assert kinds == ["worker"] * 4 + ["nanny"] * 2 + ["joined"] * 2, killed
+    assert {pid for kind, pid in killed if kind == "worker"} == {10, 11, 20, 21}
