@@ -17,6 +17,7 @@ fails in any file, 3 inconclusive with nothing failed. (2, invalid input, is the
 
 from __future__ import annotations
 
+import datetime as _dt
 import math
 import time
 from collections.abc import Callable
@@ -56,6 +57,9 @@ class GateResult:
     evidence: dict[str, Any] = field(default_factory=dict)
     timing: dict[str, float] = field(default_factory=dict)
     config: GateConfig | None = None
+    finished_utc: str = ""
+    """When the check ended, ``YYYY-MM-DD HH:MM UTC``: a report of this result says it, so
+    rendering the same result twice gives the same document."""
 
     @property
     def verdict(self) -> Status:
@@ -341,6 +345,7 @@ def run_gate(
         evidence,
         timing,
         config,
+        _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC"),
     )
 
 

@@ -59,3 +59,7 @@ def test_inline_report_is_the_html_report(result):
     assert inline.startswith("<iframe") and "srcdoc=" in inline
     document = html.unescape(inline.split('srcdoc="', 1)[1].rsplit('"></iframe>', 1)[0])
     assert document == render(result)
+    # Stamped with the check's own time, not the rendering's: the same result, the same page
+    # (this test once failed when the two renderings straddled a minute).
+    assert re.fullmatch(r"\d{4}-\d\d-\d\d \d\d:\d\d UTC", result.finished_utc)
+    assert f"Checked by qverify {qverify.__version__} on {result.finished_utc}." in document
