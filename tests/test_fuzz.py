@@ -271,9 +271,38 @@ def _text_mutation(draw, text: str) -> bytes:
 # ------------------------------------------------------------------- property: gains files
 
 
+@pytest.fixture(scope="module")
+def gate_once_per_document():
+    """``run_gate`` evaluated once per distinct parsed document and options. Many hostile
+    byte strings (a BOM, UTF-16, a merge key, a comment) parse to a bundled example again;
+    the gate is deterministic on a document, so the repeats reuse its result (under this
+    file's name) while everything before it (reading, decoding, validation) and after it
+    (the verdict, JSON, exit code) runs on every example. Most of this test's time was the
+    same three proofs, 33 times."""
+    import json
+
+    import qverify.gate
+
+    real = qverify.gate.run_gate
+    seen = {}
+
+    def once(config, **options):
+        key = json.dumps(
+            [config.raw, {k: v for k, v in options.items() if k != "progress"}],
+            sort_keys=True, default=repr,
+        )
+        if key not in seen:
+            seen[key] = real(config, **options)
+        return dataclasses.replace(seen[key], file=config.file, config=config)
+
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(qverify.gate, "run_gate", once)
+        yield seen
+
+
 @fuzz_settings(examples=200)
 @given(case=hostile_documents(), as_json=st.booleans())
-def test_fuzz_hostile_gains_files(workdir, case, as_json):
+def test_fuzz_hostile_gains_files(workdir, gate_once_per_document, case, as_json):
     name, data = case
     path = workdir / f"fuzzed-{name}"
     path.write_bytes(data)
