@@ -84,11 +84,24 @@ def test_every_example_has_an_expectation():
     assert sorted(p.name for p in EXAMPLES.glob("*.yaml")) == sorted(EXPECTED)
 
 
+def _qverify_in_process(monkeypatch, capsys, *args):
+    """``main(args)`` in this process, as the command run from the repository root would be:
+    the same exit code and output, without a fresh interpreter's imports per example (the
+    installed command itself is run by the tests with simulation, the signal tests and the
+    docs' shell blocks)."""
+    monkeypatch.chdir(ROOT)
+    capsys.readouterr()
+    code = main(list(args))
+    out, err = capsys.readouterr()
+    return subprocess.CompletedProcess(["qverify", *args], code, out, err)
+
+
 @pytest.mark.parametrize("name", sorted(EXPECTED))
-def test_example_exit_code_and_json_without_simulation(name):
+def test_example_exit_code_and_json_without_simulation(name, monkeypatch, capsys):
     code, statuses = EXPECTED[name]
-    result = _qverify(
-        "check", f"examples/{name}", "--json", "--no-sim", "--samples", "2000", "--falsify", "300"
+    result = _qverify_in_process(
+        monkeypatch, capsys,
+        "check", f"examples/{name}", "--json", "--no-sim", "--samples", "2000", "--falsify", "300",
     )
     report = json.loads(result.stdout)
     assert result.returncode == code, (result.stdout, result.stderr)
