@@ -89,7 +89,7 @@ a bad cell is joined to the start.
 Assumptions: an RMRC pose task with a square ``J`` (six revolute joints), slerp or
 angle-axis interpolation (closed-form peak speeds, :meth:`Trajectory.segment_extents`), the
 envelope inside the certified level (``V(0) <= c``). The peak accelerations of the time laws
-are read from ``trajectory._laws`` (``segment_extents`` gives only the peak speeds).
+are read from ``trajectory.time_laws`` (``segment_extents`` gives only the peak speeds).
 """
 
 from __future__ import annotations
@@ -674,7 +674,7 @@ def preimage_bnb(
     seg_t1 = np.array([e[1] for e in extents], float)
     # Peak accelerations of the segments: |p_d''| = |Δp| s'', |w_d'| = angle s'' (a fixed
     # axis per geodesic segment), and the ξ_d'' bound ½|w_d'| + ¼|w_d|².
-    accelerations = [float(law.peak_acceleration) for law in trajectory._laws]
+    accelerations = [float(law.peak_acceleration) for law in trajectory.time_laws]
     seg_lin = np.array([e[2] * a for e, a in zip(extents, accelerations, strict=True)], float)
     seg_ang = np.array([0.5 * e[3] * a + 0.25 * (e[3] * e[4]) ** 2
                         for e, a in zip(extents, accelerations, strict=True)], float)

@@ -167,6 +167,17 @@ class Trajectory:
         return float(self.boundaries[-1] - self.start_time)
 
     @property
+    def time_laws(self) -> tuple[TimeLaw, ...]:
+        """Each segment's time law ``s(τ)`` on ``[0, duration]`` (for peak speeds and
+        accelerations, e.g. ``law.peak_acceleration``)."""
+        return tuple(self._laws)
+
+    @property
+    def orientation_paths(self) -> tuple:
+        """Each segment's orientation path of ``s`` (a ``GeodesicPath`` or ``SquadPath``)."""
+        return tuple(self._paths)
+
+    @property
     def end_time(self) -> float:
         return float(self.boundaries[-1])
 

@@ -199,3 +199,24 @@ def test_trajectory_rejects_bad_input(rng):
         Trajectory(np.zeros(3), start, [], interpolation="bezier")
     with pytest.raises(PlanningError, match="duration: expected a positive number"):
         Waypoint(np.zeros(3), start, -1.0)
+
+
+@pytest.mark.parametrize("interpolation", ["slerp", "angle_axis", "squad"])
+def test_public_segments_rebuild_the_desired_orientation(interpolation):
+    """``time_laws`` and ``orientation_paths`` (what the preimage branch and bound and the
+    compiled desired source read) rebuild ``evaluate``'s quaternion segment by segment; they
+    are tuples, so no caller changes the trajectory through them."""
+    rng = np.random.default_rng(7)
+    trajectory = _trajectory(interpolation, rng)
+    laws, paths = trajectory.time_laws, trajectory.orientation_paths
+    assert len(laws) == len(paths) == len(trajectory.waypoints)
+    for k, (law, path) in enumerate(zip(laws, paths, strict=True)):
+        assert law.duration == pytest.approx(trajectory.waypoints[k].duration)
+        for fraction in (0.1, 0.5, 0.9):
+            tau = fraction * law.duration
+            h = law.evaluate_scalar(tau)[0]
+            expected = trajectory.evaluate(trajectory.boundaries[k] + tau).xi
+            rebuilt = path.evaluate(h)[0]
+            assert min(np.abs(rebuilt - expected).max(), np.abs(rebuilt + expected).max()) < 1e-12
+    assert isinstance(laws, tuple) and isinstance(paths, tuple)
+    assert trajectory.time_laws == laws  # a fresh tuple each time, same laws

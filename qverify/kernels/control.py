@@ -572,7 +572,7 @@ def desired_pack(trajectory) -> tuple | None:
     from qverify.paths import GeodesicPath
     from qverify.timelaw import QuinticTimeLaw
 
-    paths, laws = trajectory._paths, trajectory._laws
+    paths, laws = trajectory.orientation_paths, trajectory.time_laws
     if not all(isinstance(path, GeodesicPath) for path in paths) or not all(
         type(law) is QuinticTimeLaw for law in laws
     ):
