@@ -1308,13 +1308,16 @@ def _error_exit(exc: Exception, debug: bool) -> int:
 def _forget_a_caught_keyboard_interrupt() -> None:
     """CPython marks a KeyboardInterrupt as unhandled when it leaves code run through
     ``PyRun_String`` (pybind11's ``py::exec``, which pydrake uses while it loads), even when
-    an outer ``except`` catches it; at exit the interpreter then kills itself with SIGINT
-    instead of exiting with our code. An interrupted run has handled its interrupt, so the
-    mark is cleared (a no-op where the interpreter has no such flag)."""
+    an outer ``except`` catches it; under ``python -m`` the interpreter then kills itself with
+    SIGINT at exit instead of exiting with our code. An interrupted run has handled its
+    interrupt, so the mark is cleared: CPython clears it at the start of every
+    ``PyRun_String`` (3.11's ``_Py_UnhandledKeyboardInterrupt``, the runtime's
+    ``signals.unhandled_keyboard_interrupt`` since 3.12), so running ``pass`` through it
+    does. Without ``ctypes.pythonapi`` (not CPython) there is no such mark."""
     import ctypes
 
     with contextlib.suppress(AttributeError, ValueError, OSError):
-        ctypes.c_int.in_dll(ctypes.pythonapi, "_Py_UnhandledKeyboardInterrupt").value = 0
+        ctypes.pythonapi.PyRun_SimpleString(b"pass")
 
 
 def main_entry() -> None:

@@ -745,9 +745,10 @@ def dask_client(scheduler: str | None, workers: int, connect_timeout: float):
                 threads_per_worker=1,
                 processes=True,
                 dashboard_address=None,
-                # Workers log only critical messages: a task's failure reaches this command
-                # as its exception (an error row, or the run's error), and a worker's ERROR
-                # lines are about connections, e.g. to a peer killed on Ctrl-C.
+                # The cluster's processes (scheduler, nannies, workers) log only critical
+                # messages: a task's failure reaches this command as its exception (an error
+                # row, or the run's error) and a lost worker as a timeout or error row, while
+                # their ERROR lines are about connections, e.g. to a peer killed on Ctrl-C.
                 silence_logs=logging.CRITICAL,
             )
         client = Client(cluster)
@@ -801,12 +802,12 @@ def _kill_local_workers() -> None:
     """Kill this process's multiprocessing children (a LocalCluster's nannies) and theirs."""
     import multiprocessing
 
+    import psutil  # a dependency of distributed
+
     nannies = multiprocessing.active_children()
     workers = []
-    with contextlib.suppress(Exception):
-        import psutil  # a dependency of distributed
-
-        for nanny in nannies:
+    for nanny in nannies:
+        with contextlib.suppress(Exception):  # a nanny already gone has no workers to find
             workers += psutil.Process(nanny.pid).children(recursive=True)
     # Every worker in one sweep before any nanny: a worker killed while another still runs
     # left that one to log "failed during get data" with a traceback (seen in CI).

@@ -337,13 +337,17 @@ def test_interrupted_cluster_kills_every_worker_before_any_nanny(monkeypatch):
             killed.append(("joined", self.pid))
 
     def process(pid):
+        if pid == 1:  # a nanny that exited on the same Ctrl-C: its lookup fails
+            raise psutil.NoSuchProcess(pid)
         workers = [types.SimpleNamespace(kill=lambda w=w: killed.append(("worker", w)))
                    for w in (pid * 10, pid * 10 + 1)]
         return types.SimpleNamespace(children=lambda recursive: workers)
 
-    monkeypatch.setattr(multiprocessing, "active_children", lambda: [Nanny(1), Nanny(2)])
+    nannies = [Nanny(1), Nanny(2), Nanny(3)]
+    monkeypatch.setattr(multiprocessing, "active_children", lambda: nannies)
     monkeypatch.setattr(psutil, "Process", process)
     sweep._kill_local_workers()
     kinds = [kind for kind, _ in killed]
-    assert kinds == ["worker"] * 4 + ["nanny"] * 2 + ["joined"] * 2, killed
-    assert {pid for kind, pid in killed if kind == "worker"} == {10, 11, 20, 21}
+    assert kinds == ["worker"] * 4 + ["nanny"] * 3 + ["joined"] * 3, killed
+    # The gone nanny does not stop the others' workers from being found and killed.
+    assert {pid for kind, pid in killed if kind == "worker"} == {20, 21, 30, 31}

@@ -273,12 +273,13 @@ def _text_mutation(draw, text: str) -> bytes:
 
 @pytest.fixture(scope="module")
 def gate_once_per_document():
-    """``run_gate`` evaluated once per distinct parsed document and options. Many hostile
-    byte strings (a BOM, UTF-16, a merge key, a comment) parse to a bundled example again;
-    the gate is deterministic on a document, so the repeats reuse its result (under this
-    file's name) while everything before it (reading, decoding, validation) and after it
-    (the verdict, JSON, exit code) runs on every example. Most of this test's time was the
-    same three proofs, 33 times."""
+    """``run_gate``, evaluated once per distinct parsed document and options; the cache
+    lives as long as the module, and the hostile-files test patches it in around each
+    example only. Many hostile byte strings (a BOM, UTF-16, a merge key, a comment) parse to
+    a bundled example again; the gate is deterministic on a document, so the repeats reuse
+    its result (under their own file's name) while everything before it (reading, decoding,
+    validation) and after it (the verdict, JSON, exit code) runs on every example. Most of
+    this test's time was the same three proofs, 33 times."""
     import json
 
     import qverify.gate
@@ -295,19 +296,21 @@ def gate_once_per_document():
             seen[key] = real(config, **options)
         return dataclasses.replace(seen[key], file=config.file, config=config)
 
-    with pytest.MonkeyPatch.context() as patch:
-        patch.setattr(qverify.gate, "run_gate", once)
-        yield seen
+    return once
 
 
 @fuzz_settings(examples=200)
 @given(case=hostile_documents(), as_json=st.booleans())
 def test_fuzz_hostile_gains_files(workdir, gate_once_per_document, case, as_json):
+    import qverify.gate
+
     name, data = case
     path = workdir / f"fuzzed-{name}"
     path.write_bytes(data)
     argv = ["check", str(path), *QUICK] + (["--json"] if as_json else [])
-    run_cli(argv, _inputs(workdir))
+    with pytest.MonkeyPatch.context() as patch:  # this test's examples only
+        patch.setattr(qverify.gate, "run_gate", gate_once_per_document)
+        run_cli(argv, _inputs(workdir))
 
 
 # ------------------------------------------------------------- property: in-range numbers

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import html
 import pathlib
 import re
@@ -62,4 +63,5 @@ def test_inline_report_is_the_html_report(result):
     # Stamped with the check's own time, not the rendering's: the same result, the same page
     # (this test once failed when the two renderings straddled a minute).
     assert re.fullmatch(r"\d{4}-\d\d-\d\d \d\d:\d\d UTC", result.finished_utc)
-    assert f"Checked by qverify {qverify.__version__} on {result.finished_utc}." in document
+    checked = dataclasses.replace(result, finished_utc="2001-02-03 04:05 UTC")
+    assert f"Checked by qverify {qverify.__version__} on 2001-02-03 04:05 UTC." in render(checked)

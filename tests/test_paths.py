@@ -219,4 +219,4 @@ def test_public_segments_rebuild_the_desired_orientation(interpolation):
             rebuilt = path.evaluate(h)[0]
             assert min(np.abs(rebuilt - expected).max(), np.abs(rebuilt + expected).max()) < 1e-12
     assert isinstance(laws, tuple) and isinstance(paths, tuple)
-    assert trajectory.time_laws == laws  # a fresh tuple each time, same laws
+    assert trajectory.time_laws == laws and trajectory.orientation_paths == paths

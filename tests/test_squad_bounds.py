@@ -112,7 +112,7 @@ def _great_circle_squad(time_law: str) -> tuple[Trajectory, float]:
     trajectory = Trajectory(
         np.zeros(3), start, waypoints, interpolation="squad", time_law=time_law
     )
-    points = trajectory._paths[0].points
+    points = trajectory.orientation_paths[0].points
     assert np.allclose(points[0], points[1], atol=1e-14)  # the degenerate case indeed
     return trajectory, angle
 
