@@ -785,9 +785,8 @@ def _timing_footer(result: GateResult) -> str:
             f"<tr><td>{html.escape(label)}</td><td><code>{html.escape(key)}</code></td>"
             f"<td class='num'>{seconds}</td><td class='num'>{share}</td></tr>"
         )
-    stamp = getattr(result, "finished_utc", "") or _dt.datetime.now(_dt.UTC).strftime(
-        "%Y-%m-%d %H:%M UTC"
-    )
+    # A result built without run_gate (a test's, a user's own) has no stamp: now, then.
+    stamp = result.finished_utc or _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
     table = (
         "<table class='numbers' style='width:auto'><tr><th>stage</th><th>key</th>"
         f"<th>wall time</th><th>share of total</th></tr>{''.join(rows)}</table>"
